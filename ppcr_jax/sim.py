@@ -1,0 +1,655 @@
+"""MJX closed loop: the controller (27)-(28) and its baselines on an MJCF robot.
+
+One control period = ``substeps`` physics steps of MuJoCo's semi-implicit Euler. At the
+start of a period the engine's position and velocity stages run once (kinematics, com,
+composite inertia, factorised M, com velocities, RNE bias); the controller reads the
+quantities of that state — site position, ``mjx.jac``, ``full_m``, RNE biases at other
+velocities — and the same pass is then finished (actuation, acceleration, integration).
+There is no second forward pass per step (DESIGN.md §4).
+
+Static vs dynamic (DESIGN.md §3): ``Config`` (a frozen, hashable dataclass) holds what
+changes the program — number of steps, substeps, controller, transform kind, what is
+recorded. ``Params`` (a NamedTuple of float arrays) holds everything a user may sweep or
+differentiate — gains, K_v, impact force and pulse, wall, trajectory, gravity scale.
+Functions here are unbatched; batch with ``jax.vmap`` over ``Params`` at the call site.
+
+Conventions: e = p_e − p_d [m] (the paper's); forces in N; torques in N·m; the external
+end-effector force F enters the plant as ``qfrc_applied = Jᵀ F``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from . import _checks, law, robots
+from ._mjx import mjx
+
+__all__ = [
+    "CONTROLLERS",
+    "Config",
+    "Impact",
+    "Impedance",
+    "Obs",
+    "Params",
+    "Rollout",
+    "Summary",
+    "Task",
+    "Wall",
+    "Terms",
+    "check_discretisation",
+    "dynamics_terms",
+    "external_force",
+    "default_params",
+    "make_model",
+    "quintic",
+    "rollout",
+]
+
+CONTROLLERS = ("proposed", "impedance", "switched")
+FEEDFORWARDS = ("full", "gravity")
+# Largest admissible k·π²·dt/(4ρ∞): explicit Euler on the outer loop's slope kπ²/(4ρ) is
+# stable below 2; we require a factor-2 margin so the discrete loop does not ring
+# (DESIGN.md §4). The tuner uses the same constant as a hard constraint.
+DISCRETISATION_LIMIT = 1.0
+# A rollout is flagged diverged when the state is non-finite or a joint speed exceeds
+# this [rad/s]: no arm of the paper moves faster than a few rad/s.
+MAX_JOINT_SPEED = 1.0e3
+
+
+# --------------------------------------------------------------------------- data types
+
+
+class Task(NamedTuple):
+    """Desired end-effector trajectory: the paper's quintic p_d(t) from p0 to pf.
+
+    Attributes: p0, pf: (3,) [m]; duration: () [s] (p_d = pf after it; p0 = pf holds).
+    """
+
+    p0: jax.Array
+    pf: jax.Array
+    duration: jax.Array
+
+
+class Impact(NamedTuple):
+    """End-effector force pulse F(t) = (F_E/2)(tanh(s(t − t_on)) − tanh(s(t − t_off)))·n.
+
+    Attributes: amplitude F_E () [N]; direction n (3,) unit; t_on, t_off () [s];
+    steepness s () [1/s]. The paper: t_on = 0.95, t_off = 1.05, s = 100, n = x.
+    """
+
+    amplitude: jax.Array
+    direction: jax.Array
+    t_on: jax.Array
+    t_off: jax.Array
+    steepness: jax.Array
+
+
+class Wall(NamedTuple):
+    """A spring environment: the half-space behind a plane, present for t ∈ [t_on, t_off).
+
+    The plane passes through ``point`` with unit ``normal`` pointing into free space; with
+    penetration δ = max(0, (point − p_e)·normal) it pushes F = stiffness·δ·normal.
+    ``stiffness = 0`` switches it off. Attributes: stiffness () [N/m]; point, normal (3,)
+    [m]; t_on, t_off () [s].
+    """
+
+    stiffness: jax.Array
+    point: jax.Array
+    normal: jax.Array
+    t_on: jax.Array
+    t_off: jax.Array
+
+
+class Impedance(NamedTuple):
+    """Gains of the force-free impedance baselines (closed loop M_d ë + K_d ė + K_p e =
+    M_d J M⁻¹ τ_d, with M_d = Λ(q) the arm's own operational-space inertia, so a static
+    end-effector force F gives e = F/K_p: K_p *is* the apparent stiffness).
+
+    Attributes: kp_high () [N/m] (the constant impedance's stiffness and the switched
+    one's before the switch); kp_low () [N/m] (after the switch); delay () [s] from the
+    first contact to the switch; zeta () damping ratio (K_d = 2ζ Λ^½ K_p^½).
+    """
+
+    kp_high: jax.Array
+    kp_low: jax.Array
+    delay: jax.Array
+    zeta: jax.Array
+
+
+class Params(NamedTuple):
+    """All dynamic inputs of a rollout (float array leaves; vmap over any of them).
+
+    Attributes:
+      gains: ``law.Gains`` of (27), leaves () or (3,) per task axis.
+      kv: K_v, (nv,) [N·m·s/rad].
+      g_scale: the controller's gravity model is g_scale·G(q) () (plant: G).
+      q0: initial configuration (nq,) [rad]; the arm starts at rest.
+      task: ``Task``; impact: ``Impact``; wall: ``Wall``; impedance: ``Impedance``.
+      damping: λ of the damped pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ () [m] (0: exact).
+    """
+
+    gains: law.Gains
+    kv: jax.Array
+    g_scale: jax.Array
+    q0: jax.Array
+    task: Task
+    impact: Impact
+    wall: Wall
+    impedance: Impedance
+    damping: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static configuration (changing it recompiles).
+
+    Attributes:
+      n_steps: control periods to simulate.
+      substeps: physics steps per control period (the physics step is the model's
+        ``opt.timestep``; the control period is ``substeps·timestep``).
+      controller: one of ``CONTROLLERS``.
+      feedforward: "full" = law (28); "gravity" = the paper's experimental variant
+        u = −K_v s_q + g_scale·G (inertia and Coriolis terms left out).
+      kind: transformation kind of h (``law.KINDS``).
+      record: "full" returns every step's ``Obs``; "summary" only the running ``Summary``.
+      site: name of the end-effector site.
+    """
+
+    n_steps: int
+    substeps: int = 1
+    controller: str = "proposed"
+    feedforward: str = "full"
+    kind: str = "sine"
+    record: str = "full"
+    site: str = "ee"
+
+    def __post_init__(self):
+        _checks.require(
+            isinstance(self.n_steps, int) and self.n_steps > 0, "n_steps", "an int > 0",
+            self.n_steps,
+        )
+        _checks.require(
+            isinstance(self.substeps, int) and self.substeps > 0, "substeps", "an int > 0",
+            self.substeps,
+        )
+        for name, allowed in (
+            ("controller", CONTROLLERS),
+            ("feedforward", FEEDFORWARDS),
+            ("kind", law.KINDS),
+            ("record", ("full", "summary")),
+        ):
+            val = getattr(self, name)
+            if val not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {val!r}")
+
+
+class Obs(NamedTuple):
+    """What a control period records (at its start). Shapes for one rollout, per step.
+
+    t () [s]; p, pd, e, xi (3,) [m, m, m, –]; rho (3,) [m]; force (3,) external force
+    at the end-effector [N]; u (nv,) commanded torque [N·m]; q (nq,) [rad]; qd (nv,)
+    [rad/s]; manip () Yoshikawa manipulability √det(JJᵀ).
+    """
+
+    t: jax.Array
+    p: jax.Array
+    pd: jax.Array
+    e: jax.Array
+    xi: jax.Array
+    rho: jax.Array
+    force: jax.Array
+    u: jax.Array
+    q: jax.Array
+    qd: jax.Array
+    manip: jax.Array
+
+
+class Summary(NamedTuple):
+    """Running reductions over a rollout (the ``record="summary"`` output).
+
+    The "axis" is the impact direction if the impact is on (amplitude ≠ 0), else the wall
+    normal; "after" means t ≥ t_on of that disturbance.
+
+    max_abs_e () [m], max_abs_xi (): max |e·n|, |ξ·n| after onset (ξ on the axis of n).
+    max_abs_xi_all (): max over axes and all times of |ξ_i|.
+    max_abs_e_all () [m]: max over all times of ‖e‖∞.
+    peak_force () [N], t_peak_force () [s]: max ‖F‖ and when.
+    reaction_time () [s]: time spent with any |ξ_i| ≥ 1.
+    last_reaction_t () [s]: last time with any |ξ_i| ≥ 1 (−1 if never).
+    min_manip (): min √det(JJᵀ) (a singular Jacobian → ≈ 0).
+    max_abs_u () [N·m]: max |u_j|.
+    diverged (): bool, state went non-finite or |q̇| > MAX_JOINT_SPEED (then frozen).
+    """
+
+    max_abs_e: jax.Array
+    max_abs_xi: jax.Array
+    max_abs_xi_all: jax.Array
+    max_abs_e_all: jax.Array
+    peak_force: jax.Array
+    t_peak_force: jax.Array
+    reaction_time: jax.Array
+    last_reaction_t: jax.Array
+    min_manip: jax.Array
+    max_abs_u: jax.Array
+    diverged: jax.Array
+
+
+class Rollout(NamedTuple):
+    """Result of ``rollout``: ``obs`` (stacked ``Obs``, leading axis n_steps, or None
+    when ``record="summary"``) and ``summary`` (``Summary``)."""
+
+    obs: Obs | None
+    summary: Summary
+
+
+# ------------------------------------------------------------------------------ helpers
+
+
+def make_model(mj_model: mujoco.MjModel, dtype=None, dt: float | None = None, substeps=1):
+    """``mjx.put_model`` with float leaves cast to ``dtype`` (default: JAX's default float).
+
+    Args:
+      mj_model: MuJoCo C model (e.g. ``robots.load("arm3")``); not modified.
+      dtype: jnp.float32 or jnp.float64 (the latter needs x64 enabled).
+      dt: control period [s]; sets ``opt.timestep = dt/substeps`` if given.
+    """
+    if dt is not None:
+        _checks.positive("dt", dt)
+        mj_model = _copy_model(mj_model)
+        mj_model.opt.timestep = float(dt) / int(substeps)
+    m = mjx.put_model(mj_model)
+    dtype = jnp.dtype(dtype or jnp.result_type(float))
+
+    def cast(x):
+        if isinstance(x, jax.Array | np.ndarray) and jnp.issubdtype(x.dtype, jnp.floating):
+            return jnp.asarray(x, dtype)
+        return x
+
+    return jax.tree_util.tree_map(cast, m)
+
+
+def _copy_model(mj_model):
+    import copy
+
+    return copy.copy(mj_model)
+
+
+def quintic(t, task: Task):
+    """p_d, ṗ_d, p̈_d of the paper's quintic p0 + (pf − p0)(10s³ − 15s⁴ + 6s⁵), s = t/T."""
+    T = jnp.maximum(task.duration, 1e-12)
+    s = jnp.clip(t / T, 0.0, 1.0)
+    inside = (t >= 0) & (t <= T)
+    dp = task.pf - task.p0
+    pos = 10 * s**3 - 15 * s**4 + 6 * s**5
+    vel = jnp.where(inside, (30 * s**2 - 60 * s**3 + 30 * s**4) / T, 0.0)
+    acc = jnp.where(inside, (60 * s - 180 * s**2 + 120 * s**3) / T**2, 0.0)
+    return task.p0 + dp * pos, dp * vel, dp * acc
+
+
+def _impact_force(t, imp: Impact):
+    s = imp.steepness
+    mag = 0.5 * imp.amplitude * (jnp.tanh(s * (t - imp.t_on)) - jnp.tanh(s * (t - imp.t_off)))
+    return mag * imp.direction
+
+
+def _wall_force(t, p, wall: Wall):
+    depth = jnp.maximum(jnp.dot(wall.point - p, wall.normal), 0.0)
+    active = (t >= wall.t_on) & (t < wall.t_off)
+    return jnp.where(active, wall.stiffness * depth, 0.0) * wall.normal
+
+
+def external_force(t, p, params: Params):
+    """Total external end-effector force at time t and position p [N], shape (3,)."""
+    return _impact_force(t, params.impact) + _wall_force(t, p, params.wall)
+
+
+def _site_jac(m, d, sid, bid):
+    p = d.site_xpos[sid]
+    jacp, _ = mjx.jac(m, d, p, bid)
+    return p, jacp.T  # (3,), (3, nv)
+
+
+def _bias(m, d, qvel):
+    """RNE bias b(q, v) = C(q, v)v + G(q) at the current q and an arbitrary velocity v."""
+    from mujoco.mjx._src import smooth
+
+    dv = d.replace(qvel=qvel)
+    dv = smooth.com_vel(m, dv)
+    return smooth.rne(m, dv).qfrc_bias
+
+
+def _jac_times(m, d, sid, bid, q, v):
+    """J(q)·v for an arbitrary configuration q (kinematics + com only)."""
+    from mujoco.mjx._src import smooth
+
+    dq = d.replace(qpos=q)
+    dq = smooth.kinematics(m, dq)
+    dq = smooth.com_pos(m, dq)
+    return _site_jac(m, dq, sid, bid)[1] @ v
+
+
+def _pinv(J, lam):
+    """Damped pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ (= J⁻¹ for square J and λ = 0)."""
+    A = J @ J.T + (lam**2) * jnp.eye(J.shape[0], dtype=J.dtype)
+    return jnp.linalg.solve(A, J).T
+
+
+# --------------------------------------------------------------------------- controllers
+
+
+class _State(NamedTuple):
+    """Controller-side quantities of the current state (computed once per period)."""
+
+    t: jax.Array
+    p: jax.Array
+    J: jax.Array
+    M: jax.Array
+    bias: jax.Array  # b(q, q̇) = C(q, q̇)q̇ + G, the plant's own RNE bias
+    q: jax.Array
+    qd: jax.Array
+
+
+def _proposed(m, d, st: _State, params: Params, cfg: Config, sid, bid):
+    g = params.gains
+    pd, pd_dot, _ = quintic(st.t, params.task)
+    e = st.p - pd
+    rho = law.performance(st.t, g.rho0, g.rho_inf, g.l)
+
+    def vr_fn(t, e_):
+        return law.reference_velocity(t, e_, quintic(t, params.task)[1], g, cfg.kind)
+
+    Jp = _pinv(st.J, params.damping)
+    e_dot = st.J @ st.qd - pd_dot
+    vr, vr_dot = jax.jvp(vr_fn, (st.t, e), (jnp.ones_like(st.t), e_dot))
+    qr = Jp @ vr
+    s = st.qd - qr
+    G = _bias(m, d, jnp.zeros_like(st.qd))
+    u = -params.kv * s + params.g_scale * G
+    if cfg.feedforward == "full":
+        jdot_qr = jax.jvp(lambda q: _jac_times(m, d, sid, bid, q, qr), (st.q,), (st.qd,))[1]
+        qr_ddot = Jp @ (vr_dot - jdot_qr)
+        c_qr = 0.25 * (_bias(m, d, st.qd + qr) - _bias(m, d, st.qd - qr))
+        u = u + st.M @ qr_ddot + c_qr
+    return u, e, e / rho, rho
+
+
+def _impedance(m, d, st: _State, params: Params, cfg: Config, sid, bid, kp):
+    imp = params.impedance
+    pd, pd_dot, pd_ddot = quintic(st.t, params.task)
+    e = st.p - pd  # reported with the paper's sign
+    err, err_dot = -e, pd_dot - st.J @ st.qd  # the impedance's x̃ = p_d − p
+    Minv_JT = jnp.linalg.solve(st.M, st.J.T)
+    lam_inv = st.J @ Minv_JT
+    w, V = jnp.linalg.eigh(0.5 * (lam_inv + lam_inv.T))
+    Lam = (V / w) @ V.T
+    Lam_half = (V / jnp.sqrt(w)) @ V.T
+    Kd = 2.0 * imp.zeta * jnp.sqrt(kp) * Lam_half
+    jdot_qd = jax.jvp(lambda q: _jac_times(m, d, sid, bid, q, st.qd), (st.q,), (st.qd,))[1]
+    f = Lam @ (pd_ddot - jdot_qd) + Kd @ err_dot + kp * err
+    G = _bias(m, d, jnp.zeros_like(st.qd))
+    u = st.J.T @ f + st.bias - (1.0 - params.g_scale) * G
+    # Null-space damping (redundant arms only; zero for a square J).
+    Jbar = Minv_JT @ Lam  # dynamically consistent generalised inverse
+    null = jnp.eye(st.J.shape[1], dtype=st.J.dtype) - st.J.T @ Jbar.T
+    u = u - null @ (params.kv * st.qd)
+    g = params.gains
+    rho = law.performance(st.t, g.rho0, g.rho_inf, g.l)
+    return u, e, e / rho, rho
+
+
+# ------------------------------------------------------------------------------ rollout
+
+
+def _stages(m, d):
+    d = mjx.fwd_position(m, d)
+    return mjx.fwd_velocity(m, d)
+
+
+def _finish(m, d, u, F, J):
+    d = d.replace(ctrl=u, qfrc_applied=J.T @ F)
+    d = mjx.fwd_actuation(m, d)
+    d = mjx.fwd_acceleration(m, d)
+    d = d.replace(qacc=d.qacc_smooth)
+    return mjx.euler(m, d)
+
+
+def _summary_init(dtype):
+    z = jnp.zeros((), dtype)
+    return Summary(
+        max_abs_e=z, max_abs_xi=z, max_abs_xi_all=z, max_abs_e_all=z, peak_force=z,
+        t_peak_force=z, reaction_time=z, last_reaction_t=-jnp.ones((), dtype),
+        min_manip=jnp.full((), jnp.inf, dtype), max_abs_u=z,
+        diverged=jnp.zeros((), bool),
+    )
+
+
+def _axis(params: Params):
+    """(unit axis, onset time) that the summary's axis metrics refer to."""
+    imp_on = params.impact.amplitude != 0
+    n = jnp.where(imp_on, params.impact.direction, params.wall.normal)
+    t0 = jnp.where(imp_on, params.impact.t_on, params.wall.t_on)
+    return n, t0
+
+
+def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
+    n, t0 = _axis(params)
+    after = o.t >= t0
+    e_ax = jnp.abs(jnp.dot(o.e, n))
+    xi_ax = jnp.abs(jnp.dot(o.xi, n))
+    fmag = jnp.linalg.norm(o.force)
+    react = jnp.any(jnp.abs(o.xi) >= 1.0)
+    better = fmag > s.peak_force
+    return Summary(
+        max_abs_e=jnp.maximum(s.max_abs_e, jnp.where(after, e_ax, 0.0)),
+        max_abs_xi=jnp.maximum(s.max_abs_xi, jnp.where(after, xi_ax, 0.0)),
+        max_abs_xi_all=jnp.maximum(s.max_abs_xi_all, jnp.max(jnp.abs(o.xi))),
+        max_abs_e_all=jnp.maximum(s.max_abs_e_all, jnp.max(jnp.abs(o.e))),
+        peak_force=jnp.where(better, fmag, s.peak_force),
+        t_peak_force=jnp.where(better, o.t, s.t_peak_force),
+        reaction_time=s.reaction_time + jnp.where(react, dt, 0.0),
+        last_reaction_t=jnp.where(react, o.t, s.last_reaction_t),
+        min_manip=jnp.minimum(s.min_manip, o.manip),
+        max_abs_u=jnp.maximum(s.max_abs_u, jnp.max(jnp.abs(o.u))),
+        diverged=s.diverged | diverged,
+    )
+
+
+def _rollout(m, params: Params, cfg: Config):
+    sid = _site_id(m, cfg.site)
+    bid = int(np.asarray(m.site_bodyid)[sid])
+    h = m.opt.timestep
+    dt = h * cfg.substeps
+    dtype = h.dtype
+    d0 = mjx.make_data(m)
+    d0 = jax.tree_util.tree_map(
+        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, d0
+    )
+    d0 = d0.replace(qpos=params.q0.astype(dtype))
+
+    def period(carry, i):
+        d, summ, t_contact = carry
+        t = i.astype(dtype) * dt
+        d = _stages(m, d)
+        p, J = _site_jac(m, d, sid, bid)
+        st = _State(t=t, p=p, J=J, M=mjx.full_m(m, d), bias=d.qfrc_bias, q=d.qpos,
+                    qd=d.qvel)
+        F = external_force(t, p, params)
+        t_contact = jnp.where(
+            (t_contact == jnp.inf) & (jnp.linalg.norm(F) > 0), t, t_contact
+        )
+        if cfg.controller == "proposed":
+            u, e, xi, rho = _proposed(m, d, st, params, cfg, sid, bid)
+        else:
+            imp = params.impedance
+            if cfg.controller == "impedance":
+                kp = imp.kp_high
+            else:
+                kp = jnp.where(t >= t_contact + imp.delay, imp.kp_low, imp.kp_high)
+            u, e, xi, rho = _impedance(m, d, st, params, cfg, sid, bid, kp)
+        pd = p - e
+        manip = jnp.sqrt(jnp.maximum(jnp.linalg.det(J @ J.T), 0.0))
+        obs = Obs(t=t, p=p, pd=pd, e=e, xi=xi, rho=rho * jnp.ones(3, dtype), force=F, u=u,
+                  q=d.qpos, qd=d.qvel, manip=manip)
+        d_new = _finish(m, d, u, F, J)
+
+        def sub(dc, j):
+            tj = t + j.astype(dtype) * h
+            dc = _stages(m, dc)
+            pj, Jj = _site_jac(m, dc, sid, bid)
+            return _finish(m, dc, u, external_force(tj, pj, params), Jj), None
+
+        if cfg.substeps > 1:
+            d_new, _ = jax.lax.scan(sub, d_new, jnp.arange(1, cfg.substeps))
+        ok = (
+            jnp.all(jnp.isfinite(d_new.qpos))
+            & jnp.all(jnp.isfinite(d_new.qvel))
+            & jnp.all(jnp.abs(d_new.qvel) < MAX_JOINT_SPEED)
+            & ~summ.diverged
+        )
+        # A diverged rollout is frozen at its last good state: flagged, never NaN.
+        d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), d_new, d)
+        summ = _summary_update(summ, obs, params, dt, ~ok)
+        out = obs if cfg.record == "full" else None
+        return (d_next, summ, t_contact), out
+
+    carry0 = (d0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype))
+    (_, summ, _), obs = jax.lax.scan(period, carry0, jnp.arange(cfg.n_steps))
+    return Rollout(obs=obs, summary=summ)
+
+
+def _site_id(m, name: str) -> int:
+    from mujoco.mjx._src import support
+
+    sid = support.name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+    if sid < 0:
+        raise ValueError(f"site {name!r} not found in the model")
+    return sid
+
+
+# ------------------------------------------------------------------------- public API
+
+_rollout_jit = jax.jit(_rollout, static_argnames=("cfg",))
+
+
+def check_discretisation(k, rho_inf, dt, limit: float = DISCRETISATION_LIMIT) -> None:
+    """Refuse a control period too coarse for the funnel (DESIGN.md §4).
+
+    Inside the funnel the outer loop's slope is k·π²/(4ρ); a control period dt resolves
+    it only while r = k·π²·dt/(4ρ∞) ≤ ``limit``. Raises ``ValueError`` saying which dt
+    would do. Host-side; k, rho_inf broadcast.
+    """
+    k = np.asarray(k, dtype=float)
+    rho_inf = np.asarray(rho_inf, dtype=float)
+    r = k * np.pi**2 * dt / (4.0 * rho_inf)
+    if np.any(r > limit):
+        worst = np.unravel_index(np.argmax(r), r.shape) if r.ndim else ()
+        kw = np.broadcast_to(k, r.shape)[worst]
+        rw = np.broadcast_to(rho_inf, r.shape)[worst]
+        dt_ok = limit * 4.0 * rw / (kw * np.pi**2)
+        raise ValueError(
+            f"dt = {dt:g} s is too coarse for k = {kw:g}, rho_inf = {rw:g}: "
+            f"k*pi^2*dt/(4*rho_inf) = {np.max(r):.3g} > {limit:g}; "
+            f"use dt <= {dt_ok:.3g} s (or physics substeps / a larger rho_inf)"
+        )
+
+
+def rollout(m, params: Params, cfg: Config) -> Rollout:
+    """Simulate one closed-loop rollout (jitted; vmap over ``params`` for batches).
+
+    Args:
+      m: ``mjx.Model`` from ``make_model`` (its ``opt.timestep`` is the physics step).
+      params: ``Params`` (unbatched leaves; see ``default_params``).
+      cfg: ``Config`` (static).
+    Returns:
+      ``Rollout``: ``obs`` stacked over ``cfg.n_steps`` control periods (or None) and
+      the ``Summary``.
+    Raises:
+      ValueError: on concrete bad input — gains (``law.validate_gains``), K_v ≤ 0, a
+        control period too coarse for k and ρ∞ (``check_discretisation``), unknown site.
+    """
+    if _checks.is_concrete(params):
+        law.validate_gains(params.gains)
+        _checks.positive("kv", params.kv)
+        if cfg.controller == "proposed":
+            dt = float(np.asarray(m.opt.timestep)) * cfg.substeps
+            check_discretisation(params.gains.k, params.gains.rho_inf, dt)
+        nq = int(m.nq)
+        if np.shape(params.q0) != (nq,):
+            raise ValueError(f"q0 must have shape ({nq},), got {np.shape(params.q0)}")
+    _site_id(m, cfg.site)
+    return _rollout_jit(m, params, cfg)
+
+
+def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
+    """The paper's reference case for ``robot`` as ``Params`` (float ``dtype`` leaves).
+
+    arm3 (section 4.1): ρ0 = 0.02, ρ∞ = 1e-3, l = 20, k_s = 5, k = 0.3, K_v = 15 I,
+    q(0) = [45, 53, −35.4] deg, the quintic from 0.549·1 to 0.249·1 m in 3 s, and the
+    F_E = 10 N x-pulse at 0.95–1.05 s; no wall; impedance 28,000 → 600 N/m.
+    Keyword ``overrides`` replace top-level fields of ``Params``.
+    """
+    dtype = jnp.dtype(dtype or jnp.result_type(float))
+    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
+    spec = robots.spec(robot)
+    if robot == "arm3":
+        gains = law.Gains(k=0.3, k_s=5.0, rho0=0.02, rho_inf=1e-3, l=20.0)
+        kv = np.full(3, 15.0)
+        task = Task(p0=np.full(3, 0.549), pf=np.full(3, 0.249), duration=3.0)
+    else:
+        gains = law.Gains(k=0.4, k_s=3.0, rho0=0.01, rho_inf=0.005, l=20.0)
+        kv = np.array([25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025])
+        p = np.array([-0.431, 0.6, 0.5])
+        task = Task(p0=p, pf=p, duration=1.0)
+    x = np.array([1.0, 0.0, 0.0])
+    params = Params(
+        gains=gains,
+        kv=kv,
+        g_scale=1.0,
+        q0=spec.q0,
+        task=task,
+        impact=Impact(amplitude=10.0, direction=x, t_on=0.95, t_off=1.05, steepness=100.0),
+        wall=Wall(stiffness=0.0, point=np.zeros(3), normal=x, t_on=0.0, t_off=0.0),
+        impedance=Impedance(kp_high=28000.0, kp_low=600.0, delay=0.2, zeta=1.0),
+        damping=0.0,
+    )
+    params = params._replace(**overrides)
+    return jax.tree_util.tree_map(f, params)
+
+
+class Terms(NamedTuple):
+    """Model terms of (26)/(28) at one state, computed the way the controller does.
+
+    p (3,) site position [m]; J (3, nv) translational site Jacobian; M (nv, nv);
+    c_qr (nv,) = C(q, q̇)·v by polarisation ¼[b(q, q̇ + v) − b(q, q̇ − v)] [N·m];
+    G (nv,) = b(q, 0) [N·m]; jdot_v (3,) = J̇(q, q̇)·v by ``jax.jvp`` of q ↦ J(q)v along q̇.
+    """
+
+    p: jax.Array
+    J: jax.Array
+    M: jax.Array
+    c_qr: jax.Array
+    G: jax.Array
+    jdot_v: jax.Array
+
+
+def dynamics_terms(m, q, qd, v, site: str = "ee") -> Terms:
+    """The controller's engine quantities at state (q, q̇) for a velocity v (e.g. q̇_r).
+
+    Exposed for oracle tests against MuJoCo C and Pinocchio; the rollout uses the same
+    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,). Returns ``Terms``.
+    """
+    sid = _site_id(m, site)
+    bid = int(np.asarray(m.site_bodyid)[sid])
+    d = mjx.make_data(m).replace(qpos=q, qvel=qd)
+    d = _stages(m, d)
+    p, J = _site_jac(m, d, sid, bid)
+    c = 0.25 * (_bias(m, d, qd + v) - _bias(m, d, qd - v))
+    G = _bias(m, d, jnp.zeros_like(qd))
+    jd = jax.jvp(lambda q_: _jac_times(m, d, sid, bid, q_, v), (q,), (qd,))[1]
+    return Terms(p=p, J=J, M=mjx.full_m(m, d), c_qr=c, G=G, jdot_v=jd)

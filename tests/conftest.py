@@ -1,0 +1,20 @@
+"""Test configuration: float64 everywhere and a persistent compilation cache.
+
+MJX compilation dominates the suite's time, so compiled executables are cached on disk
+(``.jax_cache`` at the repo root, or ``$PPCR_JAX_CACHE``) and re-used by later runs.
+"""
+
+import os
+import pathlib
+
+import jax
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+
+jax.config.update("jax_enable_x64", True)
+jax.config.update(
+    "jax_compilation_cache_dir", os.environ.get("PPCR_JAX_CACHE", str(ROOT / ".jax_cache"))
+)
+jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
