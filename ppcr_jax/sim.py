@@ -49,6 +49,9 @@ __all__ = [
     "make_model",
     "quintic",
     "rollout",
+    "rollout_batch",
+    "broadcast",
+    "replace",
 ]
 
 CONTROLLERS = ("proposed", "impedance", "switched")
@@ -60,6 +63,10 @@ DISCRETISATION_LIMIT = 1.0
 # A rollout is flagged diverged when the state is non-finite or a joint speed exceeds
 # this [rad/s]: no arm of the paper moves faster than a few rad/s.
 MAX_JOINT_SPEED = 1.0e3
+# The Jacobian counts as singular when its inverse condition number σ_min/σ_max falls
+# below this. Theorem 2 assumes "motion away from singular positions"; the paper's arm
+# starts at ≈ 0.2 and J⁺ amplifies errors by 1/σ_min, so 1e-2 (cond > 100) is flagged.
+SINGULAR_INV_COND = 1.0e-2
 
 
 # --------------------------------------------------------------------------- data types
@@ -194,7 +201,7 @@ class Obs(NamedTuple):
 
     t () [s]; p, pd, e, xi (3,) [m, m, m, –]; rho (3,) [m]; force (3,) external force
     at the end-effector [N]; u (nv,) commanded torque [N·m]; q (nq,) [rad]; qd (nv,)
-    [rad/s]; manip () Yoshikawa manipulability √det(JJᵀ).
+    [rad/s]; inv_cond () inverse condition number σ_min/σ_max of J.
     """
 
     t: jax.Array
@@ -207,7 +214,7 @@ class Obs(NamedTuple):
     u: jax.Array
     q: jax.Array
     qd: jax.Array
-    manip: jax.Array
+    inv_cond: jax.Array
 
 
 class Summary(NamedTuple):
@@ -222,8 +229,9 @@ class Summary(NamedTuple):
     peak_force () [N], t_peak_force () [s]: max ‖F‖ and when.
     reaction_time () [s]: time spent with any |ξ_i| ≥ 1.
     last_reaction_t () [s]: last time with any |ξ_i| ≥ 1 (−1 if never).
-    min_manip (): min √det(JJᵀ) (a singular Jacobian → ≈ 0).
+    min_inv_cond (): min σ_min/σ_max of J (a singular Jacobian → 0).
     max_abs_u () [N·m]: max |u_j|.
+    singular (): bool, σ_min/σ_max < SINGULAR_INV_COND at some step.
     diverged (): bool, state went non-finite or |q̇| > MAX_JOINT_SPEED (then frozen).
     """
 
@@ -235,8 +243,9 @@ class Summary(NamedTuple):
     t_peak_force: jax.Array
     reaction_time: jax.Array
     last_reaction_t: jax.Array
-    min_manip: jax.Array
+    min_inv_cond: jax.Array
     max_abs_u: jax.Array
+    singular: jax.Array
     diverged: jax.Array
 
 
@@ -424,8 +433,8 @@ def _summary_init(dtype):
     return Summary(
         max_abs_e=z, max_abs_xi=z, max_abs_xi_all=z, max_abs_e_all=z, peak_force=z,
         t_peak_force=z, reaction_time=z, last_reaction_t=-jnp.ones((), dtype),
-        min_manip=jnp.full((), jnp.inf, dtype), max_abs_u=z,
-        diverged=jnp.zeros((), bool),
+        min_inv_cond=jnp.ones((), dtype), max_abs_u=z,
+        singular=jnp.zeros((), bool), diverged=jnp.zeros((), bool),
     )
 
 
@@ -454,8 +463,9 @@ def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
         t_peak_force=jnp.where(better, o.t, s.t_peak_force),
         reaction_time=s.reaction_time + jnp.where(react, dt, 0.0),
         last_reaction_t=jnp.where(react, o.t, s.last_reaction_t),
-        min_manip=jnp.minimum(s.min_manip, o.manip),
+        min_inv_cond=jnp.minimum(s.min_inv_cond, o.inv_cond),
         max_abs_u=jnp.maximum(s.max_abs_u, jnp.max(jnp.abs(o.u))),
+        singular=s.singular | (o.inv_cond < SINGULAR_INV_COND),
         diverged=s.diverged | diverged,
     )
 
@@ -493,9 +503,10 @@ def _rollout(m, params: Params, cfg: Config):
                 kp = jnp.where(t >= t_contact + imp.delay, imp.kp_low, imp.kp_high)
             u, e, xi, rho = _impedance(m, d, st, params, cfg, sid, bid, kp)
         pd = p - e
-        manip = jnp.sqrt(jnp.maximum(jnp.linalg.det(J @ J.T), 0.0))
+        sv = jnp.linalg.eigvalsh(J @ J.T)  # ascending σ²
+        inv_cond = jnp.sqrt(jnp.maximum(sv[0], 0.0) / sv[-1])
         obs = Obs(t=t, p=p, pd=pd, e=e, xi=xi, rho=rho * jnp.ones(3, dtype), force=F, u=u,
-                  q=d.qpos, qd=d.qvel, manip=manip)
+                  q=d.qpos, qd=d.qvel, inv_cond=inv_cond)
         d_new = _finish(m, d, u, F, J)
 
         def sub(dc, j):
@@ -574,15 +585,7 @@ def rollout(m, params: Params, cfg: Config) -> Rollout:
         control period too coarse for k and ρ∞ (``check_discretisation``), unknown site.
     """
     if _checks.is_concrete(params):
-        law.validate_gains(params.gains)
-        _checks.positive("kv", params.kv)
-        if cfg.controller == "proposed":
-            dt = float(np.asarray(m.opt.timestep)) * cfg.substeps
-            check_discretisation(params.gains.k, params.gains.rho_inf, dt)
-        nq = int(m.nq)
-        if np.shape(params.q0) != (nq,):
-            raise ValueError(f"q0 must have shape ({nq},), got {np.shape(params.q0)}")
-    _site_id(m, cfg.site)
+        _validate(m, params, cfg)
     return _rollout_jit(m, params, cfg)
 
 
@@ -653,3 +656,48 @@ def dynamics_terms(m, q, qd, v, site: str = "ee") -> Terms:
     G = _bias(m, d, jnp.zeros_like(qd))
     jd = jax.jvp(lambda q_: _jac_times(m, d, sid, bid, q_, v), (q,), (qd,))[1]
     return Terms(p=p, J=J, M=mjx.full_m(m, d), c_qr=c, G=G, jdot_v=jd)
+
+
+def _validate(m, params: Params, cfg: Config) -> None:
+    law.validate_gains(params.gains)
+    _checks.positive("kv", params.kv)
+    if cfg.controller == "proposed":
+        dt = float(np.asarray(m.opt.timestep)) * cfg.substeps
+        check_discretisation(params.gains.k, params.gains.rho_inf, dt)
+    nq = int(m.nq)
+    if np.shape(params.q0)[-1:] != (nq,):
+        raise ValueError(f"q0 must have shape (..., {nq}), got {np.shape(params.q0)}")
+    _site_id(m, cfg.site)
+
+
+_rollout_batch_jit = jax.jit(jax.vmap(_rollout, in_axes=(None, 0, None)), static_argnames=("cfg",))
+
+
+def rollout_batch(m, params: Params, cfg: Config) -> Rollout:
+    """``rollout`` vmapped over a leading batch axis of every ``params`` leaf (jitted once
+    per batch size and ``cfg``; new values never recompile). Use ``broadcast`` to build
+    the batch. Raises ``ValueError`` on concrete bad input, like ``rollout``."""
+    if _checks.is_concrete(params):
+        _validate(m, params, cfg)
+    return _rollout_batch_jit(m, params, cfg)
+
+
+def broadcast(params: Params, n: int) -> Params:
+    """Give every leaf of ``params`` a leading batch axis of length ``n`` (a copy)."""
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
+
+
+def replace(params: Params, **paths) -> Params:
+    """Replace nested fields by dotted path, e.g. ``replace(p, **{"impact.amplitude": F})``;
+    values are cast to the dtype of the field they replace."""
+    for path, value in paths.items():
+        head, *rest = path.split(".")
+        if not hasattr(params, head):
+            raise ValueError(f"unknown parameter {path!r}")
+        sub = getattr(params, head)
+        if rest:
+            new = replace(sub, **{".".join(rest): value})
+        else:
+            new = jnp.asarray(value, jnp.asarray(sub).dtype)
+        params = params._replace(**{head: new})
+    return params
