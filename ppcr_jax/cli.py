@@ -116,6 +116,21 @@ def cmd_stiffness(args) -> int:
     return 0
 
 
+def cmd_reproduce(args) -> int:
+    _jax_setup("float64")
+    import pathlib
+
+    from . import reproduce
+
+    out = pathlib.Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {out} exists and is not a folder")
+    mt = reproduce.run(out, quick=args.quick, progress=not args.no_progress)
+    print((out / "report.md").read_text())
+    print(f"wrote {out}/ (figures, metrics.json, report.md) in {mt['seconds']:.0f} s")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="ppcr", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -130,6 +145,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="DIR", default=None, help="write Figs. 4-6 as PNG")
     s.set_defaults(func=cmd_stiffness)
+    r = sub.add_parser("reproduce", help="the paper's simulation section: figures + report")
+    r.add_argument("--out", default="ppcr-reproduction", help="output folder")
+    r.add_argument("--quick", action="store_true", help="coarse grids (about 2 min)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=cmd_reproduce)
     return p
 
 

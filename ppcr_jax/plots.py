@@ -90,3 +90,117 @@ def fig_stiffness(result, path, title="Apparent stiffness vs impact force (paper
     b.set_ylabel(r"max $|\xi|$ on the force axis")
     b.legend(fontsize=8)
     return save(fig, path)
+
+
+def fig_transform(path, kinds=("sine", "cubic")):
+    """Fig. 2: the saturated transformation T(ξ) for each kind."""
+    import jax.numpy as jnp
+
+    from . import law
+
+    xi = np.linspace(-2, 2, 801)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for k in kinds:
+        ax.plot(xi, np.asarray(law.transform(jnp.asarray(xi), k)), label=f"T(ξ), {k}")
+    ax.axvspan(-1, 1, color="0.93", label="D = (−1, 1) nominal")
+    ax.set_xlabel("ξ = e/ρ")
+    ax.set_ylabel("T(ξ)")
+    ax.set_title("Saturated transformation (paper Fig. 2)")
+    ax.legend(fontsize=8)
+    return save(fig, path)
+
+
+def fig_invariant_set(path, delta_over_k=0.5, kind="sine"):
+    """Fig. 3: V(ξ), |h(ξ)|, the level Δ/k and the invariant set D0 = {|ξ| ≤ ζ2}."""
+    import jax.numpy as jnp
+
+    from . import law
+
+    xi = np.linspace(-1.5, 1.5, 1201)
+    z1, z2 = law.invariant_set(delta_over_k, 1.0, kind)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(xi, np.asarray(law.potential(jnp.asarray(xi), kind)), label="V(ξ)")
+    ax.plot(xi, np.abs(np.asarray(law.h(jnp.asarray(xi), kind))), label="|h(ξ)|")
+    ax.axhline(delta_over_k, color="tab:red", ls="--", lw=0.8, label=f"Δ/k = {delta_over_k:g}")
+    ax.axvspan(-float(z2), float(z2), color="tab:green", alpha=0.15,
+               label=f"D0 = {{|ξ| ≤ ζ2 = {float(z2):.3f}}}")
+    for z in (float(z1), float(z2)):
+        ax.axvline(z, color="tab:green", lw=0.6)
+        ax.axvline(-z, color="tab:green", lw=0.6)
+    ax.set_xlabel("ξ")
+    ax.set_title(f"Potential, |h| and invariant set (paper Fig. 3), ζ1 = {float(z1):.3f}")
+    ax.legend(fontsize=8)
+    return save(fig, path)
+
+
+def fig_partial_gravity(o_full, o_part, f_dist, path):
+    """Fig. 7: errors with 0.6·G (solid) vs full G (dashed) and ±ρ; Cartesian disturbance."""
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
+    t = np.asarray(o_part.t)
+    for i, c in enumerate("xyz"):
+        a.plot(t, 1e3 * np.asarray(o_part.e)[:, i], color=_AX_COLORS[c], label=f"$e_{c}$, 0.6 G")
+        a.plot(t, 1e3 * np.asarray(o_full.e)[:, i], color=_AX_COLORS[c], ls="--", lw=0.8)
+    rho = 1e3 * np.asarray(o_part.rho)[:, 0]
+    a.plot(t, rho, "r:", t, -rho, "r:")
+    a.set_ylim(-3 * rho[-1] - 0.5, 3 * rho[-1] + 0.5)
+    a.set_ylabel("error [mm]")
+    a.set_title("Partial gravity compensation (paper Fig. 7); dashed: full G, dotted: ±ρ")
+    a.legend(fontsize=8)
+    for i, c in enumerate("xyz"):
+        b.plot(t, f_dist[:, i], color=_AX_COLORS[c], label=f"$F_{c}$")
+    b.set_xlabel("t [s]")
+    b.set_ylabel("Cartesian disturbance [N]")
+    b.legend(fontsize=8)
+    return save(fig, path)
+
+
+def fig_wall(runs, path):
+    """Fig. 8: interaction force with the spring wall [N] for each controller."""
+    styles = ["k-", "r-", "b-", "b--"]
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for (label, o), st in zip(runs.items(), styles, strict=False):
+        ax.plot(np.asarray(o.t), np.linalg.norm(np.asarray(o.force), axis=1), st, label=label)
+    ax.set_xlim(0.9, 1.6)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("interaction force [N]")
+    ax.set_title("Impact with a 1000 N/m spring wall (paper Fig. 8)")
+    ax.legend(fontsize=8)
+    return save(fig, path)
+
+
+def fig_rho_sweep(rows, o_switch, path):
+    """Fig. 9: wall interaction force for several ρ∞, with the ideal switch for reference."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
+    for r in rows:
+        a.plot(r["_t"], r["_f"], label=f"ρ∞ = {r['rho_inf']:g} (dt = {r['dt_s']:g} s)")
+    a.plot(np.asarray(o_switch.t), np.linalg.norm(np.asarray(o_switch.force), axis=1), "k--",
+           lw=0.8, label="ideal switch (0.001 s)")
+    a.set_xlim(0.95, 1.25)
+    a.set_xlabel("t [s]")
+    a.set_ylabel("interaction force [N]")
+    a.set_title("Proposed law, different ρ∞ (paper Fig. 9)")
+    a.legend(fontsize=7)
+    rho = [r["rho_inf"] for r in rows]
+    b.semilogx(rho, [r["first_peak_N"] for r in rows], "o-", label="first peak [N]")
+    b2 = b.twinx()
+    b2.semilogx(rho, [1e3 * (r["first_peak_time_s"] - 1.0) for r in rows], "s--",
+                color="tab:orange", label="time after 1 s [ms]")
+    b.set_xlabel("ρ∞ [m]")
+    b.set_ylabel("first peak [N]")
+    b2.set_ylabel("first-peak time − 1 s [ms]", color="tab:orange")
+    b.set_title("first force peak vs ρ∞")
+    return save(fig, path)
+
+
+def fig_tracking(o_prop, o_imp, t_tr, path):
+    """Tracking without impact: ‖e‖∞ of the proposed law vs the 660 N/m impedance."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for o, lab in ((o_prop, "proposed law"), (o_imp, "impedance, K_p = 660 N/m")):
+        ax.semilogy(np.asarray(o.t), np.abs(np.asarray(o.e)).max(axis=1) + 1e-12, label=lab)
+    ax.semilogy(np.asarray(o_prop.t), np.asarray(o_prop.rho)[:, 0], "r--", lw=0.8, label="ρ(t)")
+    ax.axvline(t_tr, color="0.5", ls=":", label=f"end of transient {t_tr:.2f} s")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("max_i |e_i| [m]")
+    ax.set_title("Tracking without impact")
+    ax.legend(fontsize=8)
+    return save(fig, path)

@@ -28,8 +28,9 @@ FD_STEP = 1e-6
 FD_ATOL = 1e-8
 # central-difference step relative to each argument's own scale (t: 1/l, e: ρ(t), gains: |g|).
 FD_REL = 1e-6
-# relative |autodiff − FD| bound, relative to the size of the terms of v_r over the arg scale.
-FD_RTOL = 1e-6
+# |autodiff − FD| bound relative to (|grad| + size of v_r's terms / arg scale): ~50× the
+# rounding bound ε/FD_REL ≈ 2.2e-10 (truncation is FD_REL² ≈ 1e-12, negligible).
+FD_RTOL = 1e-8
 # closed form vs jax autodiff/jvp of the same mathematical function: rounding only.
 AD_RTOL = 1e-12
 # points closer than this to the kink |xi| = 1 are left out of FD checks (the FD stencil is
@@ -49,7 +50,11 @@ SUBNORMAL_SLACK = 1e-320
 
 XSTAR_CUBIC = float(
     # argmax of the cubic's h on (0, 1): root of h' = (3/4)(3 − 12x² + 5x⁴)
-    next(r.real for r in np.roots([5.0, 0.0, -12.0, 0.0, 3.0]) if abs(r.imag) < 1e-14 and 0 < r.real < 1)
+    next(
+        r.real
+        for r in np.roots([5.0, 0.0, -12.0, 0.0, 3.0])
+        if abs(r.imag) < 1e-14 and 0 < r.real < 1
+    )
 )
 H_M = {
     "sine": math.pi / 4.0,  # paper, after (13)
@@ -73,7 +78,9 @@ def h_ref(x, kind):
     """h of (13) / the cubic, in numpy (0 on D^c (10))."""
     x = np.asarray(x, dtype=float)
     c = np.clip(x, -1.0, 1.0)
-    val = 0.25 * np.pi * np.sin(np.pi * c) if kind == "sine" else 0.75 * (1 - c * c) * (3 * c - c**3)
+    val = (
+        0.25 * np.pi * np.sin(np.pi * c) if kind == "sine" else 0.75 * (1 - c * c) * (3 * c - c**3)
+    )
     return np.where(np.abs(x) < 1.0, val, 0.0)
 
 
@@ -318,8 +325,19 @@ def _random_points(seed, n):
     e_dot = rng.normal(0.0, 1.0, n) * k
     pd_dot = rng.normal(0.0, 0.1, n)
     pd_ddot = rng.normal(0.0, 1.0, n)
-    return dict(t=t, e=e, e_dot=e_dot, pd_dot=pd_dot, pd_ddot=pd_ddot, rho=rho,
-                k=k, k_s=k_s, rho0=rho0, rho_inf=rho_inf, l=l)  # fmt: skip
+    return dict(
+        t=t,
+        e=e,
+        e_dot=e_dot,
+        pd_dot=pd_dot,
+        pd_ddot=pd_ddot,
+        rho=rho,
+        k=k,
+        k_s=k_s,
+        rho0=rho0,
+        rho_inf=rho_inf,
+        l=l,
+    )
 
 
 _ARGS = ("t", "e", "k", "k_s", "rho0", "rho_inf", "l")
@@ -369,9 +387,12 @@ def test_reference_velocity_dot_matches_jvp(kind):
     tangent, closed = np.asarray(tangent), np.asarray(closed)
     rho = p["rho"]
     xi_dot = np.abs(p["e_dot"]) / rho + p["l"] * np.abs(p["e"]) / rho
-    size = np.abs(p["pd_ddot"]) + p["l"] ** 2 * np.abs(p["e"]) + (p["l"] + p["k_s"]) * np.abs(
-        p["e_dot"]
-    ) + p["k"] * HPRIME_MAX[kind] * xi_dot
+    size = (
+        np.abs(p["pd_ddot"])
+        + p["l"] ** 2 * np.abs(p["e"])
+        + (p["l"] + p["k_s"]) * np.abs(p["e_dot"])
+        + p["k"] * HPRIME_MAX[kind] * xi_dot
+    )
     assert np.all(np.abs(tangent - closed) <= AD_RTOL * size)
 
 

@@ -17,7 +17,10 @@ from ppcr_jax import law, scalar
 # ------------------------------------------------------------------- constants
 
 XSTAR_CUBIC = math.sqrt((12.0 - math.sqrt(84.0)) / 10.0)  # root of h' = ¾(3 − 12x² + 5x⁴)
-H_M = {"sine": math.pi / 4.0, "cubic": 0.75 * (3 * XSTAR_CUBIC - 4 * XSTAR_CUBIC**3 + XSTAR_CUBIC**5)}
+H_M = {
+    "sine": math.pi / 4.0,
+    "cubic": 0.75 * (3 * XSTAR_CUBIC - 4 * XSTAR_CUBIC**3 + XSTAR_CUBIC**5),
+}
 # max_D |h'(ξ)| (π²/4 for (13), 3 at |ξ| = 1 for the cubic): sets the stiffness k·max|h'|/ρ.
 HPRIME_MAX = {"sine": math.pi**2 / 4.0, "cubic": 3.0}
 
@@ -83,9 +86,11 @@ def _unit_signals(key):
     """scalar.bounded_random(·, N_DRAWS·N_STEPS, 1, hold) for every hold, in one compile."""
     keys = jax.random.split(key, len(HOLDS))
     return jnp.stack(
-        [scalar.bounded_random(kk, N_DRAWS * N_STEPS, 1.0, h) for kk, h in zip(keys, HOLDS, strict=True)]
+        [
+            scalar.bounded_random(kk, N_DRAWS * N_STEPS, 1.0, h)
+            for kk, h in zip(keys, HOLDS, strict=True)
+        ]
     )
-
 
 
 def _theorem_batch(kind, seed):
@@ -135,8 +140,12 @@ def _theorem_batch(kind, seed):
     # escape rows from e0 = 0: (a) Δ = 1.3(h_M k + k_s ρ∞) for every draw; (b) Δ = 1.3 h_M k
     esc_a = ESCAPE_FACTOR * (H_M[kind] * k + k_s * rho_inf)
     esc_b = ESCAPE_FACTOR * H_M[kind] * k
-    d_esc = np.concatenate([np.broadcast_to(esc_a[:, None], (n, N_STEPS)),
-                            np.broadcast_to(esc_b[:, None], (n, N_STEPS))])  # fmt: skip
+    d_esc = np.concatenate(
+        [
+            np.broadcast_to(esc_a[:, None], (n, N_STEPS)),
+            np.broadcast_to(esc_b[:, None], (n, N_STEPS)),
+        ]
+    )
 
     rows = np.concatenate([idx, np.tile(np.arange(n), 4)])
     k_s_rows = np.concatenate([k_s[idx], np.zeros(2 * n), k_s, k_s])
@@ -148,11 +157,19 @@ def _theorem_batch(kind, seed):
     mx, last, div = np.asarray(mx), np.asarray(last), np.asarray(div)
     nt = n * n_fam
     return dict(
-        n_thm=nt, mx_thm=mx[:nt], z2_thm=z2[idx], div=div,
-        mx_up=mx[nt:nt + n], mx_dn=mx[nt + n:nt + 2 * n], last_dn=last[nt + n:nt + 2 * n],
-        z1=z1, z2=z2, mx_esc_a=mx[nt + 2 * n:nt + 3 * n], mx_esc_b=mx[nt + 3 * n:],
+        n_thm=nt,
+        mx_thm=mx[:nt],
+        z2_thm=z2[idx],
+        div=div,
+        mx_up=mx[nt : nt + n],
+        mx_dn=mx[nt + n : nt + 2 * n],
+        last_dn=last[nt + n : nt + 2 * n],
+        z1=z1,
+        z2=z2,
+        mx_esc_a=mx[nt + 2 * n : nt + 3 * n],
+        mx_esc_b=mx[nt + 3 * n :],
         weak_ks=k_s * rho_inf <= 0.1 * H_M[kind] * k,
-    )  # fmt: skip
+    )
 
 
 @pytest.fixture(scope="module", params=law.KINDS)
@@ -192,9 +209,11 @@ def test_theorem1_escape_above_bound(theorem):
     esc_a = int(np.sum(r["mx_esc_a"] > 1.0))
     weak = r["weak_ks"]
     esc_b = int(np.sum(r["mx_esc_b"][weak] > 1.0))
-    print(f"[{kind}] escape: {esc_a}/{N_DRAWS} (1.3(h_M k + k_s rho_inf)), "
-          f"{esc_b}/{int(weak.sum())} (1.3 h_M k, k_s rho_inf <= 0.1 h_M k), "
-          f"{int(np.sum(r['mx_esc_b'] > 1.0))}/{N_DRAWS} (1.3 h_M k, all draws)")  # fmt: skip
+    print(
+        f"[{kind}] escape: {esc_a}/{N_DRAWS} (1.3(h_M k + k_s rho_inf)), "
+        f"{esc_b}/{int(weak.sum())} (1.3 h_M k, k_s rho_inf <= 0.1 h_M k), "
+        f"{int(np.sum(r['mx_esc_b'] > 1.0))}/{N_DRAWS} (1.3 h_M k, all draws)"
+    )
     assert esc_a == N_DRAWS
     assert weak.sum() >= 10 and esc_b == weak.sum()
 
@@ -221,7 +240,9 @@ def test_remark3_return_time(kind):
     big = sign * (1.5 * H_M[kind] * k + rng.uniform(2.0, 8.0, n) * k_s * rho_inf)
     n_e = np.ceil((12.0 / l + 1.0) / dt).astype(int)
     t_e = n_e * dt
-    alpha_te = l * (rho0 - rho_inf) * np.exp(-l * t_e) / ((rho0 - rho_inf) * np.exp(-l * t_e) + rho_inf)
+    alpha_te = (
+        l * (rho0 - rho_inf) * np.exp(-l * t_e) / ((rho0 - rho_inf) * np.exp(-l * t_e) + rho_inf)
+    )
     assert np.all(alpha_te <= 4e-3 * k_s)
     steps = np.arange(n_steps)[None, :]
     d = np.where(steps < n_e[:, None], big[:, None], 0.0)
@@ -229,8 +250,9 @@ def test_remark3_return_time(kind):
     def one(g, d_, dt_):
         return scalar.rollout(g, 0.0, d_, dt_, kind).xi
 
-    xi = np.asarray(jax.jit(jax.vmap(one))(_gains(k, k_s, rho0, rho_inf, l), jnp.asarray(d),
-                                           jnp.asarray(dt)))  # fmt: skip
+    xi = np.asarray(
+        jax.jit(jax.vmap(one))(_gains(k, k_s, rho0, rho_inf, l), jnp.asarray(d), jnp.asarray(dt))
+    )
     xi_te = xi[np.arange(n), n_e]
     assert np.all(np.abs(xi_te) > 1.5)  # pushed well into reaction mode
     assert np.all(np.sign(xi_te) == sign)
@@ -246,8 +268,10 @@ def test_remark3_return_time(kind):
     assert np.all(t_paper <= t_sim + slack)
     assert np.all(t_paper >= t_sim - dt - slack)
     err = np.abs(t_sim - t_paper)
-    print(f"[{kind}] Remark 3: worst |t_sim - ln|xi(t_e)|/k_s| = {err.max():.3e} s "
-          f"({(err / dt).max():.3f} dt); return times {t_paper.min():.3f}-{t_paper.max():.3f} s")  # fmt: skip
+    print(
+        f"[{kind}] Remark 3: worst |t_sim - ln|xi(t_e)|/k_s| = {err.max():.3e} s "
+        f"({(err / dt).max():.3f} dt); return times {t_paper.min():.3f}-{t_paper.max():.3f} s"
+    )
 
 
 def test_remark3_formula_zero_inside():
@@ -261,10 +285,12 @@ def test_remark3_formula_zero_inside():
 def _small_batch(m, seed):
     rng = np.random.default_rng(seed)
     return dict(
-        k=rng.uniform(0.1, 1.0, m), k_s=rng.uniform(0.5, 10.0, m),
-        rho_inf=(ri := rng.uniform(1e-3, 1e-2, m)), rho0=ri * rng.uniform(2, 20, m),
+        k=rng.uniform(0.1, 1.0, m),
+        k_s=rng.uniform(0.5, 10.0, m),
+        rho_inf=(ri := rng.uniform(1e-3, 1e-2, m)),
+        rho0=ri * rng.uniform(2, 20, m),
         l=rng.uniform(1.0, 30.0, m),
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize("kind", law.KINDS)
@@ -312,11 +338,16 @@ def test_new_gain_values_do_not_recompile():
 
 _GOOD = dict(k=0.5, k_s=2.0, rho0=0.05, rho_inf=0.005, l=5.0)
 BAD = [
-    ("k", dict(k=0.0)), ("k", dict(k=-0.5)), ("k_s", dict(k_s=-1e-3)),
-    ("rho_inf", dict(rho_inf=0.0)), ("rho_inf", dict(rho_inf=-0.01)),
-    ("rho0", dict(rho0=0.005)), ("rho0", dict(rho0=0.004)),
-    ("l", dict(l=0.0)), ("l", dict(l=-1.0)),
-]  # fmt: skip
+    ("k", dict(k=0.0)),
+    ("k", dict(k=-0.5)),
+    ("k_s", dict(k_s=-1e-3)),
+    ("rho_inf", dict(rho_inf=0.0)),
+    ("rho_inf", dict(rho_inf=-0.01)),
+    ("rho0", dict(rho0=0.005)),
+    ("rho0", dict(rho0=0.004)),
+    ("l", dict(l=0.0)),
+    ("l", dict(l=-1.0)),
+]
 
 
 @pytest.mark.parametrize("kind", law.KINDS)
@@ -366,8 +397,12 @@ def test_divergence_flag_and_isolation_in_batch(kind):
     mixed = run(g, jnp.asarray(e0), jnp.asarray(d), jnp.asarray(dts))
     # the same batch with the divergent row replaced by a copy of row 0
     swap = np.array([0, 1, 2, 0])
-    clean = run(_gains(**{f: v[swap] for f, v in cols.items()}), jnp.asarray(e0[swap]),
-                jnp.asarray(d[swap]), jnp.asarray(dts[swap]))  # fmt: skip
+    clean = run(
+        _gains(**{f: v[swap] for f, v in cols.items()}),
+        jnp.asarray(e0[swap]),
+        jnp.asarray(d[swap]),
+        jnp.asarray(dts[swap]),
+    )
     np.testing.assert_array_equal(np.asarray(mixed.diverged), [False, False, False, True])
     assert not np.any(np.asarray(clean.diverged))
     np.testing.assert_array_equal(np.asarray(mixed.e[:3]), np.asarray(clean.e[:3]))
