@@ -41,8 +41,13 @@ def _gain_args(p: argparse.ArgumentParser):
 def _apply_gains(params, args):
     from . import sim
 
-    table = {"k": "gains.k", "ks": "gains.k_s", "rho0": "gains.rho0",
-             "rho_inf": "gains.rho_inf", "l": "gains.l"}
+    table = {
+        "k": "gains.k",
+        "ks": "gains.k_s",
+        "rho0": "gains.rho0",
+        "rho_inf": "gains.rho_inf",
+        "l": "gains.l",
+    }
     upd = {path: getattr(args, a) for a, path in table.items() if getattr(args, a) is not None}
     if args.kv is not None:
         import numpy as np
@@ -78,8 +83,10 @@ def cmd_stiffness(args) -> int:
         "rows": res.rows(),
     }
     if args.plot:
-        sel = [float(np.clip(10.0, forces[0], forces[-1])), float(np.clip(40.0, forces[0],
-                                                                           forces[-1]))]
+        sel = [
+            float(np.clip(10.0, forces[0], forces[-1])),
+            float(np.clip(40.0, forces[0], forces[-1])),
+        ]
         cfg = sim.Config(n_steps=int(round(args.duration / args.dt)), site=site)
         batch = sim.replace(
             sim.broadcast(sim.replace(params, **{"impact.direction": ex.AXES[args.axis]}), 2),
@@ -89,8 +96,10 @@ def cmd_stiffness(args) -> int:
         import jax
 
         cases = [
-            (f"F_E = {f:g} N ({res.modes[int(np.argmin(np.abs(forces - f)))]} mode)",
-             jax.tree_util.tree_map(lambda x, i=i: np.asarray(x[i]), obs))
+            (
+                f"F_E = {f:g} N ({res.modes[int(np.argmin(np.abs(forces - f)))]} mode)",
+                jax.tree_util.tree_map(lambda x, i=i: np.asarray(x[i]), obs),
+            )
             for i, f in enumerate(sel)
         ]
         paths = [
@@ -105,12 +114,18 @@ def cmd_stiffness(args) -> int:
         print(f"{'F_E [N]':>8} {'max|xi|':>9} {'max|e| [m]':>11} {'K [N/m]':>10}  mode")
         for r in out["rows"]:
             flag = "  DIVERGED" if r["diverged"] else ""
-            print(f"{r['F_N']:8.2f} {r['max_abs_xi']:9.3f} {r['max_abs_e_m']:11.3e} "
-                  f"{r['K_N_per_m']:10.1f}  {r['mode']}{flag}")
-        print(f"threshold: {res.threshold_N:.2f} N (bracket {res.threshold_bracket[0]:.2f}"
-              f"-{res.threshold_bracket[1]:.2f} N)")
-        print(f"K nominal (median): {res.K_nominal_N_per_m:,.0f} N/m; K reaction (median, "
-              f"F >= {ex.REACTION_MIN_FORCE_N:g} N): {res.K_reaction_N_per_m:,.0f} N/m")
+            print(
+                f"{r['F_N']:8.2f} {r['max_abs_xi']:9.3f} {r['max_abs_e_m']:11.3e} "
+                f"{r['K_N_per_m']:10.1f}  {r['mode']}{flag}"
+            )
+        print(
+            f"threshold: {res.threshold_N:.2f} N (bracket {res.threshold_bracket[0]:.2f}"
+            f"-{res.threshold_bracket[1]:.2f} N)"
+        )
+        print(
+            f"K nominal (median): {res.K_nominal_N_per_m:,.0f} N/m; K reaction (median, "
+            f"F >= {ex.REACTION_MIN_FORCE_N:g} N): {res.K_reaction_N_per_m:,.0f} N/m"
+        )
         for p in out.get("figures", []):
             print(f"wrote {p}")
     return 0

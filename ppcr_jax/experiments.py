@@ -91,8 +91,13 @@ class StiffnessResult:
                 "diverged": bool(dv),
             }
             for f, x, e, k, md, dv in zip(
-                self.forces, self.max_abs_xi, self.max_abs_e, self.stiffness, self.modes,
-                self.diverged, strict=True,
+                self.forces,
+                self.max_abs_xi,
+                self.max_abs_e,
+                self.stiffness,
+                self.modes,
+                self.diverged,
+                strict=True,
             )
         ]
 
@@ -103,8 +108,16 @@ def _median(x):
 
 
 def stiffness_curve(
-    m, params: sim.Params, forces, axis="x", *, duration: float = 3.0, controller="proposed",
-    site: str = "ee", tol: float = 0.1, substeps: int = 1,
+    m,
+    params: sim.Params,
+    forces,
+    axis="x",
+    *,
+    duration: float = 3.0,
+    controller="proposed",
+    site: str = "ee",
+    tol: float = 0.1,
+    substeps: int = 1,
 ) -> StiffnessResult:
     """Fig. 6: pulses of amplitude ``forces`` along ``axis``; stiffness, modes, threshold.
 
@@ -127,8 +140,11 @@ def stiffness_curve(
         raise ValueError(f"axis must be one of {sorted(AXES)}, got {axis!r}")
     dt = float(np.asarray(m.opt.timestep)) * substeps
     cfg = sim.Config(
-        n_steps=int(round(duration / dt)), substeps=substeps, controller=controller,
-        record="summary", site=site,
+        n_steps=int(round(duration / dt)),
+        substeps=substeps,
+        controller=controller,
+        record="summary",
+        site=site,
     )
     n = forces.size
     base = sim.replace(params, **{"impact.direction": direction})
@@ -155,8 +171,15 @@ def stiffness_curve(
     if not react.any():
         react = ~nom
     return StiffnessResult(
-        forces=forces, max_abs_xi=xi, max_abs_e=e, stiffness=K, modes=modes,
-        diverged=np.asarray(s.diverged), threshold_N=lo, threshold_bracket=(lo, hi),
-        K_nominal_N_per_m=_median(K[nom]), K_reaction_N_per_m=_median(K[react]),
+        forces=forces,
+        max_abs_xi=xi,
+        max_abs_e=e,
+        stiffness=K,
+        modes=modes,
+        diverged=np.asarray(s.diverged),
+        threshold_N=lo,
+        threshold_bracket=(lo, hi),
+        K_nominal_N_per_m=_median(K[nom]),
+        K_reaction_N_per_m=_median(K[react]),
         n_rollouts=n_roll,
     )

@@ -119,7 +119,11 @@ def validate_gains(gains: Gains) -> Gains:
     ]
     for name, ok, msg in rules:
         if not np.all(ok):
-            bad = vals[name][~np.broadcast_to(ok, vals[name].shape)] if vals[name].ndim else vals[name]
+            bad = (
+                vals[name][~np.broadcast_to(ok, vals[name].shape)]
+                if vals[name].ndim
+                else vals[name]
+            )
             extra = f" (rho_inf = {vals['rho_inf']})" if name == "rho0" else ""
             raise ValueError(f"{msg}, got {name} = {bad}{extra}")
     return gains

@@ -52,7 +52,7 @@ def apparent_stiffness(force, max_abs_e):
 
 
 def mode_name(max_abs_xi) -> str:
-    """"nominal" if max |ξ| < 1 else "reaction" (host-side, for tables)."""
+    """ "nominal" if max |ξ| < 1 else "reaction" (host-side, for tables)."""
     return MODES[int(float(max_abs_xi) >= 1.0)]
 
 
@@ -102,7 +102,10 @@ def threshold_from_grid(forces, max_abs_xi):
 
 
 def bisect_threshold(
-    evaluate: Callable[[np.ndarray], np.ndarray], lo: float, hi: float, batch: int,
+    evaluate: Callable[[np.ndarray], np.ndarray],
+    lo: float,
+    hi: float,
+    batch: int,
     tol: float = 0.1,
 ):
     """Refine a threshold bracket [lo, hi] to width ≤ ``tol`` by batched bisection.

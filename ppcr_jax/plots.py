@@ -75,12 +75,23 @@ def fig_stiffness(result, path, title="Apparent stiffness vs impact force (paper
     a.semilogy(f, K, "k-", lw=0.8)
     a.semilogy(f[nom], K[nom], "o", color="tab:blue", ms=4, label="nominal mode")
     a.semilogy(f[~nom], K[~nom], "s", color="tab:red", ms=4, label="reaction mode")
-    a.axvline(result.threshold_N, color="0.4", ls=":",
-              label=f"threshold {result.threshold_N:.1f} N")
-    a.axhline(result.K_nominal_N_per_m, color="tab:blue", ls="--", lw=0.8,
-              label=f"median nominal {result.K_nominal_N_per_m:,.0f} N/m")
-    a.axhline(result.K_reaction_N_per_m, color="tab:red", ls="--", lw=0.8,
-              label=f"median reaction {result.K_reaction_N_per_m:,.0f} N/m")
+    a.axvline(
+        result.threshold_N, color="0.4", ls=":", label=f"threshold {result.threshold_N:.1f} N"
+    )
+    a.axhline(
+        result.K_nominal_N_per_m,
+        color="tab:blue",
+        ls="--",
+        lw=0.8,
+        label=f"median nominal {result.K_nominal_N_per_m:,.0f} N/m",
+    )
+    a.axhline(
+        result.K_reaction_N_per_m,
+        color="tab:red",
+        ls="--",
+        lw=0.8,
+        label=f"median reaction {result.K_reaction_N_per_m:,.0f} N/m",
+    )
     a.set_ylabel("apparent stiffness [N/m]")
     a.legend(fontsize=8)
     a.set_title(title)
@@ -122,8 +133,13 @@ def fig_invariant_set(path, delta_over_k=0.5, kind="sine"):
     ax.plot(xi, np.asarray(law.potential(jnp.asarray(xi), kind)), label="V(ξ)")
     ax.plot(xi, np.abs(np.asarray(law.h(jnp.asarray(xi), kind))), label="|h(ξ)|")
     ax.axhline(delta_over_k, color="tab:red", ls="--", lw=0.8, label=f"Δ/k = {delta_over_k:g}")
-    ax.axvspan(-float(z2), float(z2), color="tab:green", alpha=0.15,
-               label=f"D0 = {{|ξ| ≤ ζ2 = {float(z2):.3f}}}")
+    ax.axvspan(
+        -float(z2),
+        float(z2),
+        color="tab:green",
+        alpha=0.15,
+        label=f"D0 = {{|ξ| ≤ ζ2 = {float(z2):.3f}}}",
+    )
     for z in (float(z1), float(z2)):
         ax.axvline(z, color="tab:green", lw=0.6)
         ax.axvline(-z, color="tab:green", lw=0.6)
@@ -173,8 +189,13 @@ def fig_rho_sweep(rows, o_switch, path):
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     for r in rows:
         a.plot(r["_t"], r["_f"], label=f"ρ∞ = {r['rho_inf']:g} (dt = {r['dt_s']:g} s)")
-    a.plot(np.asarray(o_switch.t), np.linalg.norm(np.asarray(o_switch.force), axis=1), "k--",
-           lw=0.8, label="ideal switch (0.001 s)")
+    a.plot(
+        np.asarray(o_switch.t),
+        np.linalg.norm(np.asarray(o_switch.force), axis=1),
+        "k--",
+        lw=0.8,
+        label="ideal switch (0.001 s)",
+    )
     a.set_xlim(0.95, 1.25)
     a.set_xlabel("t [s]")
     a.set_ylabel("interaction force [N]")
@@ -183,8 +204,13 @@ def fig_rho_sweep(rows, o_switch, path):
     rho = [r["rho_inf"] for r in rows]
     b.semilogx(rho, [r["first_peak_N"] for r in rows], "o-", label="first peak [N]")
     b2 = b.twinx()
-    b2.semilogx(rho, [1e3 * (r["first_peak_time_s"] - 1.0) for r in rows], "s--",
-                color="tab:orange", label="time after 1 s [ms]")
+    b2.semilogx(
+        rho,
+        [1e3 * (r["first_peak_time_s"] - 1.0) for r in rows],
+        "s--",
+        color="tab:orange",
+        label="time after 1 s [ms]",
+    )
     b.set_xlabel("ρ∞ [m]")
     b.set_ylabel("first peak [N]")
     b2.set_ylabel("first-peak time − 1 s [ms]", color="tab:orange")

@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from . import __version__, experiments, law, metrics, plots, robots, sim
+from . import __version__, experiments, metrics, plots, robots, sim
 
 __all__ = ["PAPER", "run"]
 
@@ -155,14 +155,16 @@ def run(out="ppcr-reproduction", quick=False, progress=True) -> dict:
     # so all four baselines share one compiled program.
     never = 1e9
     base_cases = [
-        sim.replace(cases["tracking"], **{"impedance.kp_high": TRACKING_KP,
-                                          "impedance.delay": never}),
+        sim.replace(
+            cases["tracking"], **{"impedance.kp_high": TRACKING_KP, "impedance.delay": never}
+        ),
         sim.replace(cases["wall"], **{"impedance.delay": never}),
         sim.replace(cases["wall"], **{"impedance.delay": 0.001}),
         sim.replace(cases["wall"], **{"impedance.delay": 0.2}),
     ]
     sw = sim.rollout_batch(
-        m, jax.tree_util.tree_map(lambda *x: jnp.stack(x), *base_cases),
+        m,
+        jax.tree_util.tree_map(lambda *x: jnp.stack(x), *base_cases),
         sim.Config(n_steps=n, record="full", controller="switched"),
     )
     obs["impedance_660"] = _take(sw.obs, 0)
@@ -180,19 +182,27 @@ def run(out="ppcr-reproduction", quick=False, progress=True) -> dict:
             sim.check_discretisation(g.k, r, dt)
             rows.append(sim.replace(cases["wall"], **{"gains.rho_inf": r}))
         res = sim.rollout_batch(
-            m_dt, jax.tree_util.tree_map(lambda *x: jnp.stack(x), *rows),
+            m_dt,
+            jax.tree_util.tree_map(lambda *x: jnp.stack(x), *rows),
             sim.Config(n_steps=int(round(T / dt)), record="full"),
         )
         for i, r in enumerate(rhos):
             o = _take(res.obs, i)
             f = np.linalg.norm(o.force, axis=1)
             pk, tpk = metrics.first_peak(f, o.t)
-            sweep.append({
-                "rho_inf": r, "dt_s": dt, "first_peak_N": pk, "first_peak_time_s": tpk,
-                "max_force_N": float(f.max()),
-                "ratio_k_pi2_dt_4rho": float(g.k) * math.pi**2 * dt / (4 * r),
-                "diverged": bool(res.summary.diverged[i]), "_t": o.t, "_f": f,
-            })
+            sweep.append(
+                {
+                    "rho_inf": r,
+                    "dt_s": dt,
+                    "first_peak_N": pk,
+                    "first_peak_time_s": tpk,
+                    "max_force_N": float(f.max()),
+                    "ratio_k_pi2_dt_4rho": float(g.k) * math.pi**2 * dt / (4 * r),
+                    "diverged": bool(res.summary.diverged[i]),
+                    "_t": o.t,
+                    "_f": f,
+                }
+            )
         bar.step(f"Fig. 9 (rho_inf sweep, dt = {dt:g} s)")
 
     # ---- metrics
@@ -217,23 +227,24 @@ def run(out="ppcr-reproduction", quick=False, progress=True) -> dict:
         "tracking.proposed_max_error_m": max_err_after(obs["tracking"], t_tr),
         "tracking.impedance_660_max_error_m": max_err_after(obs["impedance_660"], t_tr),
         "tracking.proposed_max_error_after_0.5s_m": max_err_after(obs["tracking"], 0.5),
-        "tracking.impedance_660_max_error_after_0.5s_m": max_err_after(
-            obs["impedance_660"], 0.5),
-        "tracking.pulse_10N_proposed_max_error_m": float(np.abs(obs["pulse_10"].e[:, 0]).max()),
+        "tracking.impedance_660_max_error_after_0.5s_m": max_err_after(obs["impedance_660"], 0.5),
+        "tracking.pulse_10N_proposed_max_error_m": max_err_after(obs["pulse_10"], 0.95),
         "tracking.pulse_10N_impedance_660_static_error_m": 10.0 / TRACKING_KP,
         "partial_gravity.max_abs_xi": float(np.abs(o_g.xi).max()),
         "partial_gravity.max_cartesian_disturbance_N": float(
-            np.abs(_cartesian_disturbance(mj, o_g.q, tau_d)).max()),
+            np.abs(_cartesian_disturbance(mj, o_g.q, tau_d)).max()
+        ),
         "wall.x_w_m": x_w,
-        "wall.peak_force_N": {k: peak(obs[k]) for k in
-                              ("wall", "impedance_high", "switched_0.001", "switched_0.2")},
+        "wall.peak_force_N": {
+            k: peak(obs[k]) for k in ("wall", "impedance_high", "switched_0.001", "switched_0.2")
+        },
         "wall.first_peak_N": {
             k: metrics.first_peak(np.linalg.norm(obs[k].force, axis=1), obs[k].t)[0]
             for k in ("wall", "impedance_high", "switched_0.001", "switched_0.2")
         },
         "rho_inf_sweep": [{k: v for k, v in r.items() if not k.startswith("_")} for r in sweep],
-        "rho_inf_1e-9": "not simulated: needs dt <= %.1e s; see report" % (
-            4 * 1e-9 / (float(g.k) * math.pi**2)),
+        "rho_inf_1e-9": "not simulated: needs dt <= %.1e s; see report"
+        % (4 * 1e-9 / (float(g.k) * math.pi**2)),
         "diverged": diverged,
         "quick": quick,
         "version": __version__,
@@ -241,22 +252,33 @@ def run(out="ppcr-reproduction", quick=False, progress=True) -> dict:
     for d in (fig_metrics["wall.peak_force_N"], fig_metrics["wall.first_peak_N"]):
         d["proposed"] = d.pop("wall")
     tr = fig_metrics
-    tr["tracking.ratio"] = (tr["tracking.impedance_660_max_error_m"]
-                            / tr["tracking.proposed_max_error_m"])
+    tr["tracking.ratio"] = (
+        tr["tracking.impedance_660_max_error_m"] / tr["tracking.proposed_max_error_m"]
+    )
 
     # ---- figures 4-9
-    cases_fig = [("F_E = 10 N (nominal mode)", obs["pulse_10"]),
-                 ("F_E = 40 N (impact reaction mode)", obs["pulse_40"])]
+    cases_fig = [
+        ("F_E = 10 N (nominal mode)", obs["pulse_10"]),
+        ("F_E = 40 N (impact reaction mode)", obs["pulse_40"]),
+    ]
     plots.fig_errors(cases_fig, out / "fig4_errors.png")
     plots.fig_efforts(cases_fig, out / "fig5_efforts.png")
     plots.fig_stiffness(st, out / "fig6_stiffness.png")
-    plots.fig_partial_gravity(obs["tracking"], o_g, _cartesian_disturbance(mj, o_g.q, tau_d),
-                              out / "fig7_partial_gravity.png")
-    plots.fig_wall({
-        "proposed law": obs["wall"], "impedance 28,000 N/m": obs["impedance_high"],
-        "switched, 0.2 s delay": obs["switched_0.2"],
-        "switched, 0.001 s delay": obs["switched_0.001"],
-    }, out / "fig8_wall.png")
+    plots.fig_partial_gravity(
+        obs["tracking"],
+        o_g,
+        _cartesian_disturbance(mj, o_g.q, tau_d),
+        out / "fig7_partial_gravity.png",
+    )
+    plots.fig_wall(
+        {
+            "proposed law": obs["wall"],
+            "impedance 28,000 N/m": obs["impedance_high"],
+            "switched, 0.2 s delay": obs["switched_0.2"],
+            "switched, 0.001 s delay": obs["switched_0.001"],
+        },
+        out / "fig8_wall.png",
+    )
     plots.fig_rho_sweep(sweep, obs["switched_0.001"], out / "fig9_rho_inf.png")
     plots.fig_tracking(obs["tracking"], obs["impedance_660"], t_tr, out / "tracking.png")
     bar.step("figures")
@@ -301,53 +323,70 @@ def _report(mt: dict) -> str:
 
     def row(name, paper, ours, fmt="{:,.4g}", note=""):
         diff = f"{_pct(ours, paper):+.0f}%" if paper else "—"
-        lines.append(f"| {name} | {paper if isinstance(paper, str) else fmt.format(paper)} | "
-                     f"{fmt.format(ours)} | {diff}{note} |")
+        lines.append(
+            f"| {name} | {paper if isinstance(paper, str) else fmt.format(paper)} | "
+            f"{fmt.format(ours)} | {diff}{note} |"
+        )
 
     row("nominal-mode threshold [N] (Fig. 6)", 12.0, mt["fig6.threshold_N"], "{:.2f}")
     row("nominal stiffness [N/m] (Fig. 6)", 28000.0, mt["fig6.K_nominal_N_per_m"], "{:,.0f}")
-    row("reaction stiffness, F_E ≥ 30 N [N/m] (Fig. 6)", 600.0,
-        mt["fig6.K_reaction_N_per_m"], "{:,.0f}")
+    row(
+        "reaction stiffness, F_E ≥ 30 N [N/m] (Fig. 6)",
+        600.0,
+        mt["fig6.K_reaction_N_per_m"],
+        "{:,.0f}",
+    )
     lines.append(
         f"| tracking error of the proposed law after its transient [m] | < 1e-3 | "
-        f"{mt['tracking.proposed_max_error_m']:.2e} | holds |")
+        f"{mt['tracking.proposed_max_error_m']:.2e} | holds |"
+    )
     lines.append(
         f"| impedance (660 N/m) / proposed tracking error, t ≥ "
         f"{mt['tracking.transient_end_s']:.2f} s | ≥ 10 | {mt['tracking.ratio']:.1f} | "
-        f"{'holds' if mt['tracking.ratio'] >= 10 else 'does not hold'} |")
+        f"{'holds' if mt['tracking.ratio'] >= 10 else 'does not hold'} |"
+    )
     lines.append(
         f"| max \\|ξ\\| with 0.6·G (Fig. 7) | < 1 | {mt['partial_gravity.max_abs_xi']:.3f} | "
-        f"{'holds' if mt['partial_gravity.max_abs_xi'] < 1 else 'does not hold'} |")
+        f"{'holds' if mt['partial_gravity.max_abs_xi'] < 1 else 'does not hold'} |"
+    )
     lines.append(
         f"| wall peak force: proposed < impedance 28,000 N/m (Fig. 8) | qualitative | "
         f"{wp['proposed']:.1f} N < {wp['impedance_high']:.1f} N | "
-        f"{'holds' if wp['proposed'] < wp['impedance_high'] else 'does not hold'} |")
+        f"{'holds' if wp['proposed'] < wp['impedance_high'] else 'does not hold'} |"
+    )
     lines.append(
         f"| wall peak force: proposed ≈ switched 0.2 s (Fig. 8) | comparable | "
         f"{wp['proposed']:.1f} N vs {wp['switched_0.2']:.1f} N | "
-        f"{_pct(wp['proposed'], wp['switched_0.2']):+.0f}% |")
-    mono = all(a["first_peak_N"] >= b["first_peak_N"] and
-               a["first_peak_time_s"] >= b["first_peak_time_s"]
-               for a, b in zip(sw, sw[1:], strict=False))
+        f"{_pct(wp['proposed'], wp['switched_0.2']):+.0f}% |"
+    )
+    mono = all(
+        a["first_peak_N"] >= b["first_peak_N"] and a["first_peak_time_s"] >= b["first_peak_time_s"]
+        for a, b in zip(sw, sw[1:], strict=False)
+    )
     lines.append(
         f"| smaller ρ∞ → lower, earlier first peak (Fig. 9) | qualitative | "
         f"{sw[0]['first_peak_N']:.1f} N at {sw[0]['first_peak_time_s']:.3f} s (ρ∞ = "
         f"{sw[0]['rho_inf']:g}) → {sw[-1]['first_peak_N']:.1f} N at "
         f"{sw[-1]['first_peak_time_s']:.3f} s (ρ∞ = {sw[-1]['rho_inf']:g}) | "
-        f"{'holds (monotone)' if mono else 'not monotone'} |")
+        f"{'holds (monotone)' if mono else 'not monotone'} |"
+    )
     lines += [
         "",
         "## Differences larger than 20%, and other notes",
         "",
     ]
-    big = [(k, PAPER[k], mt[k]) for k in
-           ("fig6.threshold_N", "fig6.K_nominal_N_per_m", "fig6.K_reaction_N_per_m")
-           if abs(_pct(mt[k], PAPER[k])) > 20]
+    big = [
+        (k, PAPER[k], mt[k])
+        for k in ("fig6.threshold_N", "fig6.K_nominal_N_per_m", "fig6.K_reaction_N_per_m")
+        if abs(_pct(mt[k], PAPER[k])) > 20
+    ]
     if not big:
-        lines.append("- None of the paper's three Fig. 6 numbers differs from ours by more "
-                     "than 20%. They are read off a plot and stated as approximate "
-                     "(\"approximately 12 N\"); ours are exact crossings in the model of "
-                     "DESIGN.md §2.")
+        lines.append(
+            "- None of the paper's three Fig. 6 numbers differs from ours by more "
+            "than 20%. They are read off a plot and stated as approximate "
+            '("approximately 12 N"); ours are exact crossings in the model of '
+            "DESIGN.md §2."
+        )
     for k, pv, ov in big:
         lines.append(f"- {k}: paper {pv:g}, ours {ov:.4g} ({_pct(ov, pv):+.0f}%).")
     lines += [
@@ -359,19 +398,27 @@ def _report(mt: dict) -> str:
         f"0.5 s both are at the µm level ({mt['tracking.proposed_max_error_after_0.5s_m']:.1e}"
         f" m vs {mt['tracking.impedance_660_max_error_after_0.5s_m']:.1e} m). Under a "
         "nominal-range disturbance the gap is what the paper describes: at a 10 N pulse "
-        f"the proposed law deviates {mt['tracking.pulse_10N_proposed_max_error_m']*1e3:.2f}"
+        f"the proposed law deviates {mt['tracking.pulse_10N_proposed_max_error_m'] * 1e3:.2f}"
         f" mm, the 660 N/m impedance 10/660 = "
-        f"{mt['tracking.pulse_10N_impedance_660_static_error_m']*1e3:.1f} mm statically.",
+        f"{mt['tracking.pulse_10N_impedance_660_static_error_m'] * 1e3:.1f} mm statically.",
         f"- Wall (Fig. 8): the surface x = {mt['wall.x_w_m']:.3f} m (where p_d is at "
         "t = 1.0 s) is there from t = 0 to 1.5 s. First force peaks: "
         + ", ".join(f"{k} {v:.1f} N" for k, v in mt["wall.first_peak_N"].items())
         + ". With low stiffness the force still grows while the desired path advances into "
-        "the wall (the paper's Remark 5), so the overall peaks come at the wall's removal.",
+        "the wall (the paper's Remark 5), so the overall peaks come at the wall's removal. "
+        f"The proposed law's overall peak is {_pct(wp['proposed'], wp['switched_0.2']):+.0f}% "
+        "relative to the practical (0.2 s) switch: it leaves the funnel ≈ 0.1 s after "
+        "contact, before the 0.2 s switch fires, and then rises with about the same slope "
+        "as the switched impedance (Fig. 8); the paper "
+        'calls this "a slightly better performance without making use of any switching".',
         "- ρ∞ sweep (Fig. 9): the control period shrinks with ρ∞ so that "
         "k·π²·dt/(4ρ∞) ≤ 1; rows: "
-        + "; ".join(f"ρ∞ = {r['rho_inf']:g} (dt = {r['dt_s']:g} s): first peak "
-                    f"{r['first_peak_N']:.2f} N at {r['first_peak_time_s']:.4f} s"
-                    for r in sw) + ".",
+        + "; ".join(
+            f"ρ∞ = {r['rho_inf']:g} (dt = {r['dt_s']:g} s): first peak "
+            f"{r['first_peak_N']:.2f} N at {r['first_peak_time_s']:.4f} s"
+            for r in sw
+        )
+        + ".",
         f"- ρ∞ = 1e-9 is not simulated: a faithful discretisation needs dt ≤ "
         f"{4e-9 / (0.3 * math.pi**2):.1e} s (≈ 10⁹ steps for 3 s); at 1 ms the loop would "
         "chatter and any number would be an artefact. The paper says it behaves like the "

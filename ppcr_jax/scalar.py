@@ -17,8 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks
-from . import law
+from . import _checks, law
 
 __all__ = [
     "ScalarTrajectory",

@@ -100,10 +100,18 @@ class Impact(NamedTuple):
 class Wall(NamedTuple):
     """A spring environment: the half-space behind a plane, present for t ∈ [t_on, t_off).
 
-    The plane passes through ``point`` with unit ``normal`` pointing into free space; with
-    penetration δ = max(0, (point − p_e)·normal) it pushes F = stiffness·δ·normal.
-    ``stiffness = 0`` switches it off. Attributes: stiffness () [N/m]; point, normal (3,)
-    [m]; t_on, t_off () [s].
+    The plane passes through ``point`` with unit ``normal`` pointing into free space (towards
+    the robot). The surface may move away along −normal by s(t) ≥ 0: with penetration
+    δ = max(0, (point − s·normal − p_e)·normal) it pushes F = stiffness·δ·normal on the
+    robot and −F on a body of effective ``mass`` behind it (m s̈ = stiffness·δ; mass = 0:
+    a fixed wall). From ``retreat_delay`` after the first contact on, the body walks away
+    at ``retreat_speed`` (ṡ = retreat_speed; a person who moves away once they notice the
+    contact). ``stiffness = 0`` switches it off.
+
+    Attributes: stiffness () [N/m]; point, normal (3,) [m]; t_on, t_off () [s];
+    mass () [kg]; retreat_delay () [s] (inf: never); retreat_speed () [m/s].
+    The paper's 3-DOF wall: 1000 N/m, mass 0. A person's back (ISO/TS 15066 Table A.3):
+    35,000 N/m, 40 kg.
     """
 
     stiffness: jax.Array
@@ -111,6 +119,9 @@ class Wall(NamedTuple):
     normal: jax.Array
     t_on: jax.Array
     t_off: jax.Array
+    mass: jax.Array
+    retreat_delay: jax.Array
+    retreat_speed: jax.Array
 
 
 class Impedance(NamedTuple):
@@ -178,11 +189,15 @@ class Config:
 
     def __post_init__(self):
         _checks.require(
-            isinstance(self.n_steps, int) and self.n_steps > 0, "n_steps", "an int > 0",
+            isinstance(self.n_steps, int) and self.n_steps > 0,
+            "n_steps",
+            "an int > 0",
             self.n_steps,
         )
         _checks.require(
-            isinstance(self.substeps, int) and self.substeps > 0, "substeps", "an int > 0",
+            isinstance(self.substeps, int) and self.substeps > 0,
+            "substeps",
+            "an int > 0",
             self.substeps,
         )
         for name, allowed in (
@@ -201,7 +216,8 @@ class Obs(NamedTuple):
 
     t () [s]; p, pd, e, xi (3,) [m, m, m, –]; rho (3,) [m]; force (3,) external force
     at the end-effector [N]; u (nv,) commanded torque [N·m]; q (nq,) [rad]; qd (nv,)
-    [rad/s]; inv_cond () inverse condition number σ_min/σ_max of J.
+    [rad/s]; inv_cond () inverse condition number σ_min/σ_max of J; surface () how
+    far the wall's surface has moved away, s [m].
     """
 
     t: jax.Array
@@ -215,6 +231,7 @@ class Obs(NamedTuple):
     q: jax.Array
     qd: jax.Array
     inv_cond: jax.Array
+    surface: jax.Array
 
 
 class Summary(NamedTuple):
@@ -307,15 +324,26 @@ def _impact_force(t, imp: Impact):
     return mag * imp.direction
 
 
-def _wall_force(t, p, wall: Wall):
-    depth = jnp.maximum(jnp.dot(wall.point - p, wall.normal), 0.0)
+def _wall_force(t, p, wall: Wall, s=0.0):
+    depth = jnp.maximum(jnp.dot(wall.point - s * wall.normal - p, wall.normal), 0.0)
     active = (t >= wall.t_on) & (t < wall.t_off)
     return jnp.where(active, wall.stiffness * depth, 0.0) * wall.normal
 
 
-def external_force(t, p, params: Params):
-    """Total external end-effector force at time t and position p [N], shape (3,)."""
-    return _impact_force(t, params.impact) + _wall_force(t, p, params.wall)
+def external_force(t, p, params: Params, s=0.0):
+    """Total external end-effector force at time t, position p [N], shape (3,); ``s`` [m]
+    is how far the wall's surface has moved away (see ``Wall``)."""
+    return _impact_force(t, params.impact) + _wall_force(t, p, params.wall, s)
+
+
+def _surface_step(env, F, t, t_contact, wall: Wall, h):
+    """Advance the wall's surface state (s, ṡ) over one physics step h (semi-implicit)."""
+    s, sd = env
+    push = jnp.dot(F, wall.normal)  # ≥ 0: the force the robot exerts on the body
+    acc = jnp.where(wall.mass > 0, push / jnp.where(wall.mass > 0, wall.mass, 1.0), 0.0)
+    retreat = t >= t_contact + wall.retreat_delay
+    sd = jnp.where(retreat, wall.retreat_speed, sd + h * acc)
+    return s + h * sd, sd
 
 
 def _site_jac(m, d, sid, bid):
@@ -431,10 +459,18 @@ def _finish(m, d, u, F, J):
 def _summary_init(dtype):
     z = jnp.zeros((), dtype)
     return Summary(
-        max_abs_e=z, max_abs_xi=z, max_abs_xi_all=z, max_abs_e_all=z, peak_force=z,
-        t_peak_force=z, reaction_time=z, last_reaction_t=-jnp.ones((), dtype),
-        min_inv_cond=jnp.ones((), dtype), max_abs_u=z,
-        singular=jnp.zeros((), bool), diverged=jnp.zeros((), bool),
+        max_abs_e=z,
+        max_abs_xi=z,
+        max_abs_xi_all=z,
+        max_abs_e_all=z,
+        peak_force=z,
+        t_peak_force=z,
+        reaction_time=z,
+        last_reaction_t=-jnp.ones((), dtype),
+        min_inv_cond=jnp.ones((), dtype),
+        max_abs_u=z,
+        singular=jnp.zeros((), bool),
+        diverged=jnp.zeros((), bool),
     )
 
 
@@ -483,16 +519,13 @@ def _rollout(m, params: Params, cfg: Config):
     d0 = d0.replace(qpos=params.q0.astype(dtype))
 
     def period(carry, i):
-        d, summ, t_contact = carry
+        d, summ, t_contact, env = carry
         t = i.astype(dtype) * dt
         d = _stages(m, d)
         p, J = _site_jac(m, d, sid, bid)
-        st = _State(t=t, p=p, J=J, M=mjx.full_m(m, d), bias=d.qfrc_bias, q=d.qpos,
-                    qd=d.qvel)
-        F = external_force(t, p, params)
-        t_contact = jnp.where(
-            (t_contact == jnp.inf) & (jnp.linalg.norm(F) > 0), t, t_contact
-        )
+        st = _State(t=t, p=p, J=J, M=mjx.full_m(m, d), bias=d.qfrc_bias, q=d.qpos, qd=d.qvel)
+        F = external_force(t, p, params, env[0])
+        t_contact = jnp.where((t_contact == jnp.inf) & (jnp.linalg.norm(F) > 0), t, t_contact)
         if cfg.controller == "proposed":
             u, e, xi, rho = _proposed(m, d, st, params, cfg, sid, bid)
         else:
@@ -505,18 +538,34 @@ def _rollout(m, params: Params, cfg: Config):
         pd = p - e
         sv = jnp.linalg.eigvalsh(J @ J.T)  # ascending σ²
         inv_cond = jnp.sqrt(jnp.maximum(sv[0], 0.0) / sv[-1])
-        obs = Obs(t=t, p=p, pd=pd, e=e, xi=xi, rho=rho * jnp.ones(3, dtype), force=F, u=u,
-                  q=d.qpos, qd=d.qvel, inv_cond=inv_cond)
+        obs = Obs(
+            t=t,
+            p=p,
+            pd=pd,
+            e=e,
+            xi=xi,
+            rho=rho * jnp.ones(3, dtype),
+            force=F,
+            u=u,
+            q=d.qpos,
+            qd=d.qvel,
+            inv_cond=inv_cond,
+            surface=env[0],
+        )
         d_new = _finish(m, d, u, F, J)
+        env_new = _surface_step(env, F, t, t_contact, params.wall, h)
 
-        def sub(dc, j):
+        def sub(c, j):
+            dc, ec = c
             tj = t + j.astype(dtype) * h
             dc = _stages(m, dc)
             pj, Jj = _site_jac(m, dc, sid, bid)
-            return _finish(m, dc, u, external_force(tj, pj, params), Jj), None
+            Fj = external_force(tj, pj, params, ec[0])
+            ec = _surface_step(ec, Fj, tj, t_contact, params.wall, h)
+            return (_finish(m, dc, u, Fj, Jj), ec), None
 
         if cfg.substeps > 1:
-            d_new, _ = jax.lax.scan(sub, d_new, jnp.arange(1, cfg.substeps))
+            (d_new, env_new), _ = jax.lax.scan(sub, (d_new, env_new), jnp.arange(1, cfg.substeps))
         ok = (
             jnp.all(jnp.isfinite(d_new.qpos))
             & jnp.all(jnp.isfinite(d_new.qvel))
@@ -527,10 +576,11 @@ def _rollout(m, params: Params, cfg: Config):
         d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), d_new, d)
         summ = _summary_update(summ, obs, params, dt, ~ok)
         out = obs if cfg.record == "full" else None
-        return (d_next, summ, t_contact), out
+        return (d_next, summ, t_contact, env_new), out
 
-    carry0 = (d0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype))
-    (_, summ, _), obs = jax.lax.scan(period, carry0, jnp.arange(cfg.n_steps))
+    zero = jnp.zeros((), dtype)
+    carry0 = (d0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
+    (_, summ, _, _), obs = jax.lax.scan(period, carry0, jnp.arange(cfg.n_steps))
     return Rollout(obs=obs, summary=summ)
 
 
@@ -617,7 +667,16 @@ def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
         q0=spec.q0,
         task=task,
         impact=Impact(amplitude=10.0, direction=x, t_on=0.95, t_off=1.05, steepness=100.0),
-        wall=Wall(stiffness=0.0, point=np.zeros(3), normal=x, t_on=0.0, t_off=0.0),
+        wall=Wall(
+            stiffness=0.0,
+            point=np.zeros(3),
+            normal=x,
+            t_on=0.0,
+            t_off=0.0,
+            mass=0.0,
+            retreat_delay=np.inf,
+            retreat_speed=0.0,
+        ),
         impedance=Impedance(kp_high=28000.0, kp_low=600.0, delay=0.2, zeta=1.0),
         damping=0.0,
     )

@@ -14,8 +14,6 @@ SHARED = ROOT.parent / "shared"
 
 os.environ.setdefault("PPCR_JAX_CACHE", str(ROOT / ".jax_cache"))
 jax.config.update("jax_enable_x64", True)
-jax.config.update(
-    "jax_compilation_cache_dir", os.environ["PPCR_JAX_CACHE"]
-)
+jax.config.update("jax_compilation_cache_dir", os.environ["PPCR_JAX_CACHE"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)

@@ -16,8 +16,14 @@ FIG6_THRESHOLD_RANGE_N = (9.0, 13.0)
 FIG6_K_NOMINAL_RANGE = (20_000.0, 35_000.0)
 FIG6_K_REACTION_RANGE = (450.0, 800.0)
 FIGURES = [
-    "fig2_transform.png", "fig3_invariant_set.png", "fig4_errors.png", "fig5_efforts.png",
-    "fig6_stiffness.png", "fig7_partial_gravity.png", "fig8_wall.png", "fig9_rho_inf.png",
+    "fig2_transform.png",
+    "fig3_invariant_set.png",
+    "fig4_errors.png",
+    "fig5_efforts.png",
+    "fig6_stiffness.png",
+    "fig7_partial_gravity.png",
+    "fig8_wall.png",
+    "fig9_rho_inf.png",
 ]
 
 
@@ -38,12 +44,23 @@ def test_outputs_exist(run):
     report = (out / "report.md").read_text()
     assert "| quantity | paper | this run | difference |" in report
     assert "report.md" in stdout or "Paper vs. this run" in stdout
-    for key in ("fig6.threshold_N", "fig6.K_nominal_N_per_m", "fig6.K_reaction_N_per_m",
-                "tracking.proposed_max_error_m", "tracking.impedance_660_max_error_m",
-                "partial_gravity.max_abs_xi", "wall.peak_force_N", "rho_inf_sweep"):
+    for key in (
+        "fig6.threshold_N",
+        "fig6.K_nominal_N_per_m",
+        "fig6.K_reaction_N_per_m",
+        "tracking.proposed_max_error_m",
+        "tracking.impedance_660_max_error_m",
+        "partial_gravity.max_abs_xi",
+        "wall.peak_force_N",
+        "rho_inf_sweep",
+    ):
         assert key in mt, key
-    assert set(mt["wall.peak_force_N"]) == {"proposed", "impedance_high", "switched_0.001",
-                                            "switched_0.2"}
+    assert set(mt["wall.peak_force_N"]) == {
+        "proposed",
+        "impedance_high",
+        "switched_0.001",
+        "switched_0.2",
+    }
     assert not any(mt["diverged"].values())
 
 
@@ -77,7 +94,7 @@ def test_rho_inf_sweep_lower_and_earlier(run):
     _, mt, _ = run
     rows = sorted(mt["rho_inf_sweep"], key=lambda r: -r["rho_inf"])
     assert len(rows) >= 3
-    for a, b in zip(rows, rows[1:]):
+    for a, b in zip(rows, rows[1:], strict=False):
         assert b["first_peak_N"] < a["first_peak_N"]
         assert b["first_peak_time_s"] < a["first_peak_time_s"]
         assert b["ratio_k_pi2_dt_4rho"] <= 1.0

@@ -206,8 +206,12 @@ def test_bad_params_name_the_parameter(model, paths, name):
 
 
 def test_cli_bad_input_exits_2_with_one_line(capsys):
-    for argv in (["stiffness", "--k", "0"], ["stiffness", "--forces", "9:3:1"],
-                 ["stiffness", "--axis", "w"], ["stiffness", "--forces", "a:b"]):
+    for argv in (
+        ["stiffness", "--k", "0"],
+        ["stiffness", "--forces", "9:3:1"],
+        ["stiffness", "--axis", "w"],
+        ["stiffness", "--forces", "a:b"],
+    ):
         rc = cli.main(argv)
         err = capsys.readouterr().err
         assert rc == 2, argv
