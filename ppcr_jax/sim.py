@@ -403,7 +403,7 @@ def _proposed(m, d, st: _State, params: Params, cfg: Config, sid, bid):
 
     Jp = _pinv(st.J, params.damping)
     e_dot = st.J @ st.qd - pd_dot
-    vr, vr_dot = jax.jvp(vr_fn, (st.t, e), (jnp.ones_like(st.t), e_dot))
+    vr, vr_dot = jax.jvp(vr_fn, (st.t, e), (jnp.ones_like(st.t), e_dot.astype(e.dtype)))
     qr = Jp @ vr
     s = st.qd - qr
     G = _bias(m, d, jnp.zeros_like(st.qd))
@@ -576,7 +576,15 @@ def _rollout(m, params: Params, cfg: Config):
         d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), d_new, d)
         summ = _summary_update(summ, obs, params, dt, ~ok)
         out = obs if cfg.record == "full" else None
-        return (d_next, summ, t_contact, env_new), out
+        # Keep the carry's dtypes: with x64 on, MJX's own constants are float64 and would
+        # promote a float32 model's state (for true float32 arithmetic run without x64).
+        carry_new = (d_next, summ, t_contact, env_new)
+        carry_new = jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), carry_new, carry)
+        if out is not None:
+            out = jax.tree_util.tree_map(
+                lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, out
+            )
+        return carry_new, out
 
     zero = jnp.zeros((), dtype)
     carry0 = (d0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))

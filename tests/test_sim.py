@@ -224,3 +224,38 @@ def test_parse_range():
     for bad in ("", "1:2", "3:1:1", "1:5:0", "x"):
         with pytest.raises(ValueError):
             experiments.parse_range(bad, "--forces")
+
+
+# float32 is for throughput; its answers must track float64's. The paper's 40 N reaction
+# error is 61 mm; float32's 24-bit mantissa over 3000 Euler steps keeps it within 1%.
+FLOAT32_REL_TOL = 1e-2
+# Two physics substeps per 1 ms control period change only the plant's integration error
+# (O(h) of semi-implicit Euler); over the 3 s run the tip moves less than 0.1 mm.
+SUBSTEP_POS_TOL_M = 1e-4
+
+
+def test_float32_tracks_float64():
+    p64 = sim.replace(sim.default_params("arm3"), **{"impact.amplitude": 40.0})
+    cfg = sim.Config(n_steps=3000, record="summary")
+    s64 = sim.rollout(sim.make_model(robots.load("arm3"), jnp.float64), p64, cfg).summary
+    p32 = sim.replace(sim.default_params("arm3", jnp.float32), **{"impact.amplitude": 40.0})
+    s32 = sim.rollout(sim.make_model(robots.load("arm3"), jnp.float32), p32, cfg).summary
+    assert s32.max_abs_e.dtype == jnp.float32
+    assert float(s32.max_abs_e) == pytest.approx(float(s64.max_abs_e), rel=FLOAT32_REL_TOL)
+    assert float(s32.max_abs_xi) == pytest.approx(float(s64.max_abs_xi), rel=FLOAT32_REL_TOL)
+
+
+def test_physics_substeps_hold_the_control_over_the_period():
+    p = sim.replace(sim.default_params("arm3"), **{"impact.amplitude": 10.0})
+    mj = robots.load("arm3")
+    one = sim.rollout(
+        sim.make_model(mj, jnp.float64, dt=1e-3), p, sim.Config(n_steps=3000, record="full")
+    )
+    two = sim.rollout(
+        sim.make_model(mj, jnp.float64, dt=1e-3, substeps=2),
+        p,
+        sim.Config(n_steps=3000, substeps=2, record="full"),
+    )
+    assert float(np.asarray(two.obs.t)[-1]) == pytest.approx(2.999)
+    np.testing.assert_allclose(two.obs.p, one.obs.p, atol=SUBSTEP_POS_TOL_M, rtol=0)
+    assert not np.array_equal(np.asarray(two.obs.p), np.asarray(one.obs.p))
