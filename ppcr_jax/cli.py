@@ -149,6 +149,9 @@ def cmd_reproduce(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="ppcr", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    from . import sweep as _sweep  # imports no JAX: --devices must act before JAX starts
+
+    _sweep.add_parser(sub)
     s = sub.add_parser("stiffness", help="apparent stiffness vs impact force (paper Fig. 6)")
     s.add_argument("--forces", default="5:61:1", help="start:stop:step or list [N]")
     s.add_argument("--axis", default="x", help="x, y or z")

@@ -39,9 +39,11 @@ def parse_range(text: str, name: str = "range") -> np.ndarray:
         else:
             vals = np.array([float(p) for p in text.split(",") if p.strip()])
     except ValueError as exc:
-        if str(exc):
+        if str(exc).startswith(name):
             raise
-        raise ValueError(f"{name} must be start:stop:step or a comma list, got {text!r}") from None
+        raise ValueError(
+            f"{name} must be start:stop:step or a comma list of numbers, got {text!r}"
+        ) from None
     if vals.size == 0:
         raise ValueError(f"{name} is empty: {text!r}")
     if not np.all(np.isfinite(vals)):

@@ -277,24 +277,29 @@ class Rollout(NamedTuple):
 # ------------------------------------------------------------------------------ helpers
 
 
-def make_model(mj_model: mujoco.MjModel, dtype=None, dt: float | None = None, substeps=1):
+def make_model(
+    mj_model: mujoco.MjModel, dtype=None, dt: float | None = None, substeps=1, device=None
+):
     """``mjx.put_model`` with float leaves cast to ``dtype`` (default: JAX's default float).
 
     Args:
       mj_model: MuJoCo C model (e.g. ``robots.load("arm3")``); not modified.
       dtype: jnp.float32 or jnp.float64 (the latter needs x64 enabled).
       dt: control period [s]; sets ``opt.timestep = dt/substeps`` if given.
+      device: where the model's arrays live (default: ``jax.devices()[0]``; in a
+        multi-process run pass one of this process's ``jax.local_devices()``).
     """
     if dt is not None:
         _checks.positive("dt", dt)
         mj_model = _copy_model(mj_model)
         mj_model.opt.timestep = float(dt) / int(substeps)
-    m = mjx.put_model(mj_model)
+    m = mjx.put_model(mj_model, device=device)
     dtype = jnp.dtype(dtype or jnp.result_type(float))
 
     def cast(x):
         if isinstance(x, jax.Array | np.ndarray) and jnp.issubdtype(x.dtype, jnp.floating):
-            return jnp.asarray(x, dtype)
+            x = x.astype(dtype) if isinstance(x, jax.Array) else np.asarray(x, dtype)
+            return jax.device_put(x, device) if device is not None else jnp.asarray(x)
         return x
 
     return jax.tree_util.tree_map(cast, m)
@@ -663,10 +668,52 @@ def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
         kv = np.full(3, 15.0)
         task = Task(p0=np.full(3, 0.549), pf=np.full(3, 0.249), duration=3.0)
     else:
-        gains = law.Gains(k=0.4, k_s=3.0, rho0=0.01, rho_inf=0.005, l=20.0)
-        kv = np.array([25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025])
+        # lwr4plus (section 4.2): the stationary push test, see ``ppcr_jax.lwr``. The
+        # paper's gains; p_d = [-0.431, 0.6, 0.5] m held (p0 = pf, e(0) = 0, so Remark 2's
+        # rho0 >= |e(0)|/zeta2 = 0 holds for any rho0); q0 = the IK configuration at p_d
+        # closest to the paper's stated q (which does not reach p_d), = lwr.Q_PUSH; a
+        # 10 N y-push (nominal mode) of ~0.3 s from t = 0.5 s with ~70 ms edges; lambda = 0:
+        # J (3 x 7) is well conditioned there (sigma_min/sigma_max = 0.21), the exact J+
+        # is fine; impedance baselines at the paper's LWR stiffnesses 10,073 -> 204 N/m.
+        x = np.array([1.0, 0.0, 0.0])
         p = np.array([-0.431, 0.6, 0.5])
-        task = Task(p0=p, pf=p, duration=1.0)
+        params = Params(
+            gains=law.Gains(k=0.4, k_s=3.0, rho0=0.01, rho_inf=0.005, l=20.0),
+            kv=np.array([25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025]),
+            g_scale=1.0,
+            q0=np.array(
+                [
+                    -0.8249655007733552,
+                    0.7904062172518136,
+                    -0.2278720545633772,
+                    -0.9677630366353934,
+                    -0.16534460314373392,
+                    0.16587831378621493,
+                    -0.15690509975429023,
+                ]
+            ),
+            task=Task(p0=p, pf=p, duration=1.0),
+            impact=Impact(
+                amplitude=10.0,
+                direction=np.array([0.0, 1.0, 0.0]),
+                t_on=0.5,
+                t_off=0.8,
+                steepness=30.0,
+            ),
+            wall=Wall(
+                stiffness=0.0,
+                point=np.zeros(3),
+                normal=x,
+                t_on=0.0,
+                t_off=0.0,
+                mass=0.0,
+                retreat_delay=np.inf,
+                retreat_speed=0.0,
+            ),
+            impedance=Impedance(kp_high=10073.0, kp_low=204.0, delay=0.2, zeta=1.0),
+            damping=0.0,
+        )
+        return jax.tree_util.tree_map(f, params._replace(**overrides))
     x = np.array([1.0, 0.0, 0.0])
     params = Params(
         gains=gains,
