@@ -1,7 +1,7 @@
 """Oracle tests of the MJX closed loop (ppcr_jax/sim.py) against MuJoCo C and Pinocchio.
 
 1. Model terms: at random states (q, q̇, v) of arm3 and of the LWR4+, ``sim.dynamics_terms``
-   (MJX, vmapped in one compiled call per robot) agrees with MuJoCo C (``mjc.Oracle``:
+   (MJX, one compiled call per robot) agrees with MuJoCo C (``mjc.Oracle``:
    mj_jacSite, mj_fullM, mj_rne polarisation, mj_jacDot) and with Pinocchio (CRBA,
    Christoffel Coriolis matrix, RNEA gravity, frame Jacobian and its time variation).
    v is drawn independently of q̇, so C(q, q̇)·v is tested off the diagonal q̇ = v, where a
@@ -49,9 +49,17 @@ ARM3_FORCES = (10.0, 40.0)  # N: below and above the paper's ~12 N mode threshol
 ARM3_STEPS = 3000  # 3 s at dt = 1 ms: the paper's whole trajectory
 IMPEDANCE_FORCE = 40.0  # N
 IMPEDANCE_STEPS = 1500  # 1.5 s: impact at 0.95-1.05 s and 0.45 s of recovery
-LWR_STEPS = 500  # 0.5 s at dt = 1 ms
-LWR_FORCE = 20.0  # N along y, 0.2-0.3 s
+LWR_FORCE = 20.0  # N along y
 LWR_DAMPING = 1e-3  # lambda of J+ [m] (J is 3x7: exact J+ is fine, a small lambda too)
+# (n_steps at dt = 1 ms, pulse t_on, t_off [s]). The brief's case is 0.5 s with the push at
+# 0.2-0.3 s; it is marked slow because sim.rollout runs the LWR4+ at ~0.2 s per control
+# period on this CPU (the MJX model is a traced jit argument: ~400x slower per step than
+# with the model closed over, a sim.py performance issue). The default run keeps a
+# 0.1 s loop with the whole push (0.03-0.06 s) inside it.
+LWR_CASES = [
+    pytest.param(100, 0.03, 0.06, id="0.1s"),
+    pytest.param(500, 0.2, 0.3, id="0.5s", marks=pytest.mark.slow),
+]
 
 ROBOT_SITES = {"arm3": "ee", "lwr4plus": "flange"}
 
@@ -84,7 +92,9 @@ def terms(request, mj_models):
     q, qd, v = random_states(mjm, N_STATES, seed=1 + len(name))
 
     m = sim.make_model(mjm, jnp.float64)
-    fn = jax.jit(jax.vmap(lambda a, b, c: sim.dynamics_terms(m, a, b, c, site)))
+    # One compiled call over all states. lax.map, not vmap: XLA compiles the batched
+    # LWR4+ terms ~2x slower than the unbatched body, and run time is negligible here.
+    fn = jax.jit(lambda a, b, c: jax.lax.map(lambda x: sim.dynamics_terms(m, *x, site), (a, b, c)))
     mjx_terms = {k: np.asarray(x) for k, x in fn(q, qd, v)._asdict().items()}
 
     orc = mjc.Oracle(mjm, site)
@@ -133,8 +143,8 @@ def arm3_proposed(mj_models):
     return plist, jax.tree_util.tree_map(np.asarray, obs)
 
 
-def lwr_params(mjm: mujoco.MjModel) -> sim.Params:
-    """LWR4+ holding the flange at FK(q0) (MuJoCo C), 20 N y-pulse at 0.2-0.3 s."""
+def lwr_params(mjm: mujoco.MjModel, t_on: float = 0.2, t_off: float = 0.3) -> sim.Params:
+    """LWR4+ holding the flange at FK(q0) (MuJoCo C), 20 N y-pulse at t_on-t_off [s]."""
     p = sim.default_params("lwr4plus", jnp.float64)
     d = mujoco.MjData(mjm)
     d.qpos[:] = np.asarray(p.q0)
@@ -145,8 +155,8 @@ def lwr_params(mjm: mujoco.MjModel) -> sim.Params:
     return p._replace(
         task=p.task._replace(p0=p_hold, pf=p_hold),
         impact=p.impact._replace(
-            amplitude=jnp.asarray(LWR_FORCE), direction=y, t_on=jnp.asarray(0.2),
-            t_off=jnp.asarray(0.3),
+            amplitude=jnp.asarray(LWR_FORCE), direction=y, t_on=jnp.asarray(t_on),
+            t_off=jnp.asarray(t_off),
         ),
         damping=jnp.asarray(LWR_DAMPING),
     )
@@ -227,18 +237,23 @@ def test_closed_loop_arm3_impedance(mj_models):
     assert np.max(np.abs(ref["e"][:, 0])) > 0.5 * IMPEDANCE_FORCE / 28000.0
 
 
-def test_closed_loop_lwr4plus_hold_and_push(mj_models):
+@pytest.mark.parametrize("n_steps, t_on, t_off", LWR_CASES)
+def test_closed_loop_lwr4plus_hold_and_push(mj_models, n_steps, t_on, t_off):
     mjm = mj_models["lwr4plus"]
-    p = lwr_params(mjm)
+    p = lwr_params(mjm, t_on, t_off)
     site = ROBOT_SITES["lwr4plus"]
     m = sim.make_model(mjm, jnp.float64)
-    obs = sim.rollout(m, p, sim.Config(n_steps=LWR_STEPS, site=site)).obs
-    ref = mjc.rollout(mjm, p, LWR_STEPS, site=site)
+    obs = sim.rollout(m, p, sim.Config(n_steps=n_steps, site=site)).obs
+    ref = mjc.rollout(mjm, p, n_steps, site=site)
     assert not ref["diverged"]
     dp, dq = _max_diff(obs, ref, "p"), _max_diff(obs, ref, "q")
-    print(f"lwr4plus proposed F_E = {LWR_FORCE:g} N (y): max |dp| = {dp:.3g} m, |dq| = {dq:.3g}")
+    print(f"lwr4plus {n_steps} steps, {LWR_FORCE:g} N y-push: max |dp| = {dp:.3g} m, |dq| = {dq:.3g}")
     assert dp <= CLOSED_LOOP_TOL_M
     assert dq <= CLOSED_LOOP_TOL_RAD
-    # Starts on the target and the push moves the flange along y.
+    # Starts on the target, the push moves the flange along y, and the loop is nominal
+    # before it (|xi| small: the arm really holds its position under gravity).
     assert np.max(np.abs(ref["e"][0])) < 1e-12
     assert np.max(np.abs(ref["e"][:, 1])) > 1e-4
+    before = ref["t"] < t_on - 0.05
+    if before.any():
+        assert np.max(np.abs(ref["xi"][before])) < 0.1
