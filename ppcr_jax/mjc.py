@@ -212,8 +212,10 @@ def _external_force(t, p, P):
     """Impact pulse + wall spring at time t [s] and site position p (3,) [m] → (3,) [N]."""
     imp, wall = P.impact, P.wall
     s = float(imp.steepness)
-    mag = 0.5 * float(imp.amplitude) * (
-        math.tanh(s * (t - float(imp.t_on))) - math.tanh(s * (t - float(imp.t_off)))
+    mag = (
+        0.5
+        * float(imp.amplitude)
+        * (math.tanh(s * (t - float(imp.t_on))) - math.tanh(s * (t - float(imp.t_off))))
     )
     F = mag * imp.direction
     if wall.t_on <= t < wall.t_off:
@@ -303,7 +305,7 @@ def rollout(
         q, qd = d.qpos.copy(), d.qvel.copy()
         p, J = orc.site()
         F = _external_force(t, p, P)
-        if t_contact == np.inf and np.linalg.norm(F) > 0:
+        if t_contact == np.inf and np.linalg.norm(F) > imp.contact_threshold:
             t_contact = t
         pd, pd_dot, pd_ddot = _quintic(t, p0, pf, T)
         e = p - pd
@@ -359,11 +361,7 @@ def rollout(
             d.qfrc_applied[:] = Jj.T @ _external_force(tj, pj, P)
             mujoco.mj_step(m, d)
         # (NaN compares False, so the max test also catches a non-finite q̇.)
-        ok = (
-            not diverged
-            and np.abs(d.qvel).max() < MAX_JOINT_SPEED
-            and np.isfinite(d.qpos).all()
-        )
+        ok = not diverged and np.abs(d.qvel).max() < MAX_JOINT_SPEED and np.isfinite(d.qpos).all()
         if not ok:  # frozen at the last good state, like sim
             diverged = True
             d.qpos[:] = q

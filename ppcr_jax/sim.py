@@ -43,6 +43,7 @@ __all__ = [
     "Wall",
     "Terms",
     "check_discretisation",
+    "clear_cache",
     "dynamics_terms",
     "external_force",
     "default_params",
@@ -131,13 +132,17 @@ class Impedance(NamedTuple):
 
     Attributes: kp_high () [N/m] (the constant impedance's stiffness and the switched
     one's before the switch); kp_low () [N/m] (after the switch); delay () [s] from the
-    first contact to the switch; zeta () damping ratio (K_d = 2ζ Λ^½ K_p^½).
+    first contact to the switch; zeta () damping ratio (K_d = 2ζ Λ^½ K_p^½);
+    contact_threshold () [N]: "contact begins" when ‖F_ext‖ first exceeds it (an ideal
+    detector; a tanh pulse is never exactly zero, so a strictly positive threshold is
+    needed to make the instant well defined — 0.01 N by default).
     """
 
     kp_high: jax.Array
     kp_low: jax.Array
     delay: jax.Array
     zeta: jax.Array
+    contact_threshold: jax.Array
 
 
 class Params(NamedTuple):
@@ -530,7 +535,8 @@ def _rollout(m, params: Params, cfg: Config):
         p, J = _site_jac(m, d, sid, bid)
         st = _State(t=t, p=p, J=J, M=mjx.full_m(m, d), bias=d.qfrc_bias, q=d.qpos, qd=d.qvel)
         F = external_force(t, p, params, env[0])
-        t_contact = jnp.where((t_contact == jnp.inf) & (jnp.linalg.norm(F) > 0), t, t_contact)
+        touched = jnp.linalg.norm(F) > params.impedance.contact_threshold
+        t_contact = jnp.where((t_contact == jnp.inf) & touched, t, t_contact)
         if cfg.controller == "proposed":
             u, e, xi, rho = _proposed(m, d, st, params, cfg, sid, bid)
         else:
@@ -608,7 +614,30 @@ def _site_id(m, name: str) -> int:
 
 # ------------------------------------------------------------------------- public API
 
-_rollout_jit = jax.jit(_rollout, static_argnames=("cfg",))
+# Compiled rollouts, one per (model, cfg, batched). The model is closed over rather than
+# traced: MJX's tree scans index the model's arrays, and as compile-time constants they
+# fold away (measured: 1.7x faster on arm3, ~100x on the LWR4+ than a traced model).
+# Params stay traced, so new gain values never recompile. The cache holds a reference to
+# each model so that its id is never reused; ``clear_cache()`` empties it.
+_COMPILED: dict = {}
+
+
+def _compiled(m, cfg: Config, batched: bool):
+    key = (id(m), cfg, batched)
+    hit = _COMPILED.get(key)
+    if hit is None or hit[0] is not m:
+
+        def one(params):
+            return _rollout(m, params, cfg)
+
+        hit = (m, jax.jit(jax.vmap(one) if batched else one))
+        _COMPILED[key] = hit
+    return hit[1]
+
+
+def clear_cache() -> None:
+    """Forget every compiled rollout (and the models they hold)."""
+    _COMPILED.clear()
 
 
 def check_discretisation(k, rho_inf, dt, limit: float = DISCRETISATION_LIMIT) -> None:
@@ -649,7 +678,7 @@ def rollout(m, params: Params, cfg: Config) -> Rollout:
     """
     if _checks.is_concrete(params):
         _validate(m, params, cfg)
-    return _rollout_jit(m, params, cfg)
+    return _compiled(m, cfg, batched=False)(params)
 
 
 def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
@@ -710,7 +739,9 @@ def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
                 retreat_delay=np.inf,
                 retreat_speed=0.0,
             ),
-            impedance=Impedance(kp_high=10073.0, kp_low=204.0, delay=0.2, zeta=1.0),
+            impedance=Impedance(
+                kp_high=10073.0, kp_low=204.0, delay=0.2, zeta=1.0, contact_threshold=0.01
+            ),
             damping=0.0,
         )
         return jax.tree_util.tree_map(f, params._replace(**overrides))
@@ -732,7 +763,9 @@ def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
             retreat_delay=np.inf,
             retreat_speed=0.0,
         ),
-        impedance=Impedance(kp_high=28000.0, kp_low=600.0, delay=0.2, zeta=1.0),
+        impedance=Impedance(
+            kp_high=28000.0, kp_low=600.0, delay=0.2, zeta=1.0, contact_threshold=0.01
+        ),
         damping=0.0,
     )
     params = params._replace(**overrides)
@@ -784,16 +817,13 @@ def _validate(m, params: Params, cfg: Config) -> None:
     _site_id(m, cfg.site)
 
 
-_rollout_batch_jit = jax.jit(jax.vmap(_rollout, in_axes=(None, 0, None)), static_argnames=("cfg",))
-
-
 def rollout_batch(m, params: Params, cfg: Config) -> Rollout:
     """``rollout`` vmapped over a leading batch axis of every ``params`` leaf (jitted once
     per batch size and ``cfg``; new values never recompile). Use ``broadcast`` to build
     the batch. Raises ``ValueError`` on concrete bad input, like ``rollout``."""
     if _checks.is_concrete(params):
         _validate(m, params, cfg)
-    return _rollout_batch_jit(m, params, cfg)
+    return _compiled(m, cfg, batched=True)(params)
 
 
 def broadcast(params: Params, n: int) -> Params:

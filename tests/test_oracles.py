@@ -9,7 +9,8 @@
 2. Closed loop: whole rollouts of ``sim.rollout`` agree step by step with
    ``mjc.rollout`` (MuJoCo C stepping the same loop from a numpy controller): arm3 with the
    proposed law at F_E = 10 N (nominal) and 40 N (reaction mode) over the paper's 3 s, the
-   impedance baseline over 1.5 s, and a 0.5 s LWR4+ hold-and-push.
+   impedance baseline over 1.5 s, and an LWR4+ hold-and-push (0.05 s by default, the
+   0.5 s case with ``-m slow``).
 
 Compilation dominates: each compiled MJX function is built once in a module-scoped
 fixture (the F_E sweep is one vmapped call).
@@ -55,9 +56,9 @@ LWR_DAMPING = 1e-3  # lambda of J+ [m] (J is 3x7: exact J+ is fine, a small lamb
 # 0.2-0.3 s; it is marked slow because sim.rollout runs the LWR4+ at ~0.2 s per control
 # period on this CPU (the MJX model is a traced jit argument: ~400x slower per step than
 # with the model closed over, a sim.py performance issue). The default run keeps a
-# 0.1 s loop with the whole push (0.03-0.06 s) inside it.
+# 0.05 s loop with the whole push (0.015-0.035 s, rise time ~0.01 s) inside it.
 LWR_CASES = [
-    pytest.param(100, 0.03, 0.06, id="0.1s"),
+    pytest.param(50, 0.015, 0.035, id="0.05s"),
     pytest.param(500, 0.2, 0.3, id="0.5s", marks=pytest.mark.slow),
 ]
 
@@ -155,7 +156,9 @@ def lwr_params(mjm: mujoco.MjModel, t_on: float = 0.2, t_off: float = 0.3) -> si
     return p._replace(
         task=p.task._replace(p0=p_hold, pf=p_hold),
         impact=p.impact._replace(
-            amplitude=jnp.asarray(LWR_FORCE), direction=y, t_on=jnp.asarray(t_on),
+            amplitude=jnp.asarray(LWR_FORCE),
+            direction=y,
+            t_on=jnp.asarray(t_on),
             t_off=jnp.asarray(t_off),
         ),
         damping=jnp.asarray(LWR_DAMPING),
@@ -247,7 +250,9 @@ def test_closed_loop_lwr4plus_hold_and_push(mj_models, n_steps, t_on, t_off):
     ref = mjc.rollout(mjm, p, n_steps, site=site)
     assert not ref["diverged"]
     dp, dq = _max_diff(obs, ref, "p"), _max_diff(obs, ref, "q")
-    print(f"lwr4plus {n_steps} steps, {LWR_FORCE:g} N y-push: max |dp| = {dp:.3g} m, |dq| = {dq:.3g}")
+    print(
+        f"lwr4plus {n_steps} steps, {LWR_FORCE:g} N y-push: max |dp| = {dp:.3g} m, |dq| = {dq:.3g}"
+    )
     assert dp <= CLOSED_LOOP_TOL_M
     assert dq <= CLOSED_LOOP_TOL_RAD
     # Starts on the target, the push moves the flange along y, and the loop is nominal

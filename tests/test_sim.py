@@ -124,7 +124,7 @@ def test_vmap_equals_loop_of_single_calls(model, short_batch):
 def test_changing_gains_does_not_recompile(model, short_batch):
     _, batch, cfg = short_batch
     sim.rollout_batch(model, batch, cfg)
-    before = sim._rollout_batch_jit._cache_size()
+    before = sim._compiled(model, cfg, batched=True)._cache_size()
     other = sim.replace(
         batch,
         **{
@@ -138,7 +138,7 @@ def test_changing_gains_does_not_recompile(model, short_batch):
         },
     )
     sim.rollout_batch(model, other, cfg)
-    assert sim._rollout_batch_jit._cache_size() == before
+    assert sim._compiled(model, cfg, batched=True)._cache_size() == before == 1
 
 
 def test_summary_matches_trajectory_metrics(model, short_batch):
