@@ -17,7 +17,18 @@ class _Parser(argparse.ArgumentParser):
         raise SystemExit(2)
 
 
+# XLA's CPU fusion emitters make MJX's kinematics of the 7-link LWR4+ ~350x slower
+# (508 ms vs 2.1 ms per call, measured); read by XLA when its backend starts.
+XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
+def _xla_flags():
+    if XLA_CPU_FLAG not in os.environ.get("XLA_FLAGS", ""):
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + XLA_CPU_FLAG).strip()
+
+
 def _jax_setup(precision: str = "float64"):
+    _xla_flags()
     import jax
 
     if precision == "float64":
