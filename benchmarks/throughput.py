@@ -2,35 +2,42 @@
 """Closed-loop throughput of the MJX rollout against a MuJoCo-C peer measured in the same run.
 
 For each robot (arm3: 3-DOF, lwr4plus: 7-DOF), dtype (float32, float64) and batch size
-(1, 256, 4096) this measures, for ``sim.rollout_batch`` with controller "proposed",
-feedforward "full", ``record="summary"`` and the paper's force pulse with amplitudes varied
-across the batch:
+(1, 256, 4096) this measures the batched rollout of ``sim.rollout_batch`` (controller
+"proposed", feedforward "full", ``record="summary"``, the paper's force pulse with
+amplitudes 5..60 N across the batch):
 
 * env-steps/s = batch × control steps / wall seconds of one call of the compiled program
   (after compilation, ``block_until_ready``; best of the calls made until ``--target-s``
   seconds of measured work have accumulated);
-* float32 points run with ``jax_enable_x64`` off, float64 points with it on (with x64 on,
-  MJX promotes parts of a float32 model's state to float64 and the rollout fails to
-  trace; ``ppcr --precision float32`` also runs without x64);
-* compile seconds = wall time of ``jit(...).lower(...).compile()`` (tracing + XLA), with
-  JAX's persistent compilation cache disabled and its in-memory caches cleared per point;
+* compile seconds = wall time of ``jit(...).lower(...).compile()`` (tracing + XLA) in a
+  fresh process, with JAX's persistent compilation cache disabled;
 * the peer: ``mjc.rollout`` (MuJoCo C + numpy controller, float64, batch 1 from a Python
   loop) on the same robot, measured right before and right after each point's timed calls
-  (the better of the two is that point's peer; ``ratio_vs_peer`` divides by it, and
-  ``peer_env_steps_per_s`` is the robot's best); also, under ``run.points``, both rates
-  per process-CPU second and their ratio (less sensitive to other load on the machine);
+  (the better of the two is that point's peer and ``ratio_vs_peer`` divides by it;
+  ``peer_env_steps_per_s`` is the robot's best). ``run.points`` also has both rates per
+  process-CPU second and their ratio, which depend less on other load on the machine;
 * the sharded figure: batch 4096, float32, arm3 with the batch sharded over 2 host CPU
-  devices (a subprocess started with ``XLA_FLAGS=--xla_force_host_platform_device_count=2``
-  and ``--sharded-only``; ``NamedSharding`` over a 1-D mesh, ``PartitionSpec("batch")`` on
-  every parameter leaf, model replicated), with its own peer measurement.
+  devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2`` set before JAX starts;
+  ``NamedSharding`` over a 1-D mesh of ``jax.devices()``, ``PartitionSpec("batch")`` on
+  every parameter leaf's leading axis, the model replicated).
+
+Every point runs in a child process of this script (``--point``), so that compile times
+are those of a fresh process, the sharded point can set XLA_FLAGS, and a point that hangs
+or runs far too long is reported (``error``, ``env_steps_per_s: null``) instead of
+stalling the run: the first timed call has ``--point-timeout`` seconds.
+
+x64 is on in every child (float64 needs it); float32 points pass ``dtype=jnp.float32`` to
+``make_model``/``default_params``. ``--float32-x64-off`` adds one reference point (arm3,
+float32, the largest batch) with x64 off, i.e. a program without float64 promotions.
 
 Usage::
 
     python benchmarks/throughput.py [--json] [--quick] [--robots arm3,lwr4plus]
-        [--batches 1,256,4096] [--steps N] [--target-s S] [--no-sharded]
+        [--batches 1,256,4096] [--dtypes float32,float64] [--steps N] [--target-s S]
+        [--point-timeout S] [--no-sharded] [--float32-x64-off]
 
-``--json`` prints exactly one JSON object on stdout; progress goes to stderr.
-The machine is shared: compare the ratios (peer measured in the same run), not the absolute
+``--json`` prints exactly one JSON object on stdout; progress goes to stderr. The machine
+may be shared: compare the ratios (peer measured next to each point), not absolute
 figures across runs.
 """
 
@@ -40,6 +47,7 @@ import argparse
 import json
 import os
 import platform
+import re
 import subprocess
 import sys
 import threading
@@ -59,6 +67,8 @@ MAX_REPS = 50
 # The peer is measured right before and right after each point's timed calls.
 PEER_STEPS, PEER_REPS = 1500, 2
 PEER_STEPS_QUICK, PEER_REPS_QUICK = 300, 1
+POINT_TIMEOUT_S, POINT_TIMEOUT_S_QUICK = 300.0, 60.0
+COMPILE_ALLOWANCE_S = 1200.0  # a child that has not answered by then is killed
 SHARDED_BATCH = 4096
 SHARDED_DEVICES = 2
 
@@ -67,22 +77,16 @@ def log(*args):
     print(*args, file=sys.stderr, flush=True)
 
 
-_CONFIGURED = False
-
-
-def _jax():
-    """Import JAX configured for the benchmark (once): x64 on, no persistent cache."""
-    global _CONFIGURED
+def _jax(x64=True):
+    """Import JAX configured for the benchmark: x64 as asked, no persistent cache."""
     import jax
 
-    if not _CONFIGURED:
-        jax.config.update("jax_enable_x64", True)
-        jax.config.update("jax_enable_compilation_cache", False)
-        _CONFIGURED = True
+    jax.config.update("jax_enable_x64", bool(x64))
+    jax.config.update("jax_enable_compilation_cache", False)
     return jax
 
 
-# ------------------------------------------------------------------------- measurements
+# --------------------------------------------------------------- one point (child process)
 
 
 def _batch_params(robot, dtype, n):
@@ -96,18 +100,8 @@ def _batch_params(robot, dtype, n):
     return sim.replace(p, **{"impact.amplitude": amps})
 
 
-def _x64_for(dtype_name):
-    """Set jax_enable_x64 for a point: on for float64, OFF for float32.
-
-    With x64 on, a float32 model does not stay float32: MJX's position/velocity stages
-    return float64 fields (xanchor, xaxis, cvel, cdof, cdof_dot, qfrc_bias, ...) and
-    ``sim._proposed``'s ``jax.jvp`` then raises a primal/tangent dtype mismatch (float32
-    vs float64). ``ppcr --precision float32`` runs without x64 as well.
-    """
-    _jax().config.update("jax_enable_x64", dtype_name == "float64")
-
-
-def _setup(robot, dtype_name, batch, n_steps):
+def _program(robot, dtype_name, batch, n_steps):
+    """(jitted batched rollout, its arguments) as ``sim.rollout_batch`` would run it."""
     import jax.numpy as jnp
 
     from ppcr_jax import robots, sim
@@ -117,59 +111,40 @@ def _setup(robot, dtype_name, batch, n_steps):
     params = _batch_params(robot, dtype, batch)
     cfg = sim.Config(n_steps=n_steps, record="summary", site=robots.spec(robot).site)
     sim._validate(m, params, cfg)  # what rollout_batch checks before its jit
-    return m, params, cfg
+    if hasattr(sim, "_compiled"):  # the model closed over: fn(params)
+        return sim._compiled(m, cfg, batched=True), (params,)
+    return (lambda *a: sim._rollout_batch_jit(*a, cfg)), (m, params)  # older sim
 
 
-def _compile(m, params, cfg):
-    """(compiled executable, lower+compile seconds) of ``sim._rollout_batch_jit``."""
-    jax = _jax()
-    from ppcr_jax import sim
-
-    jax.clear_caches()
-    c0, t0 = time.process_time(), time.perf_counter()
-    lowered = sim._rollout_batch_jit.lower(m, params, cfg)
-    compiled = lowered.compile()
-    return compiled, time.perf_counter() - t0, time.process_time() - c0, lowered
-
-
-def _time_calls(compiled, m, params, target_s, max_reps=MAX_REPS):
-    """Best wall seconds of one call, over calls until ``target_s`` accumulated; the list
-    of call times; the process CPU seconds of all calls; and the last output."""
-    jax = _jax()
-    times = []
-    out = None
-    c0 = time.process_time()
-    while True:
-        t0 = time.perf_counter()
-        out = compiled(m, params)
-        jax.block_until_ready(out)
-        times.append(time.perf_counter() - t0)
-        if sum(times) >= target_s or len(times) >= max_reps:
-            break
-    return min(times), times, time.process_time() - c0, out
-
-
-def _steps_for(batch, est_rate, args, target_s):
-    """Control steps per call for ``batch`` given an estimated env-steps/s (or None)."""
-    if args.steps:
-        return args.steps
-    b1, lo, hi = (
-        (BATCH1_STEPS_QUICK, MIN_STEPS_QUICK, MAX_STEPS_QUICK)
-        if args.quick
-        else (BATCH1_STEPS, MIN_STEPS, MAX_STEPS)
-    )
-    if batch == 1:
-        return b1
-    if est_rate is None:
-        return hi
-    n = int(-(-0.5 * target_s * est_rate / batch // 50) * 50)
-    return max(lo, min(hi, n))
-
-
-def _diverged_fraction(out):
+def _peer_setup(robot):
+    """(MjModel, float64 numpy params, site) of the peer."""
+    import jax
+    import jax.numpy as jnp
     import numpy as np
 
-    return float(np.mean(np.asarray(out.summary.diverged)))
+    from ppcr_jax import robots, sim
+
+    with jax.enable_x64(True):  # also in an x64-off child
+        params = sim.default_params(robot, jnp.float64)
+    params = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), params)
+    return robots.load(robot), params, robots.spec(robot).site
+
+
+def _peer(peer, n_steps, repeats):
+    """MuJoCo-C + numpy closed loop (``mjc.rollout``, float64, batch 1, Python loop).
+
+    Returns (best control steps per wall second, control steps per CPU second of the
+    calling thread; the peer is single-threaded, and idle XLA pool threads are not its).
+    """
+    from ppcr_jax import mjc
+
+    mj_model, params, site = peer
+    best, c0 = float("inf"), time.thread_time()
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        mjc.rollout(mj_model, params, n_steps, site=site, dt=DT)
+        best = min(best, time.perf_counter() - t0)
+    return n_steps / best, n_steps * repeats / (time.thread_time() - c0)
 
 
 def _cost(compiled):
@@ -183,190 +158,202 @@ def _cost(compiled):
         return None
 
 
-def _peer_setup(robot):
-    """(MjModel, float64 numpy params, site) of the peer; built once per robot."""
-    import jax.numpy as jnp
+def _emit(res):
+    print(json.dumps(res), flush=True)
+
+
+def _point_child(args):
+    """Measure one point and print its JSON on stdout (the ``--point`` mode)."""
+    robot, dtype_name, batch, n_steps = args.point.split(",")
+    batch, n_steps = int(batch), int(n_steps)
+    jax = _jax(x64=not args.x64_off)
     import numpy as np
 
-    from ppcr_jax import robots, sim
-
-    jax = _jax()
-    with jax.enable_x64(True):
-        params = sim.default_params(robot, jnp.float64)
-    params = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), params)
-    return robots.load(robot), params, robots.spec(robot).site
-
-
-def _peer(peer, n_steps, repeats):
-    """MuJoCo-C + numpy closed loop (``mjc.rollout``, float64, batch 1, Python loop).
-
-    Returns (best control steps per wall second, control steps per process-CPU second).
-    """
-    from ppcr_jax import mjc
-
-    mj_model, params, site = peer
-    best, c0 = float("inf"), time.process_time()
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        mjc.rollout(mj_model, params, n_steps, site=site, dt=DT)
-        best = min(best, time.perf_counter() - t0)
-    return n_steps / best, n_steps * repeats / (time.process_time() - c0)
-
-
-def _point(robot, dtype_name, batch, n_steps, target_s, peer, peer_steps, peer_reps):
-    """One (robot, dtype, batch) point, with the peer measured right before and after its
-    timed calls (the machine is shared: the load changes over minutes)."""
-    _x64_for(dtype_name)
-    m, params, cfg = _setup(robot, dtype_name, batch, n_steps)
-    compiled, compile_s, compile_cpu_s, lowered = _compile(m, params, cfg)
-    pb = _peer(peer, peer_steps, peer_reps)
-    best, times, cpu_s, out = _time_calls(compiled, m, params, target_s)
-    pa = _peer(peer, peer_steps, peer_reps)
-    rate = batch * n_steps / best
-    peer_rate = max(pb[0], pa[0])
-    rate_cpu = batch * n_steps * len(times) / cpu_s
-    peer_cpu = max(pb[1], pa[1])
-    res = dict(
-        env_steps_per_s=rate,
-        peer_env_steps_per_s=peer_rate,
-        ratio_vs_peer=rate / peer_rate,
-        peer_before_after=[pb[0], pa[0]],
-        compile_s=compile_s,
-        compile_cpu_s=compile_cpu_s,
-        steps=n_steps,
-        calls=len(times),
-        call_s=times,
-        cpu_s=cpu_s,
-        # Work per CPU second (contention-insensitive to first order; XLA may use both
-        # cores, the peer one): the ratio of these is the efficiency ratio.
-        env_steps_per_cpu_s=rate_cpu,
-        peer_env_steps_per_cpu_s=peer_cpu,
-        ratio_per_cpu_s=rate_cpu / peer_cpu,
-        x64=dtype_name == "float64",
-        diverged_fraction=_diverged_fraction(out),
-        cost=_cost(compiled),
+    tag = (
+        f"[{robot} {dtype_name} {batch}{' sharded' if args.sharded else ''}"
+        f"{' x64 off' if args.x64_off else ''}]"
     )
+    fn, fargs = _program(robot, dtype_name, batch, n_steps)
+    res = dict(
+        robot=robot,
+        dtype=dtype_name,
+        batch=batch,
+        steps=n_steps,
+        x64=not args.x64_off,
+        env_steps_per_s=None,
+    )
+    if args.sharded:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+        devs = jax.devices()
+        res["devices"] = len(devs)
+        if len(devs) < 2:
+            res["error"] = (
+                f"{len(devs)} device(s): XLA_FLAGS=--xla_force_host_platform_"
+                "device_count=N must be set before JAX starts"
+            )
+            return _emit(res)
+        mesh = Mesh(np.array(devs), ("batch",))
+        shard = NamedSharding(mesh, PartitionSpec("batch"))
+        repl = NamedSharding(mesh, PartitionSpec())
+        *rest, params = fargs
+        rest = [jax.device_put(x, repl) for x in rest]  # (older sim: the traced model)
+        params = jax.tree_util.tree_map(lambda x: jax.device_put(x, shard), params)
+        fargs = (*rest, params)
+
+    c0, t0 = time.process_time(), time.perf_counter()
+    lowered = jax.jit(fn).lower(*fargs) if not hasattr(fn, "lower") else fn.lower(*fargs)
+    compiled = lowered.compile()
+    res["compile_s"] = time.perf_counter() - t0
+    res["compile_cpu_s"] = time.process_time() - c0
+    res["cost"] = _cost(compiled)
     if dtype_name == "float32":
-        # float64 ops left in a float32 program (promotions in the library) cost speed.
-        res["f64_tokens_in_float32_hlo"] = lowered.as_text().count("f64")
-    _jax().config.update("jax_enable_x64", True)
-    return res
+        # float64 values inside a float32 program (promotions under x64) cost speed.
+        res["f64_tokens_in_float32_hlo"] = len(re.findall(r"\bf64\b", lowered.as_text()))
+    if args.sharded:
+        in_sh = jax.tree_util.tree_leaves(compiled.input_shardings[0][-1])
+        res["params_sharding"] = sorted({str(getattr(s, "spec", s)) for s in in_sh})
+    log(f"{tag} compiled in {res['compile_s']:.1f} s ({res['compile_cpu_s']:.1f} CPU-s)")
 
+    peer = _peer_setup(robot)
+    pb = _peer(peer, args.peer_steps, args.peer_reps)
 
-# --------------------------------------------------------------------------- sharded run
-
-
-def _sharded_only(args):
-    jax = _jax()
-    import numpy as np
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    devs = jax.devices()
-    if len(devs) < 2:
-        raise SystemExit(
-            f"--sharded-only needs >= 2 devices (XLA_FLAGS=--xla_force_host_platform_device_"
-            f"count=2 before importing jax); got {len(devs)}"
-        )
-    mesh = Mesh(np.array(devs), ("batch",))
-    shard = NamedSharding(mesh, PartitionSpec("batch"))
-    repl = NamedSharding(mesh, PartitionSpec())
-    n_steps = _steps_for(SHARDED_BATCH, None, args, 0.0)
-    target_s = args.target_s or (TARGET_S_QUICK if args.quick else TARGET_S)
-    robot, dtype_name, batch = "arm3", "float32", SHARDED_BATCH
-    _x64_for(dtype_name)
-    log(f"[sharded] {robot} {dtype_name} batch {batch} over {len(devs)} devices, {n_steps} steps")
-    m, params, cfg = _setup(robot, dtype_name, batch, n_steps)
-    m = jax.device_put(m, repl)
-    params = jax.tree_util.tree_map(lambda x: jax.device_put(x, shard), params)
-    compiled, compile_s, compile_cpu_s, _ = _compile(m, params, cfg)
-    in_sh = jax.tree_util.tree_leaves(compiled.input_shardings[0][1])
-    if not all(len(sh.device_set) == len(devs) for sh in in_sh):
-        log(f"[sharded] warning: parameter shardings not over all devices: {in_sh[:2]}")
-    # Watchdog: on a machine whose intra-op thread pool is no larger than the device count
-    # (here 2 cores, 2 devices) jaxlib's batched LAPACK kernels (eigvalsh's syevd, run
-    # through ``ParallelBatchMap`` on that pool) can deadlock: every pool thread waits
-    # for sub-tasks that no free thread can run. Report that instead of hanging.
+    # The first call under a watchdog: a hang (seen with 2 CPU devices on 2 cores) or a
+    # pathologically slow program is reported instead of stalling the benchmark.
     first = {}
 
     def _first_call():
         try:
-            first["out"] = jax.block_until_ready(compiled(m, params))
+            t = time.perf_counter()
+            first["out"] = jax.block_until_ready(compiled(*fargs))
+            first["s"] = time.perf_counter() - t
         except Exception as exc:  # reported below
             first["error"] = repr(exc)
 
-    t0 = time.perf_counter()
+    c0 = time.process_time()
     th = threading.Thread(target=_first_call, daemon=True)
     th.start()
-    th.join(args.run_timeout)
+    th.join(args.point_timeout)
     if th.is_alive() or "error" in first:
-        why = first.get("error") or (
-            f"no result after {args.run_timeout:.0f} s (a hang; seen here as a deadlock of "
-            "jaxlib's LAPACK ParallelBatchMap on the shared intra-op pool with "
-            f"{len(devs)} concurrent device executions on {os.cpu_count()} cores)"
+        res["error"] = first.get("error") or (
+            f"first call gave no result within {args.point_timeout:.0f} s "
+            f"(CPU used meanwhile {time.process_time() - c0:.0f} s: "
+            f"{'a hang' if time.process_time() - c0 < 0.2 * args.point_timeout else 'slow'})"
         )
-        log(f"[sharded] FAILED: {why}")
-        print(
-            json.dumps(
-                dict(
-                    env_steps_per_s=None,
-                    devices=len(devs),
-                    compile_s=compile_s,
-                    compile_cpu_s=compile_cpu_s,
-                    steps=n_steps,
-                    error=why,
-                )
-            )
-        )
-        sys.stdout.flush()
-        os._exit(0)  # the stuck executor thread cannot be joined
-    log(f"[sharded] first call {time.perf_counter() - t0:.1f} s")
-    peer_steps = PEER_STEPS_QUICK if args.quick else PEER_STEPS
-    peer_reps = PEER_REPS_QUICK if args.quick else PEER_REPS
-    peer_model = _peer_setup(robot)
-    pb = _peer(peer_model, peer_steps, peer_reps)
-    best, times, cpu_s, out = _time_calls(compiled, m, params, target_s)
-    pa = _peer(peer_model, peer_steps, peer_reps)
-    peer = max(pb[0], pa[0])
-    out_sh = jax.tree_util.tree_leaves(out)[0].sharding
-    res = dict(
-        env_steps_per_s=batch * n_steps / best,
-        devices=len(devs),
-        compile_s=compile_s,
-        compile_cpu_s=compile_cpu_s,
-        steps=n_steps,
+        res["env_steps_per_s_upper_bound"] = batch * n_steps / args.point_timeout
+        res["peer_env_steps_per_s"] = pb[0]
+        log(f"{tag} FAILED: {res['error']}")
+        _emit(res)
+        os._exit(0)  # a stuck executor thread cannot be joined
+    times, out = [first["s"]], first["out"]
+    while sum(times) < args.target_s and len(times) < MAX_REPS:
+        t = time.perf_counter()
+        out = jax.block_until_ready(compiled(*fargs))
+        times.append(time.perf_counter() - t)
+    cpu_s = time.process_time() - c0
+    pa = _peer(peer, args.peer_steps, args.peer_reps)
+
+    rate = batch * n_steps / min(times)
+    rate_cpu = batch * n_steps * len(times) / cpu_s
+    peer_rate, peer_cpu = max(pb[0], pa[0]), max(pb[1], pa[1])
+    res.update(
+        env_steps_per_s=rate,
+        peer_env_steps_per_s=peer_rate,
+        ratio_vs_peer=rate / peer_rate,
+        peer_before_after=[pb[0], pa[0]],
         calls=len(times),
         call_s=times,
         cpu_s=cpu_s,
-        peer_env_steps_per_s=peer,
-        peer_before_after=[pb[0], pa[0]],
-        ratio_vs_peer=batch * n_steps / best / peer,
-        output_sharding=str(out_sh.spec) if hasattr(out_sh, "spec") else str(out_sh),
-        diverged_fraction=_diverged_fraction(out),
+        # Work per CPU second (less sensitive to other load; XLA may use both cores, the
+        # peer uses one): their ratio is the efficiency ratio.
+        env_steps_per_cpu_s=rate_cpu,
+        peer_env_steps_per_cpu_s=peer_cpu,
+        ratio_per_cpu_s=rate_cpu / peer_cpu,
+        diverged_fraction=float(np.mean(np.asarray(out.summary.diverged))),
     )
+    if args.sharded:
+        res["output_sharding"] = str(
+            getattr(jax.tree_util.tree_leaves(out)[0].sharding, "spec", "?")
+        )
     log(
-        f"[sharded] {res['env_steps_per_s']:,.0f} env-steps/s, compile {compile_s:.1f} s, "
-        f"peer {peer:,.0f} steps/s"
+        f"{tag} {rate:,.0f} env-steps/s (x{rate / peer_rate:.2f} the peer's "
+        f"{peer_rate:,.0f}; per CPU-s x{rate_cpu / peer_cpu:.2f}), {len(times)} call(s) "
+        f"{sum(times):.1f} s"
     )
-    print(json.dumps(res))
+    _emit(res)
 
 
-def _run_sharded(args, n_steps, run_timeout):
+# ------------------------------------------------------------------------ parent process
+
+
+def _run_point(
+    args, robot, dtype_name, batch, n_steps, sharded=False, x64_off=False, point_timeout=None
+):
     env = dict(os.environ)
-    flag = f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"
-    env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flag).strip()
-    cmd = [sys.executable, os.path.abspath(__file__), "--sharded-only"]
-    if args.quick:
-        cmd.append("--quick")
-    cmd += ["--steps", str(n_steps), "--run-timeout", f"{run_timeout:.0f}"]
-    if args.target_s:
-        cmd += ["--target-s", str(args.target_s)]
-    proc = subprocess.run(cmd, env=env, stdout=subprocess.PIPE, text=True)
-    if proc.returncode != 0:
-        raise RuntimeError(f"sharded subprocess failed with status {proc.returncode}")
-    return json.loads(proc.stdout.strip().splitlines()[-1])
+    if sharded:
+        flag = f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flag).strip()
+    point_timeout = point_timeout or args.point_timeout
+    cmd = [
+        sys.executable,
+        os.path.abspath(__file__),
+        "--point",
+        f"{robot},{dtype_name},{batch},{n_steps}",
+        "--target-s",
+        str(args.target_s),
+        "--point-timeout",
+        f"{point_timeout:.0f}",
+        "--peer-steps",
+        str(args.peer_steps),
+        "--peer-reps",
+        str(args.peer_reps),
+    ]
+    cmd += ["--sharded"] if sharded else []
+    cmd += ["--x64-off"] if x64_off else []
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True)
+    try:
+        stdout, _ = proc.communicate(timeout=point_timeout + COMPILE_ALLOWANCE_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return dict(
+            robot=robot,
+            dtype=dtype_name,
+            batch=batch,
+            steps=n_steps,
+            env_steps_per_s=None,
+            compile_s=None,
+            error=f"child killed after {point_timeout + COMPILE_ALLOWANCE_S:.0f} s",
+        )
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
+    if proc.returncode != 0 or not lines:
+        return dict(
+            robot=robot,
+            dtype=dtype_name,
+            batch=batch,
+            steps=n_steps,
+            env_steps_per_s=None,
+            compile_s=None,
+            error=f"child exited with status {proc.returncode}",
+        )
+    return json.loads(lines[-1])
 
 
-# ---------------------------------------------------------------------------------- main
+def _steps_for(batch, est_rate, args):
+    """Control steps per call for ``batch`` given an estimated env-steps/s (or None)."""
+    if args.steps:
+        return args.steps
+    b1, lo, hi = (
+        (BATCH1_STEPS_QUICK, MIN_STEPS_QUICK, MAX_STEPS_QUICK)
+        if args.quick
+        else (BATCH1_STEPS, MIN_STEPS, MAX_STEPS)
+    )
+    if batch == 1:
+        return b1
+    if est_rate is None:
+        return hi
+    n = int(-(-0.5 * args.target_s * est_rate / batch // 50) * 50)
+    return max(lo, min(hi, n))
 
 
 def _parse(argv):
@@ -381,8 +368,8 @@ def _parse(argv):
         type=int,
         default=None,
         help=f"control steps per call for every point (default: batch 1 "
-        f"{BATCH1_STEPS}, else {MIN_STEPS}..{MAX_STEPS} for ~target-s/2 per "
-        f"call; --quick: {BATCH1_STEPS_QUICK}, {MIN_STEPS_QUICK}.."
+        f"{BATCH1_STEPS}, else {MIN_STEPS}..{MAX_STEPS} for ~target-s/2 "
+        f"per call; --quick: {BATCH1_STEPS_QUICK}, {MIN_STEPS_QUICK}.."
         f"{MAX_STEPS_QUICK})",
     )
     p.add_argument(
@@ -391,12 +378,28 @@ def _parse(argv):
         default=None,
         help=f"measured seconds per point (default {TARGET_S}; quick {TARGET_S_QUICK})",
     )
-    p.add_argument("--no-sharded", action="store_true", help="skip the 2-device run")
-    p.add_argument("--sharded-only", action="store_true", help=argparse.SUPPRESS)
-    p.add_argument("--run-timeout", type=float, default=600.0, help=argparse.SUPPRESS)
+    p.add_argument(
+        "--point-timeout",
+        type=float,
+        default=None,
+        help=f"seconds the first timed call of a point may take (default "
+        f"{POINT_TIMEOUT_S:g}; quick {POINT_TIMEOUT_S_QUICK:g})",
+    )
+    p.add_argument("--no-sharded", action="store_true", help="skip the 2-device point")
+    p.add_argument(
+        "--float32-x64-off",
+        action="store_true",
+        help="add arm3 float32 at the largest batch with x64 off (reference)",
+    )
+    # Internal (child process) options.
+    p.add_argument("--point", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--sharded", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--x64-off", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--peer-steps", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--peer-reps", type=int, default=None, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
     a.robots = [r.strip() for r in a.robots.split(",") if r.strip()]
-    a.batches = [int(b) for b in a.batches.split(",") if b.strip()]
+    a.batches = sorted({int(b) for b in a.batches.split(",") if b.strip()})
     a.dtypes = [d.strip() for d in a.dtypes.split(",") if d.strip()]
     for r in a.robots:
         if r not in ROBOTS:
@@ -404,48 +407,53 @@ def _parse(argv):
     for d in a.dtypes:
         if d not in DTYPES:
             p.error(f"unknown dtype {d!r}")
-    if any(b < 1 for b in a.batches):
-        p.error("batch sizes must be >= 1")
+    if not a.robots or not a.dtypes or not a.batches or min(a.batches) < 1:
+        p.error("need at least one robot, dtype and batch size >= 1")
     if a.steps is not None and a.steps < 1:
         p.error("--steps must be >= 1")
+    a.target_s = a.target_s or (TARGET_S_QUICK if a.quick else TARGET_S)
+    a.point_timeout = a.point_timeout or (POINT_TIMEOUT_S_QUICK if a.quick else POINT_TIMEOUT_S)
+    a.peer_steps = a.peer_steps or (PEER_STEPS_QUICK if a.quick else PEER_STEPS)
+    a.peer_reps = a.peer_reps or (PEER_REPS_QUICK if a.quick else PEER_REPS)
     return a
 
 
+def _fmt(v, spec):
+    return format(v, spec) if isinstance(v, int | float) else format("-", spec.lstrip(",")[:3])
+
+
 def _table(result):
-    lines = [
+    hdr = (
         f"{'robot':<9} {'dtype':<8} {'batch':>6} {'steps':>6} {'env-steps/s':>13} "
         f"{'x peer':>8} {'compile s':>10} {'peer/s':>8} {'x per CPU-s':>12}"
-    ]
+    )
+    lines = [hdr]
     run = result["run"]
-    for robot, by_dt in result["env_steps_per_s"].items():
-        for dt, by_b in by_dt.items():
-            for b, v in by_b.items():
-                pt = run["points"][robot][dt][b]
-                lines.append(
-                    f"{robot:<9} {dt:<8} {b:>6} {pt['steps']:>6} "
-                    f"{v:>13,.0f} {result['ratio_vs_peer'][robot][dt][b]:>8.2f} "
-                    f"{result['compile_s'][robot][dt][b]:>10.1f} "
-                    f"{pt['peer_env_steps_per_s']:>8,.0f} {pt['ratio_per_cpu_s']:>12.2f}"
-                )
+
+    def row(pt, note=""):
+        v = pt.get("env_steps_per_s")
+        err = f"  {pt['error']}" if pt.get("error") else ""
+        lines.append(
+            f"{pt['robot']:<9} {pt['dtype']:<8} {pt['batch']:>6} {pt['steps']:>6} "
+            f"{_fmt(v, '>13,.0f')} {_fmt(pt.get('ratio_vs_peer'), '>8.2f')} "
+            f"{_fmt(pt.get('compile_s'), '>10.1f')} "
+            f"{_fmt(pt.get('peer_env_steps_per_s'), '>8,.0f')} "
+            f"{_fmt(pt.get('ratio_per_cpu_s'), '>12.2f')}{note}{err}"
+        )
+
+    for robot, by_dt in run["points"].items():
+        for by_b in by_dt.values():
+            for pt in by_b.values():
+                row(pt)
         lines.append(
             f"{robot:<9} {'peer':<8} {1:>6} {'':>6} "
-            f"{result['peer_env_steps_per_s'][robot]:>13,.0f}   (MuJoCo C + numpy, float64)"
+            f"{_fmt(result['peer_env_steps_per_s'].get(robot), '>13,.0f')}   "
+            "(MuJoCo C + numpy, float64, best next to any point)"
         )
-    sh = run.get("sharded")
-    if sh is not None:
-        if sh.get("env_steps_per_s") is None:
-            lines.append(
-                f"{'arm3':<9} {'float32':<8} {SHARDED_BATCH:>6} {sh['steps']:>6} "
-                f"{'failed':>13} {'':>8} {sh['compile_s']:>10.1f}  (sharded over "
-                f"{sh['devices']} CPU devices: {sh['error']})"
-            )
-        else:
-            lines.append(
-                f"{'arm3':<9} {'float32':<8} {SHARDED_BATCH:>6} {sh['steps']:>6} "
-                f"{sh['env_steps_per_s']:>13,.0f} {sh['ratio_vs_peer']:>8.2f} "
-                f"{sh['compile_s']:>10.1f}  (sharded over {sh['devices']} CPU devices; its "
-                f"own peer {sh['peer_env_steps_per_s']:,.0f})"
-            )
+    if run.get("sharded"):
+        row(run["sharded"], f"  (sharded over {run['sharded'].get('devices')} CPU devices)")
+    if run.get("float32_x64_off"):
+        row(run["float32_x64_off"], "  (x64 off)")
     m = result["machine"]
     lines.append(
         f"machine: {m['cpu_count']} CPUs, {m['platform']}, jax {m['jax']}, "
@@ -456,71 +464,99 @@ def _table(result):
 
 def main(argv=None):
     args = _parse(argv)
-    if args.sharded_only:
-        return _sharded_only(args)
+    if args.point:
+        return _point_child(args)
     t_start = time.perf_counter()
-    jax = _jax()
-    import mujoco
 
-    target_s = args.target_s or (TARGET_S_QUICK if args.quick else TARGET_S)
-    peer_steps = PEER_STEPS_QUICK if args.quick else PEER_STEPS
-    peer_reps = PEER_REPS_QUICK if args.quick else PEER_REPS
-
-    sps, ratio, comp, peers, points = {}, {}, {}, {}, {}
+    points = {}
     for robot in args.robots:
-        peer = _peer_setup(robot)
         points[robot] = {}
         for dt in args.dtypes:
             points[robot][dt] = {}
-            est = None
-            for b in sorted(args.batches):
-                n = _steps_for(b, est, args, target_s)
-                log(f"[{robot}] {dt} batch {b}: {n} steps ...")
-                r = _point(robot, dt, b, n, target_s, peer, peer_steps, peer_reps)
+            est, failed = None, None
+            for b in args.batches:
+                n = _steps_for(b, est, args)
+                if failed:  # a smaller batch already hung or crawled: do not wait again
+                    points[robot][dt][str(b)] = dict(
+                        robot=robot,
+                        dtype=dt,
+                        batch=b,
+                        steps=n,
+                        env_steps_per_s=None,
+                        compile_s=None,
+                        error=f"skipped: batch {failed} failed",
+                    )
+                    continue
+                log(f"[{robot} {dt} {b}] {n} steps ...")
+                r = _run_point(args, robot, dt, b, n)
                 points[robot][dt][str(b)] = r
-                est = r["env_steps_per_s"]
-                log(
-                    f"[{robot}] {dt} batch {b}: {r['env_steps_per_s']:,.0f} env-steps/s "
-                    f"(x{r['ratio_vs_peer']:.2f} the peer's {r['peer_env_steps_per_s']:,.0f}; "
-                    f"per CPU-s x{r['ratio_per_cpu_s']:.2f}), compile {r['compile_s']:.1f} s "
-                    f"({r['compile_cpu_s']:.1f} CPU-s), {r['calls']} call(s) "
-                    f"{sum(r['call_s']):.1f} s"
-                )
-        sps[robot], ratio[robot], comp[robot] = {}, {}, {}
-        for dt, by_b in points[robot].items():
-            sps[robot][dt] = {b: r["env_steps_per_s"] for b, r in by_b.items()}
-            ratio[robot][dt] = {b: r["ratio_vs_peer"] for b, r in by_b.items()}
-            comp[robot][dt] = {b: r["compile_s"] for b, r in by_b.items()}
-        # The robot's peer figure: the best of its measurements next to every point.
-        peers[robot] = max(
-            r["peer_env_steps_per_s"] for by_b in points[robot].values() for r in by_b.values()
-        )
+                est = r.get("env_steps_per_s")
+                if est is None:
+                    failed = b
 
+    def nest(key):
+        return {
+            ro: {dt: {b: pt.get(key) for b, pt in by_b.items()} for dt, by_b in by_dt.items()}
+            for ro, by_dt in points.items()
+        }
+
+    peers = {}
+    for ro, by_dt in points.items():
+        vals = [
+            pt["peer_env_steps_per_s"]
+            for by_b in by_dt.values()
+            for pt in by_b.values()
+            if pt.get("peer_env_steps_per_s")
+        ]
+        peers[ro] = max(vals) if vals else None
     result = {
-        "env_steps_per_s": sps,
+        "env_steps_per_s": nest("env_steps_per_s"),
         "peer_env_steps_per_s": peers,
-        "ratio_vs_peer": ratio,
-        "compile_s": comp,
+        "ratio_vs_peer": nest("ratio_vs_peer"),
+        "compile_s": nest("compile_s"),
     }
     run = {
         "points": points,
-        "target_s": target_s,
-        "peer_steps": peer_steps,
+        "target_s": args.target_s,
+        "peer_steps": args.peer_steps,
+        "peer_reps": args.peer_reps,
+        "point_timeout_s": args.point_timeout,
         "dt": DT,
         "quick": args.quick,
     }
+    ref = points.get("arm3", {}).get("float32", {}).get(str(SHARDED_BATCH))
     if not args.no_sharded:
-        log("[sharded] subprocess with 2 host devices ...")
-        p = points.get("arm3", {}).get("float32", {}).get(str(SHARDED_BATCH))
-        n = p["steps"] if p else _steps_for(SHARDED_BATCH, None, args, 0)
-        # Allow 10x the single-device call (two devices should not be slower than that).
-        t_call = max(p["call_s"]) if p else 60.0
-        sh = _run_sharded(args, n, max(120.0, 10.0 * t_call))
-        entry = {str(SHARDED_BATCH): sh["env_steps_per_s"], "devices": sh["devices"]}
+        n = ref["steps"] if ref else _steps_for(SHARDED_BATCH, None, args)
+        # Two devices should not be 10x slower than one.
+        t = max(ref["call_s"]) if ref and ref.get("call_s") else args.point_timeout / 10
+        log(f"[arm3 float32 {SHARDED_BATCH} sharded] {n} steps, {SHARDED_DEVICES} devices ...")
+        sh = _run_point(
+            args,
+            "arm3",
+            "float32",
+            SHARDED_BATCH,
+            n,
+            sharded=True,
+            point_timeout=max(120.0, 10.0 * t),
+        )
+        entry = {
+            str(SHARDED_BATCH): sh.get("env_steps_per_s"),
+            "devices": sh.get("devices", SHARDED_DEVICES),
+        }
         if sh.get("error"):
             entry["error"] = sh["error"]
         result["sharded_env_steps_per_s"] = {"arm3": {"float32": entry}}
         run["sharded"] = sh
+    if args.float32_x64_off and "arm3" in args.robots:
+        b = max(args.batches)
+        r = points["arm3"].get("float32", {}).get(str(b))
+        n = r["steps"] if r else _steps_for(b, None, args)
+        log(f"[arm3 float32 {b} x64 off] {n} steps ...")
+        run["float32_x64_off"] = _run_point(args, "arm3", "float32", b, n, x64_off=True)
+
+    import jax
+    import mujoco
+
     result["machine"] = {
         "cpu_count": os.cpu_count(),
         "platform": platform.platform(),
@@ -533,10 +569,7 @@ def main(argv=None):
     }
     run["wall_s"] = time.perf_counter() - t_start
     result["run"] = run
-    if args.json:
-        print(json.dumps(result))
-    else:
-        print(_table(result))
+    print(json.dumps(result) if args.json else _table(result))
     return 0
 
 
