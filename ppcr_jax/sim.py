@@ -681,78 +681,56 @@ def rollout(m, params: Params, cfg: Config) -> Rollout:
     return _compiled(m, cfg, batched=False)(params)
 
 
+# The LWR4+ push test's start: the IK configuration at p_d = [-0.431, 0.6, 0.5] m
+# closest to the paper's stated q (which does not reach p_d), = ``lwr.Q_PUSH`` [rad].
+_LWR_Q_PUSH = (
+    -0.8249655007733552,
+    0.7904062172518136,
+    -0.2278720545633772,
+    -0.9677630366353934,
+    -0.16534460314373392,
+    0.16587831378621493,
+    -0.15690509975429023,
+)
+
+
 def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
     """The paper's reference case for ``robot`` as ``Params`` (float ``dtype`` leaves).
 
     arm3 (section 4.1): ρ0 = 0.02, ρ∞ = 1e-3, l = 20, k_s = 5, k = 0.3, K_v = 15 I,
     q(0) = [45, 53, −35.4] deg, the quintic from 0.549·1 to 0.249·1 m in 3 s, and the
     F_E = 10 N x-pulse at 0.95–1.05 s; no wall; impedance 28,000 → 600 N/m.
+    lwr4plus (section 4.2): the stationary push test (see ``ppcr_jax.lwr``): the paper's
+    gains ρ0 = 0.01, ρ∞ = 0.005, l = 20, k_s = 3, k = 0.4, K_v = diag(25, 50, 25, 25,
+    2.5, 0.25, 0.025); p_d = [−0.431, 0.6, 0.5] m held from the IK configuration
+    (e(0) = 0, so Remark 2 holds for any ρ0); a 10 N y-push from 0.5 s to 0.8 s with
+    ~70 ms edges; λ = 0 (σ_min/σ_max of J = 0.21 there); impedance 10,073 → 204 N/m.
     Keyword ``overrides`` replace top-level fields of ``Params``.
     """
     dtype = jnp.dtype(dtype or jnp.result_type(float))
-    f = lambda x: jnp.asarray(x, dtype)  # noqa: E731
     spec = robots.spec(robot)
+    x = np.array([1.0, 0.0, 0.0])
     if robot == "arm3":
         gains = law.Gains(k=0.3, k_s=5.0, rho0=0.02, rho_inf=1e-3, l=20.0)
-        kv = np.full(3, 15.0)
+        kv, q0 = np.full(3, 15.0), spec.q0
         task = Task(p0=np.full(3, 0.549), pf=np.full(3, 0.249), duration=3.0)
+        impact = Impact(amplitude=10.0, direction=x, t_on=0.95, t_off=1.05, steepness=100.0)
+        kp = (28000.0, 600.0)
     else:
-        # lwr4plus (section 4.2): the stationary push test, see ``ppcr_jax.lwr``. The
-        # paper's gains; p_d = [-0.431, 0.6, 0.5] m held (p0 = pf, e(0) = 0, so Remark 2's
-        # rho0 >= |e(0)|/zeta2 = 0 holds for any rho0); q0 = the IK configuration at p_d
-        # closest to the paper's stated q (which does not reach p_d), = lwr.Q_PUSH; a
-        # 10 N y-push (nominal mode) of ~0.3 s from t = 0.5 s with ~70 ms edges; lambda = 0:
-        # J (3 x 7) is well conditioned there (sigma_min/sigma_max = 0.21), the exact J+
-        # is fine; impedance baselines at the paper's LWR stiffnesses 10,073 -> 204 N/m.
-        x = np.array([1.0, 0.0, 0.0])
+        gains = law.Gains(k=0.4, k_s=3.0, rho0=0.01, rho_inf=0.005, l=20.0)
+        kv, q0 = np.array([25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025]), np.array(_LWR_Q_PUSH)
         p = np.array([-0.431, 0.6, 0.5])
-        params = Params(
-            gains=law.Gains(k=0.4, k_s=3.0, rho0=0.01, rho_inf=0.005, l=20.0),
-            kv=np.array([25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025]),
-            g_scale=1.0,
-            q0=np.array(
-                [
-                    -0.8249655007733552,
-                    0.7904062172518136,
-                    -0.2278720545633772,
-                    -0.9677630366353934,
-                    -0.16534460314373392,
-                    0.16587831378621493,
-                    -0.15690509975429023,
-                ]
-            ),
-            task=Task(p0=p, pf=p, duration=1.0),
-            impact=Impact(
-                amplitude=10.0,
-                direction=np.array([0.0, 1.0, 0.0]),
-                t_on=0.5,
-                t_off=0.8,
-                steepness=30.0,
-            ),
-            wall=Wall(
-                stiffness=0.0,
-                point=np.zeros(3),
-                normal=x,
-                t_on=0.0,
-                t_off=0.0,
-                mass=0.0,
-                retreat_delay=np.inf,
-                retreat_speed=0.0,
-            ),
-            impedance=Impedance(
-                kp_high=10073.0, kp_low=204.0, delay=0.2, zeta=1.0, contact_threshold=0.01
-            ),
-            damping=0.0,
-        )
-        return jax.tree_util.tree_map(f, params._replace(**overrides))
-    x = np.array([1.0, 0.0, 0.0])
+        task = Task(p0=p, pf=p, duration=1.0)
+        y = np.array([0.0, 1.0, 0.0])
+        impact = Impact(amplitude=10.0, direction=y, t_on=0.5, t_off=0.8, steepness=30.0)
+        kp = (10073.0, 204.0)
     params = Params(
         gains=gains,
         kv=kv,
         g_scale=1.0,
-        q0=spec.q0,
+        q0=q0,
         task=task,
-        impact=Impact(amplitude=10.0, direction=x, t_on=0.95, t_off=1.05, steepness=100.0),
+        impact=impact,
         wall=Wall(
             stiffness=0.0,
             point=np.zeros(3),
@@ -764,12 +742,12 @@ def default_params(robot: str = "arm3", dtype=None, **overrides) -> Params:
             retreat_speed=0.0,
         ),
         impedance=Impedance(
-            kp_high=28000.0, kp_low=600.0, delay=0.2, zeta=1.0, contact_threshold=0.01
+            kp_high=kp[0], kp_low=kp[1], delay=0.2, zeta=1.0, contact_threshold=0.01
         ),
         damping=0.0,
     )
     params = params._replace(**overrides)
-    return jax.tree_util.tree_map(f, params)
+    return jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), params)
 
 
 class Terms(NamedTuple):
