@@ -1,0 +1,247 @@
+"""Tests of ``ppcr_jax.tuning`` (float64, conftest): gradients vs finite differences,
+the reparametrisation's feasibility, infeasible targets and bad input.
+
+Cost: one compiled primal batch program (``tuning.BATCH`` rollouts of the tuner's short
+horizon) and one compiled forward-mode program (6 tangents) are shared by every test;
+module-scoped fixtures compute the finite differences once. The full acceptance runs
+(both methods, both targets, a fresh 3-s re-simulation) are ``@pytest.mark.slow``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from ppcr_jax import cli, sim, tuning
+
+# The point where every gain measurably moves both metrics: the paper's gains with
+# l = 4 (at the paper's l = 20, ρ(t_on) − ρ∞ = 1e-10 m and dF*/dl ≈ 0 — nothing to test).
+BASE = {"k": 0.3, "ks": 5.0, "rho_inf": 1e-3, "kv": 15.0, "l": 4.0}
+# Relative central-difference steps: each moves F* by ≥ 5e-3 N so that the bisection
+# tolerance below adds ≤ 2e-4 relative error, while the O(h²) truncation stays ≲ 0.5 %.
+REL_STEP = {"k": 3e-3, "ks": 0.05, "rho_inf": 0.05, "kv": 3e-3, "l": 0.03}
+# Threshold brackets for the FD and for the IFT point F_lo: the IFT error is linear in
+# F* − F_lo (measured 2e-4 relative at 1e-5 N), so 1e-6 N leaves it negligible.
+FD_TOL_N = 1e-6
+# Agreement required for F*: truncation of the 5 % steps (≲ 0.5 %) + bisection
+# (≲ 0.02 %), with a safety factor of ~4.
+RTOL = 0.02
+# K is differentiated exactly by jax.jvp, but K(θ) is a sawtooth (jumps of ~0.65 % every
+# ~0.5 % of k when the discrete escape moves by one control period; see
+# tuning.K_FD_REL), so its finite differences must stay inside one tooth: 1e-6 relative
+# steps (a jump is crossed with probability ~2e-4) leave rounding at ~1e-7 relative.
+REL_STEP_K = 1e-6
+RTOL_K = 1e-3
+
+
+@pytest.fixture(scope="module")
+def m():
+    return tuning.setup()
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return tuning.make_problem(20.0, 650.0, tune=tuning.GAINS)
+
+
+@pytest.fixture(scope="module")
+def sens(m, problem):
+    return tuning.sensitivities(m, problem, BASE, tol=FD_TOL_N)
+
+
+@pytest.fixture(scope="module")
+def finite_differences(m, problem, sens):
+    """Central differences of the bisected F* and of K at F_ref for every gain."""
+    rows, steps = [], {}
+    for name in tuning.GAINS:
+        h = REL_STEP[name] * BASE[name]
+        steps[name] = h
+        for s in (+1.0, -1.0):
+            g = dict(BASE)
+            g[name] = BASE[name] + s * h
+            rows.append(tuning._full_gains(problem, g))
+    g5 = np.array(rows)
+    c = tuning._Counter()
+    lo, hi = tuning._thresholds(
+        m,
+        problem,
+        g5,
+        np.full(len(g5), sens["threshold_N"]),
+        c,
+        tol=FD_TOL_N,
+        per=1,
+        rel_width=0.01,
+    )
+    assert np.all(np.isfinite(hi))
+    rows_k, steps_k = [], {}
+    for name in tuning.GAINS:
+        steps_k[name] = REL_STEP_K * BASE[name]
+        for s in (+1.0, -1.0):
+            g = dict(BASE)
+            g[name] = BASE[name] + s * steps_k[name]
+            rows_k.append(tuning._full_gains(problem, g))
+    r = tuning._simulate(m, problem, np.array(rows_k), np.full(len(rows_k), problem.f_ref_N), c)
+    K = problem.f_ref_N / r["e"]
+    out = {}
+    for i, name in enumerate(tuning.GAINS):
+        out[name] = (
+            (lo[2 * i] - lo[2 * i + 1]) / (2 * steps[name]),
+            (K[2 * i] - K[2 * i + 1]) / (2 * steps_k[name]),
+        )
+    return out
+
+
+@pytest.mark.parametrize("name", tuning.GAINS)
+def test_threshold_gradient_matches_central_differences(sens, finite_differences, name):
+    fd = finite_differences[name][0]
+    ift = sens["d_threshold"][name]
+    assert ift == pytest.approx(fd, rel=RTOL), (name, ift, fd)
+
+
+@pytest.mark.parametrize("name", tuning.GAINS)
+def test_stiffness_gradient_matches_central_differences(sens, finite_differences, name):
+    fd = finite_differences[name][1]
+    jvp = sens["d_K"][name]
+    assert jvp == pytest.approx(fd, rel=RTOL_K), (name, jvp, fd)
+
+
+def test_ift_point_is_on_the_nominal_branch(sens):
+    # F_lo is nominal (ξ < 1) and close to the separatrix, where ∂g/∂F is large.
+    assert sens["xi_lo"] < 1.0
+    assert sens["dxi_dF"] > 100.0
+    assert sens["bracket"][1] - sens["bracket"][0] <= FD_TOL_N
+
+
+@pytest.mark.parametrize("theorem1", ["static", "dynamic"])
+def test_reparametrisation_maps_any_theta_into_the_feasible_set(theorem1):
+    prob = tuning.make_problem(25.0, 900.0, tune=tuning.GAINS, theorem1=theorem1)
+    sp = prob.spec
+    rng = np.random.default_rng(0)
+    thetas = np.concatenate([rng.normal(0.0, 4.0, (200, 5)), [[-40.0] * 5, [40.0] * 5]])
+    g5 = np.array(
+        jax.vmap(lambda t: tuning._gains5(t, sp, prob.tune, theorem1))(jnp.asarray(thetas))
+    )
+    k, ks, rho_inf, kv, l = g5.T
+    kv_vec = kv[:, None] * np.asarray(sp.kv_shape)[None]
+    delta = np.array(jax.vmap(lambda v: tuning._delta_unit(v, sp, theorem1))(jnp.asarray(kv_vec)))
+    # Theorem 1 (17) at the target force
+    assert np.all(prob.threshold_N * delta < float(sp.h_m) * k)
+    # discretisation k π² dt / (4 ρ∞) ≤ L, and the library's own check agrees
+    ratio = k * math.pi**2 * prob.dt / (4 * rho_inf)
+    assert np.all(ratio <= sim.DISCRETISATION_LIMIT)
+    sim.check_discretisation(k, rho_inf, prob.dt)
+    # boxes and positivity; ρ∞ < ρ0 (ρ∞ ≤ ρ0/2)
+    assert np.all(rho_inf <= 0.5 * float(sp.rho0) * (1 + 1e-12)) and np.all(rho_inf > 0)
+    assert np.all((ks > 0) & (l > 0) & (kv > 0) & (k > 0))
+    assert np.all(kv <= float(sp.kv_hi))
+    # and the reported checks say the same, Remark 2 included
+    for row in g5[:5]:
+        chk = tuning.check_gains(prob, dict(zip(tuning.GAINS, row, strict=True)))
+        assert chk[f"theorem1_{theorem1}"]["holds"]
+        assert chk["discretisation"]["holds"] and chk["inner_loop"]["holds"]
+        assert chk["remark2"]["holds"]
+
+
+def test_to_theta_inverts_to_gains():
+    prob = tuning.make_problem(25.0, 900.0, tune=tuning.GAINS)
+    g = {"k": 1.0, "ks": 7.0, "rho_inf": 4e-3, "kv": 12.0, "l": 15.0}
+    back = tuning.to_gains(prob, tuning.to_theta(prob, g))
+    for name, v in g.items():
+        assert back[name] == pytest.approx(v, rel=1e-9)
+
+
+def test_infeasible_target_reports_binding_constraints():
+    prob = tuning.make_problem(40.0, 300.0)  # K_v fixed at 15
+    names = [c.name for c in prob.prior]
+    assert names[0] == "reaction_mode_at_f_ref"
+    assert "stiffness_floor" in names
+    floor = next(c for c in prob.prior if c.name == "stiffness_floor")
+    assert floor.detail["K_floor_N_per_m"] > 300.0
+    # Theorem 1 + discretisation is not what binds: k_min(40 N) < k_max
+    assert "theorem1_discretisation" not in names
+
+
+def test_theorem1_discretisation_conflict_is_named():
+    prob = tuning.make_problem(200.0, 2000.0, f_ref=400.0)  # k_min(200 N) > k_max
+    assert [c.name for c in prob.prior][0] == "theorem1_discretisation"
+
+
+@pytest.mark.parametrize(
+    "kwargs, words",
+    [
+        ({"threshold": -1.0, "stiffness": 650.0}, "--threshold"),
+        ({"threshold": 20.0, "stiffness": 0.0}, "--stiffness"),
+        ({"threshold": 20.0, "stiffness": 650.0, "tune": "k,kp"}, "unknown gain 'kp'"),
+        ({"threshold": 20.0, "stiffness": 650.0, "tune": ""}, "--tune"),
+        ({"threshold": 20.0, "stiffness": 650.0, "scenario": "wall"}, "--scenario"),
+        ({"threshold": 20.0, "stiffness": 650.0, "f_ref": -40}, "--f-ref"),
+    ],
+)
+def test_bad_input_raises_value_error(kwargs, words):
+    with pytest.raises(ValueError, match=words.replace("(", r"\(")):
+        tuning.make_problem(**kwargs)
+
+
+def test_tuned_set_that_cannot_move_a_target_is_rejected(m):
+    # k_s alone moves the threshold by ~1 % per 100 % change: a zero row of the Jacobian.
+    prob = tuning.make_problem(20.0, 650.0, tune="ks")
+    with pytest.raises(ValueError, match="cannot move the threshold"):
+        tuning.grad_init(m, prob)
+
+
+def test_cli_bad_input_exit_status_2(capsys):
+    import argparse
+
+    p = cli._Parser(prog="ppcr")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=cli._Parser)
+    tuning.add_parser(sub)
+    args = p.parse_args(["tune", "--threshold", "0", "--stiffness", "650"])
+    assert isinstance(args, argparse.Namespace)
+    try:
+        args.func(args)
+    except ValueError as exc:
+        msg = str(exc)
+    assert "--threshold" in msg and "\n" not in msg
+    args = p.parse_args(["tune", "--threshold", "20", "--stiffness", "650", "--tune", "k,x"])
+    with pytest.raises(ValueError, match="unknown gain 'x'"):
+        args.func(args)
+
+
+# ------------------------------------------------------------------------- acceptance
+
+# (threshold N, stiffness N/m, tuned gains, Theorem-1 model, feasible?). Issue 6 asks for
+# (20, 650) with K_v fixed and (28, 1500) with K_v tuned. With Theorem 1 enforced at the
+# target, the achieved threshold exceeds the target by the theorem's conservatism; for
+# (28, 1500) (k_s ≈ 20-25 1/s) that is ≈ 5 %, beyond ±1 N: reported infeasible, binding
+# "theorem1"; without the Theorem-1 constraint it is reachable.
+ACCEPTANCE = [
+    (20.0, 650.0, "k,ks,rho_inf", "dynamic", True),
+    (28.0, 1500.0, "k,ks,rho_inf,kv", "off", True),
+    (28.0, 1500.0, "k,ks,rho_inf,kv", "dynamic", False),
+    (40.0, 300.0, "k,ks,rho_inf", "dynamic", False),
+]
+GRAD_BUDGET_S = 120.0  # issue 6: the gradient tuner finishes within 2 min (warm cache)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", tuning.METHODS)
+@pytest.mark.parametrize("F_t, K_t, tune, theorem1, feasible", ACCEPTANCE)
+def test_acceptance(F_t, K_t, tune, theorem1, feasible, method):
+    prob = tuning.make_problem(F_t, K_t, tune=tune, theorem1=theorem1)
+    m = tuning.setup()
+    res = tuning.tune(m, prob, method).to_dict()
+    json.dumps(res)
+    assert res["feasible"] == feasible, res["binding_constraints"]
+    if not feasible:
+        assert res["binding_constraint"] in ("theorem1", "reaction_mode_at_f_ref")
+        return
+    thr, K, _ = tuning.resimulate(res["gains"], f_ref=prob.f_ref_N, m=m)
+    assert abs(thr - F_t) <= tuning.ACCEPT_THRESHOLD_N
+    assert abs(K / K_t - 1.0) <= tuning.ACCEPT_STIFFNESS_REL
+    if method == "grad":
+        assert res["seconds"] <= GRAD_BUDGET_S
