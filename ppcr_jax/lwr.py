@@ -102,17 +102,7 @@ Q_PUSH_PAPER_DEG = np.array([-7.03, 44.45, 7.789, -113.26, -8.54, 21.27, -8.99])
 # [-47.267, 45.287, -13.056, -55.449, -9.474, 9.504, -8.99] deg. Stored so that nothing
 # re-solves it; tests/test_lwr4plus_scenarios.py checks it still puts the flange at P_PUSH
 # to 1e-9 m and equals sim.default_params("lwr4plus").q0.
-Q_PUSH = np.array(
-    [
-        -0.8249655007733552,
-        0.7904062172518136,
-        -0.2278720545633772,
-        -0.9677630366353934,
-        -0.16534460314373392,
-        0.16587831378621493,
-        -0.15690509975429023,
-    ]
-)
+Q_PUSH = np.array(sim._LWR_Q_PUSH)  # one copy of the numbers, in sim.default_params
 PUSH_T_ON = 0.5  # [s]: after ρ's transient (ρ − ρ∞ = 2e-7 m at 0.5 s)
 PUSH_DURATION = 0.3  # t_off − t_on [s]
 PUSH_LONG_DURATION = 1.0  # the sensitivity push [s]
