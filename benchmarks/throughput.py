@@ -34,7 +34,7 @@ Usage::
 
     python benchmarks/throughput.py [--json] [--quick] [--robots arm3,lwr4plus]
         [--batches 1,256,4096] [--dtypes float32,float64] [--steps N] [--target-s S]
-        [--point-timeout S] [--no-sharded] [--float32-x64-off]
+        [--point-timeout S] [--no-sharded] [--float32-x64-off] [--xla-flags FLAGS]
 
 ``--json`` prints exactly one JSON object on stdout; progress goes to stderr. The machine
 may be shared: compare the ratios (peer measured next to each point), not absolute
@@ -290,6 +290,8 @@ def _run_point(
     args, robot, dtype_name, batch, n_steps, sharded=False, x64_off=False, point_timeout=None
 ):
     env = dict(os.environ)
+    if args.xla_flags:
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + args.xla_flags).strip()
     if sharded:
         flag = f"--xla_force_host_platform_device_count={SHARDED_DEVICES}"
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flag).strip()
@@ -391,6 +393,12 @@ def _parse(argv):
         action="store_true",
         help="add arm3 float32 at the largest batch with x64 off (reference)",
     )
+    p.add_argument(
+        "--xla-flags",
+        default="",
+        help="extra XLA_FLAGS for every point, e.g. "
+        "--xla-flags=--xla_cpu_use_fusion_emitters=false",
+    )
     # Internal (child process) options.
     p.add_argument("--point", default=None, help=argparse.SUPPRESS)
     p.add_argument("--sharded", action="store_true", help=argparse.SUPPRESS)
@@ -419,7 +427,9 @@ def _parse(argv):
 
 
 def _fmt(v, spec):
-    return format(v, spec) if isinstance(v, int | float) else format("-", spec.lstrip(",")[:3])
+    if isinstance(v, int | float):
+        return format(v, spec)
+    return format("-", ">" + re.match(r">(\d+)", spec).group(1))
 
 
 def _table(result):
@@ -435,10 +445,10 @@ def _table(result):
         err = f"  {pt['error']}" if pt.get("error") else ""
         lines.append(
             f"{pt['robot']:<9} {pt['dtype']:<8} {pt['batch']:>6} {pt['steps']:>6} "
-            f"{_fmt(v, '>13,.0f')} {_fmt(pt.get('ratio_vs_peer'), '>8.2f')} "
+            f"{_fmt(v, '>13,.0f')} {_fmt(pt.get('ratio_vs_peer'), '>8.3g')} "
             f"{_fmt(pt.get('compile_s'), '>10.1f')} "
             f"{_fmt(pt.get('peer_env_steps_per_s'), '>8,.0f')} "
-            f"{_fmt(pt.get('ratio_per_cpu_s'), '>12.2f')}{note}{err}"
+            f"{_fmt(pt.get('ratio_per_cpu_s'), '>12.3g')}{note}{err}"
         )
 
     for robot, by_dt in run["points"].items():
