@@ -469,7 +469,7 @@ def moving_metrics(o, dt: float = DT) -> dict:
 def curve(forces, xi_all, xi_y, e_y) -> dict:
     """Stiffness curve of one variant: K = F/max|e_y| (n,), modes by any axis (|ξ_i| ≥ 1),
     the thresholds by any axis and by the y axis alone (``experiments.stiffness_curve``'s
-    definition) as grid brackets, and the plateau medians: nominal over the forces with
+    ``mode_axes="axis"``) as grid brackets, and the plateau medians: nominal over the forces with
     every |ξ_i| < 1, reaction over F ≥ 30 N with |ξ_y| ≥ 1 (forces where only x has left
     its funnel still see the nominal y stiffness and belong to neither plateau)."""
     forces = np.asarray(forces, dtype=float)
@@ -949,8 +949,9 @@ def _rows(mt: dict) -> list[str]:
         "- LWR4+ y-pushes leave the funnel through the x axis first: J K_v⁻¹ Jᵀ is not "
         f"diagonal (A_xy/A_yy = {qsp['coupling_xy']:.2f} at our q, {qsq['coupling_xy']:.2f} "
         "at the paper's), so a y-force also moves the flange along x. The thresholds here "
-        "count any axis; `experiments.stiffness_curve` (mode from the y axis alone) would "
-        "put them at the grid brackets "
+        "count any axis (as `ppcr stiffness --robot lwr4plus` does); the y axis alone "
+        '(`experiments.stiffness_curve(..., mode_axes="axis")`, the arm3 definition) '
+        "would put them at the grid brackets "
         + ", ".join(f"{ff} {cv[ff]['threshold_y_bracket_N']}" for ff in ffs)
         + " N."
     )

@@ -66,11 +66,14 @@ def fig_efforts(cases, path, title="Control efforts (paper Fig. 5)"):
 
 
 def fig_stiffness(result, path, title="Apparent stiffness vs impact force (paper Fig. 6)"):
-    """Fig. 6: K = F_E/max|e| [N/m] (log scale) against F_E, coloured by mode, with the
-    threshold and both plateaus' medians; inset-free, a second panel shows max |ξ|."""
+    """Fig. 6: K = F_E/max|e| [N/m] (log scale) against F_E, coloured by mode
+    (``result.modes``), with the threshold and both plateaus' medians; a second panel
+    shows max |ξ| on the force axis (and over all axes when the modes were read from any
+    axis, ``result.mode_axes == "any"``, as on the LWR4+)."""
     f = np.asarray(result.forces)
     K = np.asarray(result.stiffness)
-    nom = np.asarray(result.max_abs_xi) < 1.0
+    nom = np.asarray(result.modes) == "nominal"
+    any_axis = getattr(result, "mode_axes", "axis") == "any"
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     a.semilogy(f, K, "k-", lw=0.8)
     a.semilogy(f[nom], K[nom], "o", color="tab:blue", ms=4, label="nominal mode")
@@ -95,10 +98,14 @@ def fig_stiffness(result, path, title="Apparent stiffness vs impact force (paper
     a.set_ylabel("apparent stiffness [N/m]")
     a.legend(fontsize=8)
     a.set_title(title)
-    b.semilogy(f, np.asarray(result.max_abs_xi), "k.-")
+    b.semilogy(f, np.asarray(result.max_abs_xi), "k.-", label="force axis")
+    if any_axis:
+        b.semilogy(
+            f, np.asarray(result.max_abs_xi_all), ".--", color="0.5", label="any axis (mode)"
+        )
     b.axhline(1.0, color="r", ls="--", lw=0.8, label=r"$|\xi| = 1$ (funnel boundary)")
     b.set_xlabel("pulse amplitude $F_E$ [N]")
-    b.set_ylabel(r"max $|\xi|$ on the force axis")
+    b.set_ylabel(r"max $|\xi|$" + (" (mode from any axis)" if any_axis else " on the force axis"))
     b.legend(fontsize=8)
     return save(fig, path)
 
