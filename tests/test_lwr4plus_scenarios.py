@@ -7,19 +7,26 @@
   stiffness; the moving contact does not diverge, stays below the impedance's force and
   returns to nominal after the person has gone.
 
+* ``ppcr stiffness --robot lwr4plus`` (through ``cli.main``): its JSON against the
+  direct push rollouts above and the paper's mode classification, its threshold against
+  fresh rollouts just below and above it, and its refusal of bad input.
+
 One module-scoped fixture runs all closed-loop cases: the two 0.3 s pushes and the moving
 contact in one vmapped call (3 rollouts × 3 s), plus the impedance baseline (1 rollout).
-The full feed-forward variant is exercised by ``lwr.reproduce_section`` (``ppcr
-reproduce``), not here, to keep this file to two compiled programs.
+The CLI adds one program (summary record, 2 pushes × 1.5 s); the threshold check re-uses
+the fixture's program (same model, shapes and config). The full feed-forward variant is
+exercised by ``lwr.reproduce_section`` (``ppcr reproduce``), not here.
 """
 
 from __future__ import annotations
+
+import json
 
 import jax
 import numpy as np
 import pytest
 
-from ppcr_jax import law, lwr, robots, sim
+from ppcr_jax import cli, law, lwr, robots, sim
 from ppcr_jax.robots.ik import site_position
 
 # Q_PUSH must put the flange on p_d (the brief's tolerance) [m].
@@ -40,12 +47,35 @@ MIN_STIFFNESS_RATIO = 5.0
 # The nominal stiffness is of the order of the paper's 10,073 N/m (quasi-static 20,117 N/m
 # at Q_PUSH; 16,753 N/m measured with the gravity-only feed-forward).
 K_NOMINAL_RANGE = (5e3, 4e4)
+# ``ppcr stiffness --robot lwr4plus`` vs the fixture's rollouts of the same pushes: same
+# params (sim.default_params("lwr4plus") = lwr.push_params' timing), feed-forward and
+# step, but a "summary" program over 1.5 s vs a "full" one over 3 s; max|e_y| is reached
+# during the push (t < 1 s), so the two differ only by the rounding of differently fused
+# XLA programs.
+CLI_VS_ROLLOUT_RTOL = 1e-9
+# The CLI's threshold bisection stops at 0.1 N (experiments.stiffness_curve's tol); pushes
+# this far outside its bracket must be nominal below and reaction above [N].
+THRESHOLD_MARGIN_N = 0.25
+# arm3's ``ppcr stiffness --json`` keys (tests/test_sim.py), which the LWR4+ must also have.
+STIFFNESS_JSON_KEYS = {
+    "threshold_N",
+    "threshold_bracket_N",
+    "K_nominal_N_per_m",
+    "K_reaction_N_per_m",
+    "rollouts",
+    "rows",
+}
 
 
 @pytest.fixture(scope="module")
-def runs():
+def model():
+    return lwr.make_model()
+
+
+@pytest.fixture(scope="module")
+def runs(model):
     """(Scenarios, proposed-law Rollout [gravity ff], impedance Rollout), numpy leaves."""
-    m = lwr.make_model()
+    m = model
     scen = lwr.Scenarios((lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N), extra=False)
     assert scen.names == [f"push_{lwr.PUSH_SMALL_N:g}", f"push_{lwr.PUSH_LARGE_N:g}", "moving"]
     return scen, lwr.run_scenarios(m, scen, "gravity"), lwr.run_impedance(m)
@@ -186,3 +216,87 @@ def test_moving_contact(runs):
     after = o.t >= mv["nominal_again_s"]
     assert np.abs(o.xi[after]).max() < 1.0
     assert mv["final_abs_e_m"] < float(np.asarray(o.rho)[-1, 0])
+
+
+# ------------------------------------------------------------- ppcr stiffness --robot
+
+
+@pytest.fixture(scope="module")
+def stiffness_json():
+    """``ppcr stiffness --robot lwr4plus --forces 10,40 --json``, in-process, once."""
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    argv = ["stiffness", "--robot", "lwr4plus", "--forces", "10,40", "--json"]
+    with contextlib.redirect_stdout(buf):
+        rc = cli.main(argv)
+    assert rc == 0
+    return json.loads(buf.getvalue())
+
+
+def test_cli_stiffness_defaults_are_the_paper_push_test(stiffness_json):
+    out = stiffness_json
+    assert STIFFNESS_JSON_KEYS <= set(out)
+    assert out["robot"] == "lwr4plus" and out["axis"] == "y"
+    assert out["feedforward"] == "gravity" and out["mode_axes"] == "any"
+    assert out["duration_s"] == 1.5
+    assert out["kv"] == [25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025]
+    assert [r["F_N"] for r in out["rows"]] == [lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N]
+    assert not any(r["diverged"] for r in out["rows"])
+
+
+def test_cli_stiffness_matches_direct_push_rollouts(stiffness_json, runs):
+    """Each row's K = F/max|e_y| and mode equal those of the independent full-record push
+    rollout at the same force; the modes are the paper's (10 N nominal, 40 N reaction)."""
+    rows = {r["F_N"]: r for r in stiffness_json["rows"]}
+    for F, paper_mode in ((lwr.PUSH_SMALL_N, "nominal"), (lwr.PUSH_LARGE_N, "reaction")):
+        direct, _, _ = _push(runs, F)
+        r = rows[F]
+        assert r["K_N_per_m"] == pytest.approx(direct["K_y_N_per_m"], rel=CLI_VS_ROLLOUT_RTOL)
+        assert r["max_abs_e_m"] == pytest.approx(direct["max_abs_e_m"][1], rel=CLI_VS_ROLLOUT_RTOL)
+        assert r["max_abs_xi"] == pytest.approx(direct["max_abs_xi"][1], rel=CLI_VS_ROLLOUT_RTOL)
+        assert r["max_abs_xi_all"] == pytest.approx(
+            max(direct["max_abs_xi"]), rel=CLI_VS_ROLLOUT_RTOL
+        )
+        assert r["mode"] == direct["mode"] == paper_mode
+    # One force per plateau: the medians are those rows.
+    assert stiffness_json["K_nominal_N_per_m"] == rows[lwr.PUSH_SMALL_N]["K_N_per_m"]
+    assert stiffness_json["K_reaction_N_per_m"] == rows[lwr.PUSH_LARGE_N]["K_N_per_m"]
+
+
+def test_cli_stiffness_threshold_separates_fresh_rollouts(stiffness_json, model):
+    """Pushes just below / above the CLI's threshold bracket, simulated afresh (full
+    record, any-axis mode of ``lwr.push_metrics``), are nominal / reaction."""
+    lo, hi = stiffness_json["threshold_bracket_N"]
+    assert lwr.PUSH_SMALL_N < lo < hi < lwr.PUSH_LARGE_N
+    assert hi - lo <= 0.1 + 1e-12
+    below, above = lo - THRESHOLD_MARGIN_N, hi + THRESHOLD_MARGIN_N
+    scen = lwr.Scenarios((below, above), extra=False)  # the fixture's shapes: no compile
+    r = lwr.run_scenarios(model, scen, "gravity")
+    for F, mode in ((below, "nominal"), (above, "reaction")):
+        o = lwr.take(r.obs, scen.index(f"push_{F:g}"))
+        m = lwr.push_metrics(o, F, lwr.PUSH_T_ON, lwr.PUSH_T_ON + lwr.PUSH_DURATION)
+        assert m["mode"] == mode, (F, m["max_abs_xi"])
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["--robot", "ur5"],
+        ["--robot", "lwr4plus", "--axis", "w"],
+        ["--robot", "lwr4plus", "--kv", "1,2"],
+        ["--robot", "lwr4plus", "--kv", "a"],
+        ["--robot", "lwr4plus", "--duration", "0.7"],
+        ["--robot", "lwr4plus", "--feedforward", "none"],
+        ["--robot", "lwr4plus", "--dt", "0.01"],
+    ],
+)
+def test_cli_stiffness_lwr4plus_bad_input_exits_2_with_one_line(capsys, argv):
+    try:
+        rc = cli.main(["stiffness", *argv])
+    except SystemExit as exc:  # argparse's own checks (choices) exit from parse_args
+        rc = exc.code
+    err = capsys.readouterr().err
+    assert rc == 2, argv
+    assert err.startswith("ppcr: error:") and err.count("\n") == 1, err
