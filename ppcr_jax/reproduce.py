@@ -1,9 +1,14 @@
-"""``ppcr reproduce``: the paper's simulation section (4.1) in one run.
+"""``ppcr reproduce``: the paper's simulation section (4.1) and its KUKA LWR4+
+experiments (4.2, on the simulated arm of ``ppcr_jax.lwr``) in one run.
 
 Writes to ``out`` (default ``./ppcr-reproduction``): ``fig2_transform.png`` …
-``fig9_rho_inf.png``, ``metrics.json`` and ``report.md`` (paper vs. this run). Rollouts
-that share a program are batched into one vmapped call, so the whole section compiles a
-handful of programs; ``quick=True`` shrinks the force grid and the ρ∞ sweep.
+``fig9_rho_inf.png``, the LWR4+ figures ``lwr_fig10_push.png``, ``lwr_stiffness.png``,
+``lwr_fig13_path.png``, ``lwr_fig14_force.png``, ``metrics.json`` (the LWR4+ keys are
+``lwr.*``) and ``report.md`` (paper vs. this run, one table per section). Rollouts that
+share a program are batched into one vmapped call, so the whole run compiles a handful
+of programs; ``quick=True`` shrinks the force grids and the ρ∞ sweep and runs the LWR4+
+with the paper's gravity-only feed-forward alone (the full run adds the full
+feed-forward (28), a 2.5 N push grid and the threshold's bisection).
 
 Scenarios (all on the 3-DOF arm of DESIGN.md §2, float64):
 
@@ -18,6 +23,10 @@ Scenarios (all on the 3-DOF arm of DESIGN.md §2, float64):
   that k·π²·dt/(4ρ∞) ≤ 1 (``sim.DISCRETISATION_LIMIT``). ρ∞ = 1e-9 would need dt ≈ 1e-9 s
   (3·10⁹ steps) and is not simulated: the paper says it "behaves like the ideal switch",
   and the 0.001 s switched impedance stands in for it in the report.
+
+Section 4.2 (``lwr.reproduce_section``): the stationary push test (10 N and 40 N +y
+pushes, the stiffness curve over push magnitudes) and the moving contact with a person's
+back (ISO/TS 15066 spring-mass), against a 10,073 N/m impedance on the same arm.
 """
 
 from __future__ import annotations
@@ -32,9 +41,9 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from . import __version__, experiments, metrics, plots, robots, sim
+from . import __version__, experiments, lwr, metrics, plots, robots, sim
 
-__all__ = ["PAPER", "run"]
+__all__ = ["LWR_FEEDFORWARDS_QUICK", "PAPER", "run"]
 
 # What the paper states (section 4.1, read off its figures where marked ≈).
 PAPER = {
@@ -52,6 +61,9 @@ TRACKING_KP = 660.0
 # Fig. 9's ρ∞ values by control period (each group is one batched call).
 RHO_SWEEP_FULL = ((1e-4, (1e-3, 5e-4, 2e-4, 1e-4)), (1e-5, (5e-5, 2e-5, 1e-5)))
 RHO_SWEEP_QUICK = ((1e-4, (1e-3, 5e-4, 2e-4, 1e-4)),)
+# --quick runs the LWR4+ only with the paper's experimental feed-forward: "full" is one
+# more 7-DOF program to compile (≈ 1-2 min on a busy 2-core CPU).
+LWR_FEEDFORWARDS_QUICK = ("gravity",)
 
 
 class _Progress:
@@ -101,19 +113,22 @@ def _cartesian_disturbance(mj, q, tau):
 
 
 def run(out="ppcr-reproduction", quick=False, progress=True) -> dict:
-    """Run the paper's section 4.1 and write figures, ``metrics.json`` and ``report.md``.
+    """Run the paper's sections 4.1 and 4.2 (simulated LWR4+) and write figures,
+    ``metrics.json`` and ``report.md``.
 
     Args:
-      out: output folder (created). quick: small grids (for tests, ≤ 2 min).
+      out: output folder (created). quick: small grids and the LWR4+ with the
+        gravity-only feed-forward alone (for tests, ≈ 2-3 min with cold caches).
       progress: show a progress bar on stderr.
     Returns:
-      the metrics dict (also in ``out/metrics.json``).
+      the metrics dict (also in ``out/metrics.json``); the LWR4+ keys start ``lwr.``.
     """
     t_start = time.time()
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     sweep_groups = RHO_SWEEP_QUICK if quick else RHO_SWEEP_FULL
-    bar = _Progress(6 + len(sweep_groups), progress)
+    lwr_ffs = LWR_FEEDFORWARDS_QUICK if quick else lwr.FEEDFORWARDS
+    bar = _Progress(6 + len(sweep_groups) + len(lwr_ffs) + 2, progress)
     figs = {}
 
     # Figs. 2-3: the law alone.
@@ -282,11 +297,17 @@ def run(out="ppcr-reproduction", quick=False, progress=True) -> dict:
     plots.fig_rho_sweep(sweep, obs["switched_0.001"], out / "fig9_rho_inf.png")
     plots.fig_tracking(obs["tracking"], obs["impedance_660"], t_tr, out / "tracking.png")
     bar.step("figures")
+
+    # Section 4.2 on the simulated KUKA LWR4+.
+    lwr_mt, lwr_rows, _ = lwr.reproduce_section(
+        out, quick=quick, progress=bar.step, feedforwards=lwr_ffs
+    )
     bar.close()
+    fig_metrics.update(lwr_mt)
 
     fig_metrics["seconds"] = time.time() - t_start
     (out / "metrics.json").write_text(json.dumps(fig_metrics, indent=2))
-    (out / "report.md").write_text(_report(fig_metrics))
+    (out / "report.md").write_text(_report(fig_metrics, lwr_rows))
     return fig_metrics
 
 
@@ -305,17 +326,40 @@ def _pct(ours, paper):
     return 100.0 * (ours - paper) / paper
 
 
-def _report(mt: dict) -> str:
+def _lwr_section(mt: dict, rows: list[str]) -> list[str]:
+    """Section 4.2's part of report.md: ``lwr.reproduce_section``'s table rows and notes."""
+    ffs = ", ".join(mt.get("lwr.feedforwards", ()))
+    return [
+        "",
+        "## Section 4.2: the KUKA LWR4+ experiments, on a simulated LWR4+",
+        "",
+        f"7-DOF MJCF (standard DH kinematics, AUTh shape-based inertial estimates), the "
+        f"paper's 4.2 gains, 1 ms, float64; feed-forward variants: {ffs} (gravity = the "
+        "paper's experiment, u = −K_v s_q + G). Figures: `lwr_fig10_push.png`, "
+        "`lwr_stiffness.png`, `lwr_fig13_path.png`, `lwr_fig14_force.png`; "
+        f"{mt.get('lwr.seconds', float('nan')):.0f} s.",
+        "",
+        "| quantity | paper | this run | difference |",
+        "|---|---|---|---|",
+        *[r for r in rows if r.startswith("|")],
+        "",
+        "### Notes on section 4.2",
+        "",
+        *[r for r in rows if r.startswith("-")],
+    ]
+
+
+def _report(mt: dict, lwr_rows: list[str] | None = None) -> str:
     wp = mt["wall.peak_force_N"]
     sw = mt["rho_inf_sweep"]
     lines = [
-        "# Reproduction of the paper's section 4.1 (simulation)",
+        "# Reproduction of the paper's sections 4.1 (simulation) and 4.2 (LWR4+, simulated)",
         "",
         f"ppcr_jax {mt['version']}, float64, control period 1 ms unless stated; "
         f"{'QUICK run (coarse grids)' if mt['quick'] else 'full run'}, "
         f"{mt['seconds']:.0f} s wall.",
         "",
-        "## Paper vs. this run",
+        "## Section 4.1: paper vs. this run",
         "",
         "| quantity | paper | this run | difference |",
         "|---|---|---|---|",
@@ -426,4 +470,6 @@ def _report(mt: dict) -> str:
     ]
     if any(mt["diverged"].values()):
         lines.append(f"- DIVERGED rollouts: {[k for k, v in mt['diverged'].items() if v]}")
+    if lwr_rows is not None:
+        lines += _lwr_section(mt, lwr_rows)
     return "\n".join(lines) + "\n"
