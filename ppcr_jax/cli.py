@@ -284,9 +284,15 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="DIR", default=None, help="write Figs. 4-6 as PNG")
     s.set_defaults(func=cmd_stiffness)
-    r = sub.add_parser("reproduce", help="the paper's simulation section: figures + report")
+    r = sub.add_parser(
+        "reproduce", help="the paper's sections 4.1 and 4.2 (simulated LWR4+): figures + report"
+    )
     r.add_argument("--out", default="ppcr-reproduction", help="output folder")
-    r.add_argument("--quick", action="store_true", help="coarse grids (about 2 min)")
+    r.add_argument(
+        "--quick",
+        action="store_true",
+        help="coarse grids; LWR4+ with the gravity-only feed-forward alone (about 2-3 min)",
+    )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_reproduce)
     return p
