@@ -18,8 +18,10 @@ penalty), in the order kv → k → ρ∞:
       kv = 25 chatters, kv ≥ 60 diverges).
   k   Theorem 1 (17): Δ(F_target) < h_M·k, Δ(F) = F·δ(kv) the velocity-level disturbance
       of (38)-(40) on the impact axis (see ``THEOREM1_MODELS``), so k > k_min(kv) =
-      F_target·δ(kv)/h_M; and k ≤ k_max = 4·L·ρ∞_max/(π²·dt) so that the discretisation
-      limit can be met with ρ∞ ≤ ρ∞_max.
+      F_target·δ(kv)/h_M; with the −k_s·ξ term of (16) kept (the default "dynamic-ks"),
+      k > k_min(kv, k_s) = F_target·δ(kv)/b(k_s·c), ρ∞ ≥ c·k the discretisation bound
+      (``_b_ks``); and k ≤ k_max = 4·L·ρ∞_max/(π²·dt) so that the discretisation
+      limit can be met with ρ∞ ≤ ρ∞_max. Order: kv → k_s → k → ρ∞.
   ρ∞  discretisation k·π²·dt/(4ρ∞) ≤ L ⇒ ρ∞ ≥ ρ∞_min(k); ρ∞ ≤ ρ∞_max = ρ0/2 (< ρ0).
   k_s, l  positive: g = exp(θ).
 Every bounded gain is g = exp(log lo + (log hi − log lo)·sigmoid(θ)) with its (possibly
@@ -51,6 +53,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import functools
+import importlib
 import json
 import logging
 import math
@@ -59,13 +62,47 @@ import time
 from collections.abc import Callable
 from typing import NamedTuple
 
-import jax
-import jax.numpy as jnp
 import numpy as np
-import optax
 
-from . import experiments, law, robots, sim
-from .robots import ik
+
+class _Lazy:
+    """A module imported on first attribute access, so that importing ``tuning`` (as
+    ``ppcr``'s parser does to register ``ppcr tune``) starts no JAX: XLA flags and
+    ``--devices`` must act before JAX does."""
+
+    def __init__(self, name: str):
+        self.__dict__["_name"] = name
+
+    def __getattr__(self, attr):
+        return getattr(importlib.import_module(self.__dict__["_name"]), attr)
+
+
+jax = _Lazy("jax")
+jnp = _Lazy("jax.numpy")
+optax = _Lazy("optax")
+experiments = _Lazy("ppcr_jax.experiments")
+law = _Lazy("ppcr_jax.law")
+robots = _Lazy("ppcr_jax.robots")
+sim = _Lazy("ppcr_jax.sim")
+ik = _Lazy("ppcr_jax.robots.ik")
+
+
+def _jit(**jit_kwargs):
+    """``jax.jit`` applied on the first call (see ``_Lazy``)."""
+
+    def deco(f):
+        compiled = []
+
+        @functools.wraps(f)
+        def wrapper(*args, **kwargs):
+            if not compiled:
+                compiled.append(jax.jit(f, **jit_kwargs))
+            return compiled[0](*args, **kwargs)
+
+        return wrapper
+
+    return deco
+
 
 __all__ = [
     "DEFAULT_TUNE",
@@ -113,12 +150,21 @@ SCENARIOS = ("pulse",)
 #             integrated with the simulator's explicit step (the actual d of (40));
 #   "off"     no Theorem-1 constraint; k only has a search box k ≥ K_OFF_FRACTION·k_min
 #             (static δ), i.e. F_pred ≥ F_target/4. F_pred is still reported.
-THEOREM1_MODELS = ("static", "dynamic", "off")
+# "static-ks" and "dynamic-ks" take the same Δ but keep the −k_s·ξ term of (16) that the
+# proof of Theorem 1 drops: at |ξ| = ζ, ρ·ξ̇ = −k·h(ζ) − k_s·ρ·ζ + d with ρ ≥ ρ∞, so
+# {|ξ| ≤ ζ} is invariant whenever Δ ≤ k·h(ζ) + k_s·ρ∞·ζ, and the condition becomes
+#             Δ < max_ζ [k·h(ζ) + k_s·ρ∞·ζ] = k·b(k_s·ρ∞/k)      (b(0) = h_M: (17)),
+# a sufficient condition of the same proof, never weaker than (17). It matters once k_s
+# is large (1500 N/m needs k_s ≈ 20 1/s, where plain (17) is ≈ 5 % conservative).
+THEOREM1_MODELS = ("static", "dynamic", "static-ks", "dynamic-ks", "off")
 # The linearised inner loop (no C(q, q̇)·d_p, nominal path) under-predicts the closed
 # loop's measured peak axis disturbance (J s_q)·n by 0.4 % (paper gains, 10.7 N:
 # 0.022389 vs 0.022487 m/s per N); "dynamic" inflates δ by 1 % to stay on the safe side.
 DYNAMIC_MARGIN = 1.01
-DEFAULT_THEOREM1 = "dynamic"
+DEFAULT_THEOREM1 = "dynamic-ks"
+# iterations of k ← F·δ/b(k_s·ρ∞/k) from k = F·δ/h_M when ρ∞ is fixed: every iterate is
+# an upper bound of the exact k_min (the map is monotone), 6 reach it to < 1e-6.
+KS_FIXED_POINT_ITERS = 6
 F_REF_DEFAULT = 40.0
 # K is measured at F_ref in reaction mode; with F* close to F_ref the escape comes late in
 # the pulse and max|e| is a few ρ∞ (K at 11 N for F* = 10.8 N is 1577 N/m vs 654 at 40 N),
@@ -138,8 +184,12 @@ BOUND_EPS = 1e-9  # relative slack so that rounding never crosses a ≤ constrai
 # paper's gains: ∂log F*/∂log k ≈ 0.97, ∂log F*/∂log k_s ≈ 0.01, ∂log K/∂log k_s ≈ 0.26,
 # and l has ≈ 0 on both at l = 20 (e^{−l·t_on} = 6e-9).
 MIN_ELASTICITY = 0.05
-TOL_THRESHOLD_N = 0.5  # stop tolerances: tighter than the acceptance so that a fresh
-TOL_STIFFNESS_REL = 0.025  # 3-s re-simulation at 0.1 N resolution lands inside it
+# Stop tolerances, tighter than the acceptance so that a fresh 3-s re-simulation lands
+# inside it: its threshold is the lower end of a 0.1 N bracket (0.8 + 0.1 < 1 N), and its
+# K at F_ref comes from the same pulse as the tuner's (half the ±5 % band left for the
+# longer horizon and for F_ref's own rounding).
+TOL_THRESHOLD_N = 0.8
+TOL_STIFFNESS_REL = 0.025
 ACCEPT_THRESHOLD_N = 1.0  # a result counts as feasible inside these
 ACCEPT_STIFFNESS_REL = 0.05
 # Bracket width of F* while tuning; the IFT gradient at F_lo is then within ~1 % and the
@@ -149,18 +199,27 @@ THRESHOLD_RESOLUTION_N = 1e-3
 # d·dt/ρ∞ ≈ 0.4–0.9 per step at escape), so when the escape shifts by one step, the last
 # in-funnel value of k·h(ξ) — and with it max|e| — jumps (measured at k = 0.3, l = 4:
 # +0.65 % jumps every ≈ 0.5 % of k, while the slope between jumps, which is what
-# jax.jvp returns exactly, has the opposite sign). The tuners therefore use secant
-# slopes of K over ±5 % gain steps (spanning many teeth); the threshold (a separatrix
-# property) is smooth and keeps its IFT derivative.
-K_FD_REL = 0.05
+# jax.jvp returns exactly, has the opposite sign; at k_s ≈ 11, kv ≈ 16, F* = 28 N the
+# teeth are −6 % every ≈ 2.5 % of k or 3.5 % of kv). The tuners therefore use secant
+# slopes of K over ±15 % gain steps (the teeth then bias an elasticity by ≲ 0.2); the
+# threshold (a separatrix property) is smooth and keeps its IFT derivative.
+K_FD_REL = 0.15
 BATCH = 8  # rollouts per compiled primal call (one program for every tuner and test)
 HORIZON_AFTER_PULSE_S = 0.3  # max|e| and max|ξ| peak by t_off + 0.1 s in every case seen
 # Theorem 1 is conservative: F*_sim/F_pred ≈ 1.09 (static) / 1.02 (dynamic) at the
 # paper's gains; used only to centre the first threshold bracket and the warm start.
-_F_RATIO_GUESS = {"static": 1.09, "dynamic": 1.025, "off": 1.09}
+_F_RATIO_GUESS = {
+    "static": 1.09,
+    "dynamic": 1.025,
+    "static-ks": 1.08,
+    "dynamic-ks": 1.02,
+    "off": 1.09,
+}
 _BRACKET_REL = 0.15
 SATURATION = 0.02  # a gain within 2 % (in log-box fraction) of a bound "touches" it
 GRID_LEVELS = {"k": 5, "ks": 5, "rho_inf": 3, "kv": 3, "l": 3}
+U_CLIP = 1e-4  # grid coordinates (log-box fractions) stay in [U_CLIP, 1 - U_CLIP]
+U_EDGE = 2e-3  # a grid coordinate this close to 0 or 1 is on its bound (active set)
 _BINDING_NAMES = {  # (gain, side) → constraint that the bound stands for
     ("k", "lo"): "theorem1",
     ("k", "hi"): "discretisation",
@@ -447,9 +506,50 @@ def _logbox(th, lo, hi):
     return jnp.exp(a + (b - a) * jax.nn.sigmoid(th))
 
 
+def _delta_model(theorem1: str) -> str:
+    """The Δ model ("static"/"dynamic") of a ``THEOREM1_MODELS`` name ("off": static)."""
+    return "dynamic" if theorem1.startswith("dynamic") else "static"
+
+
+def _keeps_ks(theorem1: str) -> bool:
+    return theorem1.endswith("-ks")
+
+
+def _b_ks(a):
+    """b(a) = max over ζ ∈ [0, 1] of h(ζ) + a·ζ for the sine h; b(0) = h_M = π/4.
+
+    The maximiser solves h'(ζ) = −a: ζ* = arccos(−4a/π²)/π (clipped a hair inside
+    [−1, 1] so the derivative stays finite; clipping only lowers b, i.e. is safe)."""
+    c = jnp.clip(-4.0 * a / jnp.pi**2, -1.0 + 1e-9, 1.0)
+    z = jnp.arccos(c) / jnp.pi
+    return jnp.pi / 4.0 * jnp.sin(jnp.pi * z) + a * z
+
+
+def _k_lo(spec: _Spec, names: tuple, theorem1: str, kv, ks):
+    """Lower end of k's box: Theorem 1 at the target force (see ``THEOREM1_MODELS``)."""
+    if theorem1 == "off":
+        delta = _delta_unit(kv * spec.kv_shape, spec, "static")
+        return K_OFF_FRACTION * spec.f_guard * delta / spec.h_m
+    need = spec.f_guard * _delta_unit(kv * spec.kv_shape, spec, _delta_model(theorem1))
+    if not _keeps_ks(theorem1):
+        return need / spec.h_m * (1.0 + BOUND_EPS)
+    if "rho_inf" in names:  # ρ∞ ≥ c·k (discretisation): worst case ρ∞ = c·k
+        c = jnp.pi**2 * spec.dt / (4.0 * spec.limit) * (1.0 + BOUND_EPS)
+        return need / _b_ks(ks * c) * (1.0 + BOUND_EPS)
+    k = need / spec.h_m
+    for _ in range(KS_FIXED_POINT_ITERS):
+        k = need / _b_ks(ks * spec.fixed[2] / k)
+    return k * (1.0 + BOUND_EPS)
+
+
+@_jit(static_argnames=("names", "theorem1"))
+def _k_lo_jit(spec, names, theorem1, kv, ks):
+    return _k_lo(spec, names, theorem1, kv, ks)
+
+
 def _delta_unit(kv_vec, spec: _Spec, model: str):
     """δ(kv) = Δ(F)/F: max over the window of the axis disturbance per newton."""
-    if model == "dynamic":
+    if _delta_model(model) == "dynamic":
 
         def step(s, inp):
             jtn, minv, f = inp
@@ -467,13 +567,10 @@ def _gains5(theta, spec: _Spec, names: tuple, theorem1: str):
     th = dict(zip(names, [theta[i] for i in range(len(names))], strict=True))
     fx = spec.fixed
     kv = _logbox(th["kv"], spec.kv_lo, spec.kv_hi) if "kv" in th else fx[3]
+    ks = jnp.exp(th["ks"]) if "ks" in th else fx[1]
     if "k" in th:
-        if theorem1 == "off":
-            delta = _delta_unit(kv * spec.kv_shape, spec, "static")
-            k_lo = K_OFF_FRACTION * spec.f_guard * delta / spec.h_m
-        else:
-            delta = _delta_unit(kv * spec.kv_shape, spec, theorem1)
-            k_lo = spec.f_guard * delta / spec.h_m * (1.0 + BOUND_EPS)
+        # k_lo ≤ the plain (17) bound < k_hi whenever make_problem found k's box non-empty
+        k_lo = jnp.minimum(_k_lo(spec, names, theorem1, kv, ks), spec.k_hi * (1 - 1e-6))
         k = _logbox(th["k"], k_lo, spec.k_hi)
     else:
         k = fx[0]
@@ -482,28 +579,27 @@ def _gains5(theta, spec: _Spec, names: tuple, theorem1: str):
         rho_inf = _logbox(th["rho_inf"], r_lo, spec.rho_inf_hi)
     else:
         rho_inf = fx[2]
-    ks = jnp.exp(th["ks"]) if "ks" in th else fx[1]
     l = jnp.exp(th["l"]) if "l" in th else fx[4]
     return jnp.stack([k, ks, rho_inf, kv, l])
 
 
-@functools.partial(jax.jit, static_argnames=("names", "theorem1"))
+@_jit(static_argnames=("names", "theorem1"))
 def _gains5_jit(theta, spec, names, theorem1):
     return _gains5(theta, spec, names, theorem1)
 
 
-@functools.partial(jax.jit, static_argnames=("names", "theorem1"))
+@_jit(static_argnames=("names", "theorem1"))
 def _gains5_rows(thetas, spec, names, theorem1):
     return jax.vmap(lambda th: _gains5(th, spec, names, theorem1))(thetas)
 
 
-@functools.partial(jax.jit, static_argnames=("names", "theorem1"))
+@_jit(static_argnames=("names", "theorem1"))
 def _gains5_jac(theta, spec, names, theorem1):
     f = lambda th: _gains5(th, spec, names, theorem1)  # noqa: E731
     return f(theta), jax.jacfwd(f)(theta)
 
 
-@functools.partial(jax.jit, static_argnames=("model",))
+@_jit(static_argnames=("model",))
 def _delta_jit(kv_vec, spec, model):
     return _delta_unit(kv_vec, spec, model)
 
@@ -522,18 +618,15 @@ def _bounds(problem: Problem, g: dict) -> dict:
     """{gain: (lo, hi)} of each tuned bounded gain at the gains ``g`` (host); k_s and l
     (positive, unbounded) get their ``GRID_RANGE``."""
     sp = problem.spec
-    kv_vec = g["kv"] * np.asarray(sp.kv_shape)
     out = {}
     for name in problem.tune:
         if name == "kv":
             out[name] = (float(sp.kv_lo), float(sp.kv_hi))
         elif name == "k":
-            if problem.theorem1 == "off":
-                d = float(_delta_jit(jnp.asarray(kv_vec), sp, "static"))
-                lo = K_OFF_FRACTION * float(sp.f_guard) * d / float(sp.h_m)
-            else:
-                d = float(_delta_jit(jnp.asarray(kv_vec), sp, problem.theorem1))
-                lo = float(sp.f_guard) * d / float(sp.h_m) * (1 + BOUND_EPS)
+            lo = _k_lo_jit(
+                sp, problem.tune, problem.theorem1, jnp.float64(g["kv"]), jnp.float64(g["ks"])
+            )
+            lo = min(float(lo), float(sp.k_hi) * (1 - 1e-6))
             out[name] = (lo, float(sp.k_hi))
         elif name == "rho_inf":
             lo = g["k"] * math.pi**2 * problem.dt / (4 * float(sp.limit)) * (1 + BOUND_EPS)
@@ -599,10 +692,13 @@ def _theta_to_u(problem: Problem, theta):
 
 
 def predicted_threshold(problem: Problem, g: dict, model: str | None = None) -> float:
-    """Theorem 1's threshold F_pred = h_M·k/δ(kv) [N] for the given model."""
+    """Theorem 1's threshold [N] for ``model`` (default: the problem's; "off": static):
+    F_pred = h_M·k/δ(kv), or k·b(k_s·ρ∞/k)/δ(kv) for the "-ks" models."""
     model = model or ("static" if problem.theorem1 == "off" else problem.theorem1)
     kv_vec = jnp.asarray(g["kv"] * np.asarray(problem.spec.kv_shape))
-    d = float(_delta_jit(kv_vec, problem.spec, model))
+    d = float(_delta_jit(kv_vec, problem.spec, _delta_model(model)))
+    if _keeps_ks(model):
+        return g["k"] * float(_b_ks(g["ks"] * g["rho_inf"] / g["k"])) / d
     return float(problem.spec.h_m) * g["k"] / d
 
 
@@ -697,7 +793,7 @@ def _closest_problem(prob: Problem) -> Problem:
     F_t, K_t = prob.threshold_N, prob.stiffness_N_per_m
     for c in prob.prior:
         if "max_threshold_N" in c.detail:
-            F_t = min(F_t, 0.98 * c.detail["max_threshold_N"])
+            F_t = min(F_t, 0.95 * c.detail["max_threshold_N"])  # room for conservatism
         if c.name == "stiffness_floor":
             K_t = max(K_t, 1.02 * c.detail["K_floor_N_per_m"])
     spec = prob.spec._replace(f_guard=jnp.float64(F_t))
@@ -835,7 +931,7 @@ def _core(m, x, base: sim.Params, kv_shape, cfg):
 N_TANGENTS = 6  # one compiled forward-mode program for every tuned set (padded tangents)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg",))
+@_jit(static_argnames=("cfg",))
 def _jvp(m, x, tangents, base, kv_shape, cfg):
     """``_core`` at x (6,) and its derivatives along each row of ``tangents`` (6, 6)."""
     f = functools.partial(_core, m, base=base, kv_shape=kv_shape, cfg=cfg)
@@ -927,13 +1023,15 @@ def check_gains(problem: Problem, gains: dict) -> dict:
     F_t = problem.threshold_N
     out = {}
     kv_vec = jnp.asarray(g["kv"] * np.asarray(sp.kv_shape))
-    for model in ("static", "dynamic"):
-        d = float(_delta_jit(kv_vec, sp, model))
+    a = g["ks"] * g["rho_inf"] / g["k"]
+    for model in ("static", "dynamic", "static-ks", "dynamic-ks"):
+        d = float(_delta_jit(kv_vec, sp, _delta_model(model)))
+        bound = g["k"] * (float(_b_ks(a)) if _keeps_ks(model) else float(sp.h_m))
         out[f"theorem1_{model}"] = {
             "delta_at_target_m_per_s": F_t * d,
-            "bound_hM_k_m_per_s": float(sp.h_m) * g["k"],
-            "holds": bool(F_t * d < float(sp.h_m) * g["k"]),
-            "predicted_threshold_N": float(sp.h_m) * g["k"] / d,
+            "bound_m_per_s": bound,
+            "holds": bool(F_t * d < bound),
+            "predicted_threshold_N": bound / d,
         }
     ratio = g["k"] * math.pi**2 * problem.dt / (4 * g["rho_inf"])
     out["discretisation"] = {"ratio": ratio, "limit": L, "holds": bool(ratio <= L * (1 + 1e-6))}
@@ -942,12 +1040,17 @@ def check_gains(problem: Problem, gains: dict) -> dict:
     rho0 = float(sp.rho0)
     e0 = float(np.max(np.abs(problem.e0)))
     model = "static" if problem.theorem1 == "off" else problem.theorem1
-    d = F_t * float(_delta_jit(kv_vec, sp, model))
-    try:
-        _, z2 = law.invariant_set(d, g["k"])
-        z2 = float(z2)
-    except ValueError:
-        z2 = float("nan")
+    d = F_t * float(_delta_jit(kv_vec, sp, _delta_model(model)))
+    if _keeps_ks(model):  # largest ζ with k·h(ζ) + k_s·ρ∞·ζ ≥ Δ (on a fine grid)
+        z = np.linspace(0.0, 1.0, 100001)
+        ok = g["k"] * math.pi / 4 * np.sin(math.pi * z) + g["ks"] * g["rho_inf"] * z >= d
+        z2 = float(z[ok].max()) if ok.any() else float("nan")
+    else:
+        try:
+            _, z2 = law.invariant_set(d, g["k"])
+            z2 = float(z2)
+        except ValueError:
+            z2 = float("nan")
     out["remark2"] = {
         "e0_m": e0,
         "zeta2": z2,
@@ -1217,10 +1320,10 @@ def _warm_theta(problem: Problem) -> np.ndarray:
 
 
 def _k_fd_steps(problem: Problem, dg, g5):
-    """θ-steps that move each tuned gain by ~``K_FD_REL`` in log (capped at 2)."""
+    """θ-steps that move each tuned gain by ~``K_FD_REL`` in log (capped at 3)."""
     idx = [GAINS.index(n) for n in problem.tune]
     dlog = np.abs(np.array([dg[i, j] / g5[i] for j, i in enumerate(idx)]))
-    return np.minimum(K_FD_REL / np.maximum(dlog, 1e-12), 2.0)
+    return np.minimum(K_FD_REL / np.maximum(dlog, 1e-12), 3.0)
 
 
 def _grad_eval(m, problem, theta, guess, width, counter):
@@ -1263,10 +1366,16 @@ def _grad_eval(m, problem, theta, guess, width, counter):
     Ks = problem.f_ref_N / r["e"]
     nominal = (r["xi"] < 1.0) | r["diverged"]
     K = float("inf") if nominal[0] else float(Ks[0])
-    if nominal.any():
-        dlogK = np.zeros(p)
-    else:
-        dlogK = (np.log(Ks[1::2]) - np.log(Ks[2::2])) / (2 * h)
+    logK = np.where(nominal, np.nan, np.log(Ks))
+    dlogK = np.full(p, np.nan)  # NaN: F_ref nominal on both sides, slope unknown
+    for j in range(p):
+        up, dn = logK[1 + 2 * j], logK[2 + 2 * j]
+        if np.isfinite(up) and np.isfinite(dn):
+            dlogK[j] = (up - dn) / (2 * h[j])
+        elif np.isfinite(logK[0]) and (np.isfinite(up) or np.isfinite(dn)):
+            dlogK[j] = (up - logK[0]) / h[j] if np.isfinite(up) else (logK[0] - dn) / h[j]
+    known = bool(np.all(np.isfinite(dlogK)))
+    dlogK = np.nan_to_num(dlogK)
     dK = K * dlogK
     if not np.isfinite(hi):
         K = float("inf")
@@ -1292,6 +1401,7 @@ def _grad_eval(m, problem, theta, guess, width, counter):
         grad=grad,
         loss=_loss(problem, F, K),
         xi_lo=float(xi_lo),
+        dK_known=known,
     )
 
 
@@ -1348,7 +1458,9 @@ def grad_init(
         dlogg = ev["dg"][idx, :] / ev["g5"][idx, None]
         inv = np.linalg.inv(dlogg)
         eF = (ev["dF"] / ev["F"]) @ inv
-        eK = (ev["dK"] / ev["K"]) @ inv if np.isfinite(ev["K"]) else np.ones_like(eF)
+        # (K's row is only judged where every secant was in reaction mode)
+        ok_K = np.isfinite(ev["K"]) and ev["dK_known"]
+        eK = (ev["dK"] / ev["K"]) @ inv if ok_K else np.ones_like(eF)
         _elasticity_check(problem, ev["g5"], eF, eK)
     rec = _record(0, ev, counter, t0, problem)
     _log_record(rec, callback)
@@ -1459,7 +1571,7 @@ def tune_grad(
     orig = problem
     work = _closest_problem(problem) if problem.prior else problem
     for c in problem.prior:
-        log.warning("infeasible: %s (%s)", c.name, c.message)
+        log.info("infeasible: %s (%s)", c.name, c.message)
     if optimizer is None or isinstance(optimizer, str):
         optimizer = default_optimizer(optimizer or "gauss_newton")
     st = grad_init(m, work, theta0, optimizer, callback=callback, _t0=t0)
@@ -1470,8 +1582,10 @@ def tune_grad(
         if max_seconds is not None and time.perf_counter() - t0 > max_seconds:
             break
         st = grad_update(m, work, st, optimizer, callback=callback, _t0=t0)
-        if st.step_scale < 1e-3:
-            break  # no descent left along the optimizer's direction
+        if not st.history[-1].get("accepted", True):
+            if st.step_scale < 1e-2:
+                break  # backtracking found no descent along the optimizer's direction
+            continue  # a rejected trial is part of the line search, not a stale step
         if st.best[0] < 0.98 * best_loss:
             best_loss, stale = st.best[0], 0
         else:
@@ -1515,7 +1629,7 @@ def tune_grid(
     problem: Problem,
     *,
     levels: dict | None = None,
-    refine: int = 6,
+    refine: int = 8,
     step: float | None = None,
     callback: Callable[[dict], None] | None = None,
 ) -> TuneResult:
@@ -1526,15 +1640,16 @@ def tune_grid(
     vectorised bisection (one force per point and round, all points in one batch) and its
     stiffness at F_ref. From the best point, each refinement evaluates a central-difference
     stencil (2p points, step h in fractions), fits the local linear model of
-    (log F*, log K), takes the least-norm Gauss-Newton step (≤ 2h per coordinate),
-    keeps it if it improves and halves h otherwise. Before the grid, the same stencil at the
+    (log F*, log K), takes the least-norm Gauss-Newton step (gains held on a bound they
+    push against; the step scaled to ≤ 2h per coordinate), keeps it if it improves, and
+    halves h. Before the grid, the same stencil at the
     paper's gains checks that the tuned set can move both targets (ValueError if not).
     """
     t0 = time.perf_counter()
     orig = problem
     work = _closest_problem(problem) if problem.prior else problem
     for c in problem.prior:
-        log.warning("infeasible: %s (%s)", c.name, c.message)
+        log.info("infeasible: %s (%s)", c.name, c.message)
     names = work.tune
     p = len(names)
     counter = _Counter()
@@ -1546,7 +1661,7 @@ def tune_grid(
         for j in range(p):
             for s in (+1, -1):
                 u = u0.copy()
-                u[j] = np.clip(u[j] + s * h, 1e-4, 1 - 1e-4)
+                u[j] = np.clip(u[j] + s * h, U_CLIP, 1 - U_CLIP)
                 U.append(u)
         return np.array(U)
 
@@ -1624,9 +1739,21 @@ def tune_grid(
             r = np.array(
                 [math.log(Fs[0] / work.threshold_N), math.log(Ks[0] / work.stiffness_N_per_m)]
             )
-            du = -np.linalg.lstsq(J, r, rcond=None)[0]
-            du = np.clip(du, -2 * h, 2 * h)
-            uc = np.clip(U[0] + du, 1e-4, 1 - 1e-4)
+            # active set: a gain on a bound of its box whose step points outside is held
+            # there (its column dropped), so the step goes to the gains that can move
+            free = np.ones(p, bool)
+            for _ in range(p):
+                du = np.zeros(p)
+                if free.any():
+                    du[free] = -np.linalg.lstsq(J[:, free], r, rcond=None)[0]
+                held = ((U[0] <= U_EDGE) & (du < 0)) | ((U[0] >= 1 - U_EDGE) & (du > 0))
+                if not (held & free).any():
+                    break
+                free &= ~held
+            # trust region: the whole step scaled to ≤ 2h per coordinate (clipping each
+            # coordinate alone would break the balance between F* and K that it solves)
+            du = du * min(1.0, 2 * h / max(float(np.max(np.abs(du))), 1e-300))
+            uc = np.clip(U[0] + du, U_CLIP, 1 - U_CLIP)
             g5c, Fc, Kc, lc = _grid_eval(
                 m, work, uc[None], counter, tol=THRESHOLD_RESOLUTION_N * 10
             )
@@ -1718,7 +1845,16 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default=",".join(DEFAULT_TUNE),
         help=f"gains to tune, from {','.join(GAINS)} (default k,ks,rho_inf)",
     )
-    p.add_argument("--method", default="grad", help="grad (optax Adam) or grid")
+    p.add_argument(
+        "--method",
+        default="grad",
+        help="grad (optax, implicit-function gradient of the threshold) or grid",
+    )
+    p.add_argument(
+        "--optimizer",
+        default="gauss_newton",
+        help=f"grad's optax chain: {', '.join(OPTIMIZERS)} (see default_optimizer)",
+    )
     p.add_argument(
         "--f-ref",
         type=float,
@@ -1739,6 +1875,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to the current ``sys.stderr`` (looked up at each record)."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value):
+        pass
+
+
 def cmd_tune(args) -> int:
     """``ppcr tune``: validate, tune, print (ValueError → the CLI's exit status 2)."""
     from .cli import _jax_setup
@@ -1748,8 +1896,8 @@ def cmd_tune(args) -> int:
         raise ValueError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
     if args.max_iter < 0:
         raise ValueError(f"--max-iter must be >= 0, got {args.max_iter}")
-    if not args.quiet:
-        handler = logging.StreamHandler(sys.stderr)
+    if not args.quiet and not any(isinstance(h, _StderrHandler) for h in log.handlers):
+        handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("ppcr tune: %(message)s"))
         log.addHandler(handler)
         log.setLevel(logging.INFO)
@@ -1762,7 +1910,11 @@ def cmd_tune(args) -> int:
         theorem1=args.theorem1,
     )
     m = setup(problem.robot, problem.dt)
-    kw = {"max_iter": args.max_iter} if args.method == "grad" else {}
+    if args.optimizer not in OPTIMIZERS:
+        raise ValueError(
+            f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {args.optimizer!r}"
+        )
+    kw = {"max_iter": args.max_iter, "optimizer": args.optimizer} if args.method == "grad" else {}
     res = tune(m, problem, args.method, **kw)
     if args.json:
         print(json.dumps(res.to_dict()))

@@ -117,7 +117,7 @@ def test_ift_point_is_on_the_nominal_branch(sens):
     assert sens["bracket"][1] - sens["bracket"][0] <= FD_TOL_N
 
 
-@pytest.mark.parametrize("theorem1", ["static", "dynamic"])
+@pytest.mark.parametrize("theorem1", ["static", "dynamic", "static-ks", "dynamic-ks"])
 def test_reparametrisation_maps_any_theta_into_the_feasible_set(theorem1):
     prob = tuning.make_problem(25.0, 900.0, tune=tuning.GAINS, theorem1=theorem1)
     sp = prob.spec
@@ -129,8 +129,18 @@ def test_reparametrisation_maps_any_theta_into_the_feasible_set(theorem1):
     k, ks, rho_inf, kv, l = g5.T
     kv_vec = kv[:, None] * np.asarray(sp.kv_shape)[None]
     delta = np.array(jax.vmap(lambda v: tuning._delta_unit(v, sp, theorem1))(jnp.asarray(kv_vec)))
-    # Theorem 1 (17) at the target force
-    assert np.all(prob.threshold_N * delta < float(sp.h_m) * k)
+    # Theorem 1 at the target force: (17), or with the k_s term kept, checked here by brute
+    # force over ζ (independent of the closed-form maximiser in tuning._b_ks)
+    if theorem1.endswith("-ks"):
+        z = np.linspace(0.0, 1.0, 20001)[None, :]
+        bound = np.max(
+            k[:, None] * math.pi / 4 * np.sin(math.pi * z) + (ks * rho_inf)[:, None] * z, axis=1
+        )
+        # and it is never weaker than (17)
+        assert np.all(bound >= float(sp.h_m) * k)
+    else:
+        bound = float(sp.h_m) * k
+    assert np.all(prob.threshold_N * delta < bound)
     # discretisation k π² dt / (4 ρ∞) ≤ L, and the library's own check agrees
     ratio = k * math.pi**2 * prob.dt / (4 * rho_inf)
     assert np.all(ratio <= sim.DISCRETISATION_LIMIT)
@@ -212,36 +222,101 @@ def test_cli_bad_input_exit_status_2(capsys):
         args.func(args)
 
 
+def test_cli_bad_input_one_line_exit_2(capsys):
+    """Through ``ppcr``'s own entry point: one line on stderr, status 2, no traceback."""
+    cases = [
+        (["--threshold", "-5", "--stiffness", "650"], "--threshold"),
+        (["--threshold", "20", "--stiffness", "0"], "--stiffness"),
+        (["--threshold", "20", "--stiffness", "650", "--tune", "k,kp"], "unknown gain 'kp'"),
+        (["--threshold", "20", "--stiffness", "650", "--method", "newton"], "--method"),
+    ]
+    for argv, words in cases:
+        assert cli.main(["tune", *argv]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("ppcr: error: ") and words in err, err
+        assert err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_cli_tuned_set_that_cannot_move_a_target_exit_2(m, capsys):
+    # l at the paper's l = 20 moves neither target (e^{-l t_on} = 6e-9); the tuner finds
+    # the zero Jacobian row at its start point, before any optimisation.
+    assert cli.main(["tune", "--threshold", "20", "--stiffness", "650", "--tune", "l"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err[-1].startswith("ppcr: error: --tune l cannot move"), err
+    assert not any("Traceback" in line for line in err)
+
+
+def test_parser_registers_tune_without_importing_jax():
+    import subprocess
+    import sys
+
+    code = (
+        "import sys; from ppcr_jax import cli; p = cli.build_parser(); "
+        "a = p.parse_args(['tune', '--threshold', '20', '--stiffness', '650']); "
+        "print(a.command, 'jax' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["tune", "False"]
+
+
 # ------------------------------------------------------------------------- acceptance
 
 # (threshold N, stiffness N/m, tuned gains, Theorem-1 model, feasible?). Issue 6 asks for
-# (20, 650) with K_v fixed and (28, 1500) with K_v tuned. With Theorem 1 enforced at the
-# target, the achieved threshold exceeds the target by the theorem's conservatism; for
-# (28, 1500) (k_s ≈ 20-25 1/s) that is ≈ 5 %, beyond ±1 N: reported infeasible, binding
-# "theorem1"; without the Theorem-1 constraint it is reachable.
+# (20, 650) with K_v fixed and (28, 1500) with K_v tuned, and (40, 300) with K_v fixed to
+# be infeasible. With Theorem 1 enforced at the target the achieved threshold exceeds the
+# target by the theorem's conservatism; plain (17) ("dynamic") ignores the −k_s·ξ term of
+# (16), which at the k_s ≈ 20 1/s that 1500 N/m needs makes it ≈ 5 % conservative
+# (F* ≥ 29.6 N, beyond ±1 N: reported infeasible, binding "theorem1"); "dynamic-ks" (the
+# default) keeps that term.
 ACCEPTANCE = [
-    (20.0, 650.0, "k,ks,rho_inf", "dynamic", True),
-    (28.0, 1500.0, "k,ks,rho_inf,kv", "off", True),
-    (28.0, 1500.0, "k,ks,rho_inf,kv", "dynamic", False),
-    (40.0, 300.0, "k,ks,rho_inf", "dynamic", False),
+    (20.0, 650.0, "k,ks,rho_inf", "dynamic-ks", True),
+    (28.0, 1500.0, "k,ks,rho_inf,kv", "dynamic-ks", True),
+    (40.0, 300.0, "k,ks,rho_inf", "dynamic-ks", False),
 ]
 GRAD_BUDGET_S = 120.0  # issue 6: the gradient tuner finishes within 2 min (warm cache)
+# acceptance of a re-simulated result (issue 6): threshold ±1 N, stiffness ±5 %
+ACCEPT_THRESHOLD_N = 1.0
+ACCEPT_STIFFNESS_REL = 0.05
+
+
+def resimulate_independently(gains, f_ref=40.0):
+    """The paper's Fig. 6 sweep (3 s, 5:61:1 N plus F_ref, threshold to 0.1 N) with
+    ``gains``, built from ``sim``/``experiments`` only — none of the tuner's code."""
+    from ppcr_jax import experiments
+
+    m, params, site = experiments.setup("arm3", dt=1e-3, dtype=jnp.float64)
+    kv = np.asarray(params.kv, dtype=float)
+    params = sim.replace(
+        params,
+        **{
+            "gains.k": gains["k"],
+            "gains.k_s": gains["ks"],
+            "gains.rho_inf": gains["rho_inf"],
+            "gains.l": gains["l"],
+            "kv": gains["kv"] * kv / kv.max(),
+        },
+    )
+    forces = np.union1d(np.arange(5.0, 61.0, 1.0), [f_ref])
+    res = experiments.stiffness_curve(m, params, forces, "x", site=site, duration=3.0)
+    return res.threshold_N, float(res.stiffness[np.flatnonzero(forces == f_ref)[0]])
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("method", tuning.METHODS)
 @pytest.mark.parametrize("F_t, K_t, tune, theorem1, feasible", ACCEPTANCE)
-def test_acceptance(F_t, K_t, tune, theorem1, feasible, method):
+def test_acceptance(m, F_t, K_t, tune, theorem1, feasible, method):
     prob = tuning.make_problem(F_t, K_t, tune=tune, theorem1=theorem1)
-    m = tuning.setup()
     res = tuning.tune(m, prob, method).to_dict()
     json.dumps(res)
     assert res["feasible"] == feasible, res["binding_constraints"]
     if not feasible:
-        assert res["binding_constraint"] in ("theorem1", "reaction_mode_at_f_ref")
+        assert res["binding_constraint"] in ("reaction_mode_at_f_ref", "stiffness_floor")
+        assert {"reaction_mode_at_f_ref", "stiffness_floor"} <= {
+            c["name"] for c in res["binding_constraints"]
+        }
         return
-    thr, K, _ = tuning.resimulate(res["gains"], f_ref=prob.f_ref_N, m=m)
-    assert abs(thr - F_t) <= tuning.ACCEPT_THRESHOLD_N
-    assert abs(K / K_t - 1.0) <= tuning.ACCEPT_STIFFNESS_REL
+    thr, K = resimulate_independently(res["gains"], prob.f_ref_N)
+    assert abs(thr - F_t) <= ACCEPT_THRESHOLD_N, (thr, res["gains"])
+    assert abs(K / K_t - 1.0) <= ACCEPT_STIFFNESS_REL, (K, res["gains"])
     if method == "grad":
         assert res["seconds"] <= GRAD_BUDGET_S
