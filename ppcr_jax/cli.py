@@ -40,13 +40,40 @@ def _jax_setup(precision: str = "float64"):
 
 
 def _gain_args(p: argparse.ArgumentParser):
-    g = p.add_argument_group("gains (defaults: the paper's section 4.1)")
-    g.add_argument("--k", type=float, default=None, help="k of (27) [m/s] (0.3)")
-    g.add_argument("--ks", type=float, default=None, help="k_s [1/s] (5)")
-    g.add_argument("--rho0", type=float, default=None, help="rho_0 [m] (0.02)")
-    g.add_argument("--rho-inf", type=float, default=None, help="rho_inf [m] (1e-3)")
+    g = p.add_argument_group(
+        "gains (defaults: the robot's paper case, sim.default_params: arm3 section 4.1, "
+        "lwr4plus section 4.2)"
+    )
+    g.add_argument("--k", type=float, default=None, help="k of (27) [m/s] (arm3 0.3, lwr 0.4)")
+    g.add_argument("--ks", type=float, default=None, help="k_s [1/s] (arm3 5, lwr 3)")
+    g.add_argument("--rho0", type=float, default=None, help="rho_0 [m] (arm3 0.02, lwr 0.01)")
+    g.add_argument("--rho-inf", type=float, default=None, help="rho_inf [m] (arm3 1e-3, lwr 5e-3)")
     g.add_argument("--l", type=float, default=None, help="l [1/s] (20)")
-    g.add_argument("--kv", type=float, default=None, help="K_v = kv*I [N m s/rad] (15)")
+    g.add_argument(
+        "--kv",
+        default=None,
+        help="joint damping K_v [N m s/rad]: one number v gives K_v = v*I (every joint), a "
+        "comma list of one value per joint gives diag(list) (arm3: 15 = 15*I; lwr4plus: "
+        "25,50,25,25,2.5,0.25,0.025, the paper's 4.2 diagonal)",
+    )
+
+
+def _parse_kv(text: str, nv: int):
+    import numpy as np
+
+    try:
+        vals = np.array([float(v) for v in str(text).split(",") if v.strip()])
+    except ValueError:
+        raise ValueError(
+            f"--kv must be a number or a comma list of numbers, got {text!r}"
+        ) from None
+    if vals.size == 1:
+        return np.full(nv, vals[0])
+    if vals.size != nv:
+        raise ValueError(
+            f"--kv needs 1 value (K_v = v*I) or {nv} (one per joint), got {vals.size}: {text!r}"
+        )
+    return vals
 
 
 def _apply_gains(params, args):
@@ -63,11 +90,23 @@ def _apply_gains(params, args):
     if args.kv is not None:
         import numpy as np
 
-        upd["kv"] = np.full(np.shape(params.kv), args.kv)
+        upd["kv"] = _parse_kv(args.kv, int(np.shape(params.kv)[0]))
     return sim.replace(params, **upd) if upd else params
 
 
+def _stiffness_defaults(args):
+    """Fill the robot-specific defaults (``experiments.STIFFNESS_DEFAULTS``) left unset."""
+    from . import experiments as ex
+
+    d = ex.STIFFNESS_DEFAULTS[args.robot]
+    for name in ("forces", "axis", "duration", "feedforward"):
+        if getattr(args, name) is None:
+            setattr(args, name, d[name])
+    return d["mode_axes"]
+
+
 def cmd_stiffness(args) -> int:
+    mode_axes = _stiffness_defaults(args)
     _jax_setup(args.precision)
     import jax.numpy as jnp
     import numpy as np
@@ -81,10 +120,28 @@ def cmd_stiffness(args) -> int:
     dtype = jnp.float64 if args.precision == "float64" else jnp.float32
     if args.dt <= 0:
         raise ValueError(f"--dt must be > 0 s, got {args.dt}")
+    if not args.duration > 0:
+        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     m, params, site = ex.setup(args.robot, dt=args.dt, dtype=dtype)
     params = _apply_gains(params, args)
     law.validate_gains(params.gains)
-    res = ex.stiffness_curve(m, params, forces, args.axis, site=site, duration=args.duration)
+    t_off = float(params.impact.t_off)
+    if not args.duration > t_off:
+        raise ValueError(
+            f"--duration must be longer than the pulse (it ends at {t_off:g} s on "
+            f"{args.robot}), got {args.duration:g} s"
+        )
+    sim.check_discretisation(params.gains.k, params.gains.rho_inf, args.dt)
+    res = ex.stiffness_curve(
+        m,
+        params,
+        forces,
+        args.axis,
+        site=site,
+        duration=args.duration,
+        feedforward=args.feedforward,
+        mode_axes=mode_axes,
+    )
     out = {
         "threshold_N": res.threshold_N,
         "threshold_bracket_N": list(res.threshold_bracket),
@@ -92,13 +149,21 @@ def cmd_stiffness(args) -> int:
         "K_reaction_N_per_m": res.K_reaction_N_per_m,
         "rollouts": res.n_rollouts,
         "rows": res.rows(),
+        "robot": args.robot,
+        "axis": args.axis,
+        "feedforward": args.feedforward,
+        "mode_axes": mode_axes,
+        "duration_s": args.duration,
+        "kv": np.asarray(params.kv).tolist(),
     }
     if args.plot:
         sel = [
             float(np.clip(10.0, forces[0], forces[-1])),
             float(np.clip(40.0, forces[0], forces[-1])),
         ]
-        cfg = sim.Config(n_steps=int(round(args.duration / args.dt)), site=site)
+        cfg = sim.Config(
+            n_steps=int(round(args.duration / args.dt)), site=site, feedforward=args.feedforward
+        )
         batch = sim.replace(
             sim.broadcast(sim.replace(params, **{"impact.direction": ex.AXES[args.axis]}), 2),
             **{"impact.amplitude": np.array(sel)},
@@ -113,22 +178,44 @@ def cmd_stiffness(args) -> int:
             )
             for i, f in enumerate(sel)
         ]
+        if args.robot == "arm3":
+            titles = (
+                "Position error responses (paper Fig. 4)",
+                "Control efforts (paper Fig. 5)",
+                "Apparent stiffness vs impact force (paper Fig. 6)",
+            )
+        else:
+            what = f"{args.robot}, {args.axis}-push, {args.feedforward} feed-forward"
+            titles = (
+                f"Position errors ({what}; cf. paper Fig. 10)",
+                f"Control efforts ({what})",
+                f"Apparent stiffness vs push force ({what})",
+            )
         paths = [
-            plots.fig_errors(cases, os.path.join(args.plot, "fig4_errors.png")),
-            plots.fig_efforts(cases, os.path.join(args.plot, "fig5_efforts.png")),
-            plots.fig_stiffness(res, os.path.join(args.plot, "fig6_stiffness.png")),
+            plots.fig_errors(cases, os.path.join(args.plot, "fig4_errors.png"), titles[0]),
+            plots.fig_efforts(cases, os.path.join(args.plot, "fig5_efforts.png"), titles[1]),
+            plots.fig_stiffness(res, os.path.join(args.plot, "fig6_stiffness.png"), titles[2]),
         ]
         out["figures"] = [str(p) for p in paths]
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{'F_E [N]':>8} {'max|xi|':>9} {'max|e| [m]':>11} {'K [N/m]':>10}  mode")
+        by = "any axis" if mode_axes == "any" else "the force axis"
+        print(
+            f"{args.robot}: {args.axis}-pulses, {args.feedforward} feed-forward, "
+            f"{args.duration:g} s, mode from {by}"
+        )
+        print(
+            f"{'F_E [N]':>8} {'max|xi|':>9} {'max|xi_i|':>10} {'max|e| [m]':>11} "
+            f"{'K [N/m]':>10}  mode"
+        )
         for r in out["rows"]:
             flag = "  DIVERGED" if r["diverged"] else ""
             print(
-                f"{r['F_N']:8.2f} {r['max_abs_xi']:9.3f} {r['max_abs_e_m']:11.3e} "
-                f"{r['K_N_per_m']:10.1f}  {r['mode']}{flag}"
+                f"{r['F_N']:8.2f} {r['max_abs_xi']:9.3f} {r['max_abs_xi_all']:10.3f} "
+                f"{r['max_abs_e_m']:11.3e} {r['K_N_per_m']:10.1f}  {r['mode']}{flag}"
             )
+        print("(max|xi|, max|e|: on the force axis after onset; max|xi_i|: any axis, whole run)")
         print(
             f"threshold: {res.threshold_N:.2f} N (bracket {res.threshold_bracket[0]:.2f}"
             f"-{res.threshold_bracket[1]:.2f} N)"
@@ -166,20 +253,46 @@ def build_parser() -> argparse.ArgumentParser:
     from . import tuning as _tuning  # imports JAX lazily, on the first tuning call
 
     _tuning.add_parser(sub)
-    s = sub.add_parser("stiffness", help="apparent stiffness vs impact force (paper Fig. 6)")
-    s.add_argument("--forces", default="5:61:1", help="start:stop:step or list [N]")
-    s.add_argument("--axis", default="x", help="x, y or z")
-    s.add_argument("--robot", default="arm3", help="arm3 or lwr4plus")
+    s = sub.add_parser(
+        "stiffness",
+        help="apparent stiffness vs impact force (paper Fig. 6; LWR4+: section 4.2)",
+        description="Apparent stiffness F_E/max|e| vs pulse amplitude, modes and the "
+        "nominal-mode threshold. Defaults depend on --robot: arm3 = the paper's Fig. 6 "
+        "(x-pulses 5:61:1 N at 0.95-1.05 s, 3 s, full feed-forward (28), mode from the "
+        "force axis); lwr4plus = the section 4.2 push test (y-pushes 5:61:5 N at 0.5-0.8 s "
+        "holding p_d = [-0.431, 0.6, 0.5] m, 1.5 s, gravity-only feed-forward "
+        "u = -K_v s_q + G, mode from any axis).",
+    )
+    s.add_argument("--robot", default="arm3", choices=("arm3", "lwr4plus"), help="robot")
+    s.add_argument(
+        "--forces", default=None, help="start:stop:step or list [N] (arm3 5:61:1, lwr 5:61:5)"
+    )
+    s.add_argument("--axis", default=None, help="x, y or z (arm3 x, lwr4plus y)")
     s.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
-    s.add_argument("--duration", type=float, default=3.0, help="simulated time [s]")
+    s.add_argument(
+        "--duration", type=float, default=None, help="simulated time [s] (arm3 3, lwr 1.5)"
+    )
+    s.add_argument(
+        "--feedforward",
+        choices=("full", "gravity"),
+        default=None,
+        help="full = law (28); gravity = the paper's experimental u = -K_v s_q + G "
+        "(default: arm3 full, lwr4plus gravity)",
+    )
     s.add_argument("--precision", choices=("float64", "float32"), default="float64")
     _gain_args(s)
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.add_argument("--plot", metavar="DIR", default=None, help="write Figs. 4-6 as PNG")
     s.set_defaults(func=cmd_stiffness)
-    r = sub.add_parser("reproduce", help="the paper's simulation section: figures + report")
+    r = sub.add_parser(
+        "reproduce", help="the paper's sections 4.1 and 4.2 (simulated LWR4+): figures + report"
+    )
     r.add_argument("--out", default="ppcr-reproduction", help="output folder")
-    r.add_argument("--quick", action="store_true", help="coarse grids (about 2 min)")
+    r.add_argument(
+        "--quick",
+        action="store_true",
+        help="coarse grids; LWR4+ with the gravity-only feed-forward alone (about 2-3 min)",
+    )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_reproduce)
     return p
