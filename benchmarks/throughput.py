@@ -73,6 +73,11 @@ SHARDED_BATCH = 4096
 SHARDED_DEVICES = 2
 
 
+# The XLA CPU flag that the `ppcr` CLI and the tests set (ppcr_jax.cli.XLA_CPU_FLAG; kept
+# literal so that the parent process imports no JAX).
+XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
+
+
 def log(*args):
     print(*args, file=sys.stderr, flush=True)
 
@@ -395,9 +400,9 @@ def _parse(argv):
     )
     p.add_argument(
         "--xla-flags",
-        default="",
-        help="extra XLA_FLAGS for every point, e.g. "
-        "--xla-flags=--xla_cpu_use_fusion_emitters=false",
+        default=XLA_CPU_FLAG,
+        help=f"extra XLA_FLAGS for every point (default {XLA_CPU_FLAG}, the flag that "
+        "`ppcr` sets; --xla-flags='' measures XLA's defaults)",
     )
     # Internal (child process) options.
     p.add_argument("--point", default=None, help=argparse.SUPPRESS)
@@ -477,6 +482,7 @@ def main(argv=None):
     if args.point:
         return _point_child(args)
     t_start = time.perf_counter()
+    load_at_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
 
     points = {}
     for robot in args.robots:
@@ -533,6 +539,8 @@ def main(argv=None):
         "point_timeout_s": args.point_timeout,
         "dt": DT,
         "quick": args.quick,
+        "xla_flags": args.xla_flags,
+        "load_avg_at_start": load_at_start,
     }
     ref = points.get("arm3", {}).get("float32", {}).get(str(SHARDED_BATCH))
     if not args.no_sharded:

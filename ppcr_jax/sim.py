@@ -2,10 +2,19 @@
 
 One control period = ``substeps`` physics steps of MuJoCo's semi-implicit Euler. At the
 start of a period the engine's position and velocity stages run once (kinematics, com,
-composite inertia, factorised M, com velocities, RNE bias); the controller reads the
-quantities of that state — site position, ``mjx.jac``, ``full_m``, RNE biases at other
+composite inertia, com velocities, RNE bias); the controller reads the quantities of
+that state — site position, ``mjx.jac``, ``mjx.jac_dot``, ``full_m``, RNE biases at other
 velocities — and the same pass is then finished (actuation, acceleration, integration).
 There is no second forward pass per step (DESIGN.md §4).
+
+Small dense linear algebra (M = LLᵀ and its solve, JJᵀ + λ²I, the eigenvalues of the
+3 × 3 JJᵀ) is unrolled into elementwise arithmetic (``_cholesky``, ``_cho_solve``,
+``_sym3_eigvalsh``) instead of LAPACK calls: a batched LAPACK call per step does not
+fuse and, on CPU, runs as a per-matrix loop (measured on arm3, batch 4096, float32:
+replacing MJX's own ``cho_factor``/``cho_solve``, ``linalg.solve`` and ``eigvalsh`` and
+J̇q̇_r by ``mjx.jac_dot`` instead of ``jax.jvp`` gave 5.8× the env-steps/s; see
+``benchmarks/README.md``). MJX's ``fwd_position`` is therefore run without its
+``factor_m`` stage, and ``qacc`` is solved with the unrolled factor.
 
 Static vs dynamic (DESIGN.md §3): ``Config`` (a frozen, hashable dataclass) holds what
 changes the program — number of steps, substeps, controller, transform kind, what is
@@ -57,6 +66,10 @@ __all__ = [
 
 CONTROLLERS = ("proposed", "impedance", "switched")
 FEEDFORWARDS = ("full", "gravity")
+# How J̇·v is computed: "mjx" = ``mjx.jac_dot`` from the velocity stage's cdof_dot (equals
+# mj_jacDot; the default, cheapest); "jvp" = ``jax.jvp`` of q ↦ J(q)v along q̇ (a second
+# kinematics pass per step; kept as an independent check).
+JDOTS = ("mjx", "jvp")
 # Largest admissible k·π²·dt/(4ρ∞): explicit Euler on the outer loop's slope kπ²/(4ρ) is
 # stable below 2; we require a factor-2 margin so the discrete loop does not ring
 # (DESIGN.md §4). The tuner uses the same constant as a hard constraint.
@@ -182,6 +195,7 @@ class Config:
       kind: transformation kind of h (``law.KINDS``).
       record: "full" returns every step's ``Obs``; "summary" only the running ``Summary``.
       site: name of the end-effector site.
+      jdot: how J̇·v is computed, one of ``JDOTS``.
     """
 
     n_steps: int
@@ -191,6 +205,7 @@ class Config:
     kind: str = "sine"
     record: str = "full"
     site: str = "ee"
+    jdot: str = "mjx"
 
     def __post_init__(self):
         _checks.require(
@@ -210,6 +225,7 @@ class Config:
             ("feedforward", FEEDFORWARDS),
             ("kind", law.KINDS),
             ("record", ("full", "summary")),
+            ("jdot", JDOTS),
         ):
             val = getattr(self, name)
             if val not in allowed:
@@ -294,6 +310,11 @@ def make_model(
       device: where the model's arrays live (default: ``jax.devices()[0]``; in a
         multi-process run pass one of this process's ``jax.local_devices()``).
     """
+    if not mj_model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT:
+        raise ValueError(
+            'mj_model must disable constraints (<option><flag constraint="disable"/>): '
+            "the closed loop integrates the unconstrained acceleration qacc_smooth"
+        )
     if dt is not None:
         _checks.positive("dt", dt)
         mj_model = _copy_model(mj_model)
@@ -381,10 +402,78 @@ def _jac_times(m, d, sid, bid, q, v):
     return _site_jac(m, dq, sid, bid)[1] @ v
 
 
+def _jdot_times(m, d, sid, bid, v, how: str):
+    """J̇(q, q̇)·v at the current state (nv,) -> (3,); ``how`` one of ``JDOTS``."""
+    if how == "mjx":
+        from mujoco.mjx._src import support
+
+        return support.jac_dot(m, d, d.site_xpos[sid], bid)[0].T @ v
+    return jax.jvp(lambda q: _jac_times(m, d, sid, bid, q, v), (d.qpos,), (d.qvel,))[1]
+
+
+def _cholesky(A):
+    """Lower Cholesky factor L of a small SPD matrix, A = LLᵀ, unrolled over its static
+    size n (n ≤ ~10: n³/6 scalar operations that XLA fuses). A (n, n) -> L (n, n)."""
+    n = A.shape[0]
+    L = [[None] * n for _ in range(n)]
+    for j in range(n):
+        d = A[j, j] - sum((L[j][k] * L[j][k] for k in range(j)), jnp.zeros((), A.dtype))
+        L[j][j] = jnp.sqrt(d)
+        for i in range(j + 1, n):
+            r = A[i, j] - sum((L[i][k] * L[j][k] for k in range(j)), jnp.zeros((), A.dtype))
+            L[i][j] = r / L[j][j]
+    zero = jnp.zeros((), A.dtype)
+    return jnp.stack([jnp.stack([L[i][j] if j <= i else zero for j in range(n)]) for i in range(n)])
+
+
+def _cho_solve(L, B):
+    """Solve LLᵀX = B by unrolled forward and back substitution. L (n, n); B (n,) or
+    (n, k) -> X of B's shape."""
+    n = L.shape[0]
+    y = []
+    for i in range(n):
+        y.append((B[i] - sum((L[i, k] * y[k] for k in range(i)), jnp.zeros_like(B[i]))) / L[i, i])
+    x = [None] * n
+    for i in reversed(range(n)):
+        r = y[i] - sum((L[k, i] * x[k] for k in range(i + 1, n)), jnp.zeros_like(B[i]))
+        x[i] = r / L[i, i]
+    return jnp.stack(x)
+
+
+def _sym3_eigvalsh(A):
+    """(smallest, largest) eigenvalue of a symmetric 3 × 3 matrix in closed form
+    (trigonometric solution of the characteristic cubic). Absolute error ~ eps·‖A‖, which
+    resolves σ_min/σ_max = sqrt(λ_min/λ_max) down to ~sqrt(eps) (3e-4 in float32) — enough
+    for the SINGULAR_INV_COND = 1e-2 flag. A (3, 3) -> ((), ())."""
+    q = jnp.trace(A) / 3.0
+    off = A[0, 1] ** 2 + A[0, 2] ** 2 + A[1, 2] ** 2
+    p2 = (A[0, 0] - q) ** 2 + (A[1, 1] - q) ** 2 + (A[2, 2] - q) ** 2 + 2.0 * off
+    p = jnp.sqrt(p2 / 6.0)
+    iso = p <= jnp.finfo(A.dtype).tiny ** 0.5  # λ1 = λ2 = λ3 = q
+    B = (A - q * jnp.eye(3, dtype=A.dtype)) / jnp.where(iso, 1.0, p)
+    r = jnp.clip(jnp.linalg.det(B) / 2.0, -1.0, 1.0)
+    phi = jnp.arccos(r) / 3.0
+    lmax = q + 2.0 * p * jnp.cos(phi)
+    lmin = q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0)
+    return jnp.where(iso, q, lmin), jnp.where(iso, q, lmax)
+
+
+def _inv_cond(J):
+    """σ_min/σ_max of the (3, nv) site Jacobian (a diagnostic: no gradient flows)."""
+    A = jax.lax.stop_gradient(J @ J.T)
+    if A.shape == (3, 3):
+        lo, hi = _sym3_eigvalsh(A)
+    else:
+        sv = jnp.linalg.eigvalsh(A)
+        lo, hi = sv[0], sv[-1]
+    return jnp.sqrt(jnp.maximum(lo, 0.0) / hi)
+
+
 def _pinv(J, lam):
-    """Damped pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ (= J⁻¹ for square J and λ = 0)."""
+    """Damped pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ (= J⁻¹ for square J and λ = 0).
+    J (m, n) -> (n, m)."""
     A = J @ J.T + (lam**2) * jnp.eye(J.shape[0], dtype=J.dtype)
-    return jnp.linalg.solve(A, J).T
+    return _cho_solve(_cholesky(A), J).T
 
 
 # --------------------------------------------------------------------------- controllers
@@ -397,6 +486,7 @@ class _State(NamedTuple):
     p: jax.Array
     J: jax.Array
     M: jax.Array
+    L: jax.Array  # Cholesky factor of M (M = LLᵀ)
     bias: jax.Array  # b(q, q̇) = C(q, q̇)q̇ + G, the plant's own RNE bias
     q: jax.Array
     qd: jax.Array
@@ -419,7 +509,7 @@ def _proposed(m, d, st: _State, params: Params, cfg: Config, sid, bid):
     G = _bias(m, d, jnp.zeros_like(st.qd))
     u = -params.kv * s + params.g_scale * G
     if cfg.feedforward == "full":
-        jdot_qr = jax.jvp(lambda q: _jac_times(m, d, sid, bid, q, qr), (st.q,), (st.qd,))[1]
+        jdot_qr = _jdot_times(m, d, sid, bid, qr, cfg.jdot)
         qr_ddot = Jp @ (vr_dot - jdot_qr)
         c_qr = 0.25 * (_bias(m, d, st.qd + qr) - _bias(m, d, st.qd - qr))
         u = u + st.M @ qr_ddot + c_qr
@@ -431,13 +521,13 @@ def _impedance(m, d, st: _State, params: Params, cfg: Config, sid, bid, kp):
     pd, pd_dot, pd_ddot = quintic(st.t, params.task)
     e = st.p - pd  # reported with the paper's sign
     err, err_dot = -e, pd_dot - st.J @ st.qd  # the impedance's x̃ = p_d − p
-    Minv_JT = jnp.linalg.solve(st.M, st.J.T)
+    Minv_JT = _cho_solve(st.L, st.J.T)
     lam_inv = st.J @ Minv_JT
     w, V = jnp.linalg.eigh(0.5 * (lam_inv + lam_inv.T))
     Lam = (V / w) @ V.T
     Lam_half = (V / jnp.sqrt(w)) @ V.T
     Kd = 2.0 * imp.zeta * jnp.sqrt(kp) * Lam_half
-    jdot_qd = jax.jvp(lambda q: _jac_times(m, d, sid, bid, q, st.qd), (st.q,), (st.qd,))[1]
+    jdot_qd = _jdot_times(m, d, sid, bid, st.qd, cfg.jdot)
     f = Lam @ (pd_ddot - jdot_qd) + Kd @ err_dot + kp * err
     G = _bias(m, d, jnp.zeros_like(st.qd))
     u = st.J.T @ f + st.bias - (1.0 - params.g_scale) * G
@@ -454,14 +544,31 @@ def _impedance(m, d, st: _State, params: Params, cfg: Config, sid, bid, kp):
 
 
 def _stages(m, d):
-    d = mjx.fwd_position(m, d)
+    """The stages of MJX's ``fwd_position`` that a contact-free, camera-free arm needs
+    (kinematics, com, [tendons], composite inertia, transmission — not ``factor_m``: M is
+    factorised by ``_cholesky``; not collision/constraint: the closed loop integrates
+    ``qacc_smooth``, and the assets disable contacts and constraints), then
+    ``fwd_velocity``. Skipping the no-op stages measured 1.4× the env-steps/s (arm3)."""
+    from mujoco.mjx._src import smooth
+
+    d = smooth.kinematics(m, d)
+    d = smooth.com_pos(m, d)
+    if m.ntendon:
+        d = smooth.tendon(m, d)
+    d = smooth.crb(m, d)
+    if m.ntendon:
+        d = smooth.tendon_armature(m, d)
+    d = smooth.transmission(m, d)
     return mjx.fwd_velocity(m, d)
 
 
-def _finish(m, d, u, F, J):
+def _finish(m, d, u, F, J, L):
+    """Actuate, apply F at the site (qfrc_applied = JᵀF), solve M q̈ = f with M = LLᵀ,
+    and integrate one semi-implicit Euler step (MJX's ``fwd_actuation``, ``euler``)."""
     d = d.replace(ctrl=u, qfrc_applied=J.T @ F)
     d = mjx.fwd_actuation(m, d)
-    d = mjx.fwd_acceleration(m, d)
+    f = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied  # no xfrc
+    d = d.replace(qfrc_smooth=f, qacc_smooth=_cho_solve(L, f))
     d = d.replace(qacc=d.qacc_smooth)
     return mjx.euler(m, d)
 
@@ -533,7 +640,9 @@ def _rollout(m, params: Params, cfg: Config):
         t = i.astype(dtype) * dt
         d = _stages(m, d)
         p, J = _site_jac(m, d, sid, bid)
-        st = _State(t=t, p=p, J=J, M=mjx.full_m(m, d), bias=d.qfrc_bias, q=d.qpos, qd=d.qvel)
+        M = mjx.full_m(m, d)
+        L = _cholesky(M)
+        st = _State(t=t, p=p, J=J, M=M, L=L, bias=d.qfrc_bias, q=d.qpos, qd=d.qvel)
         F = external_force(t, p, params, env[0])
         touched = jnp.linalg.norm(F) > params.impedance.contact_threshold
         t_contact = jnp.where((t_contact == jnp.inf) & touched, t, t_contact)
@@ -547,8 +656,7 @@ def _rollout(m, params: Params, cfg: Config):
                 kp = jnp.where(t >= t_contact + imp.delay, imp.kp_low, imp.kp_high)
             u, e, xi, rho = _impedance(m, d, st, params, cfg, sid, bid, kp)
         pd = p - e
-        sv = jnp.linalg.eigvalsh(J @ J.T)  # ascending σ²
-        inv_cond = jnp.sqrt(jnp.maximum(sv[0], 0.0) / sv[-1])
+        inv_cond = _inv_cond(J)
         obs = Obs(
             t=t,
             p=p,
@@ -563,7 +671,7 @@ def _rollout(m, params: Params, cfg: Config):
             inv_cond=inv_cond,
             surface=env[0],
         )
-        d_new = _finish(m, d, u, F, J)
+        d_new = _finish(m, d, u, F, J, L)
         env_new = _surface_step(env, F, t, t_contact, params.wall, h)
 
         def sub(c, j):
@@ -573,7 +681,7 @@ def _rollout(m, params: Params, cfg: Config):
             pj, Jj = _site_jac(m, dc, sid, bid)
             Fj = external_force(tj, pj, params, ec[0])
             ec = _surface_step(ec, Fj, tj, t_contact, params.wall, h)
-            return (_finish(m, dc, u, Fj, Jj), ec), None
+            return (_finish(m, dc, u, Fj, Jj, _cholesky(mjx.full_m(m, dc))), ec), None
 
         if cfg.substeps > 1:
             (d_new, env_new), _ = jax.lax.scan(sub, (d_new, env_new), jnp.arange(1, cfg.substeps))
@@ -766,11 +874,12 @@ class Terms(NamedTuple):
     jdot_v: jax.Array
 
 
-def dynamics_terms(m, q, qd, v, site: str = "ee") -> Terms:
+def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx") -> Terms:
     """The controller's engine quantities at state (q, q̇) for a velocity v (e.g. q̇_r).
 
     Exposed for oracle tests against MuJoCo C and Pinocchio; the rollout uses the same
-    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,). Returns ``Terms``.
+    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,); jdot one of ``JDOTS``.
+    Returns ``Terms``.
     """
     sid = _site_id(m, site)
     bid = int(np.asarray(m.site_bodyid)[sid])
@@ -779,7 +888,9 @@ def dynamics_terms(m, q, qd, v, site: str = "ee") -> Terms:
     p, J = _site_jac(m, d, sid, bid)
     c = 0.25 * (_bias(m, d, qd + v) - _bias(m, d, qd - v))
     G = _bias(m, d, jnp.zeros_like(qd))
-    jd = jax.jvp(lambda q_: _jac_times(m, d, sid, bid, q_, v), (q,), (qd,))[1]
+    if jdot not in JDOTS:
+        raise ValueError(f"jdot must be one of {JDOTS}, got {jdot!r}")
+    jd = _jdot_times(m, d, sid, bid, v, jdot)
     return Terms(p=p, J=J, M=mjx.full_m(m, d), c_qr=c, G=G, jdot_v=jd)
 
 

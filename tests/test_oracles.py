@@ -97,6 +97,13 @@ def terms(request, mj_models):
     # LWR4+ terms ~2x slower than the unbatched body, and run time is negligible here.
     fn = jax.jit(lambda a, b, c: jax.lax.map(lambda x: sim.dynamics_terms(m, *x, site), (a, b, c)))
     mjx_terms = {k: np.asarray(x) for k, x in fn(q, qd, v)._asdict().items()}
+    # The rollout's default J̇v is mjx.jac_dot; the jax.jvp variant is checked too.
+    fn_jvp = jax.jit(
+        lambda a, b, c: jax.lax.map(
+            lambda x: sim.dynamics_terms(m, *x, site, "jvp").jdot_v, (a, b, c)
+        )
+    )
+    jdot_jvp = np.asarray(fn_jvp(q, qd, v))
 
     orc = mjc.Oracle(mjm, site)
     per_state = [orc.terms(*x) for x in zip(q, qd, v, strict=True)]
@@ -121,6 +128,9 @@ def terms(request, mj_models):
         out["J"].append(pin.getFrameJacobian(pm, pd, fid, lwa)[:3].copy())
         out["jdot_v"].append(pin.getFrameJacobianTimeVariation(pm, pd, fid, lwa)[:3] @ vi)
     pin_terms = {k: np.stack(x) for k, x in out.items()}
+    mjx_terms["jdot_v_jvp"] = jdot_jvp
+    mjc_terms["jdot_v_jvp"] = mjc_terms["jdot_v"]
+    pin_terms["jdot_v_jvp"] = pin_terms["jdot_v"]
     return dict(name=name, mjm=mjm, pin_model=pm, mjx=mjx_terms, mjc=mjc_terms, pin=pin_terms)
 
 
@@ -181,13 +191,13 @@ def test_pinocchio_gravity_matches_model(mj_models):
         assert (pm.nq, pm.nv) == (mjm.nq, mjm.nv)
 
 
-@pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v"])
+@pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v", "jdot_v_jvp"])
 def test_terms_mjx_vs_mujoco_c(terms, key):
     err = np.max(np.abs(terms["mjx"][key] - terms["mjc"][key]))
     assert err <= TERMS_TOL, f"{terms['name']} {key}: MJX vs MuJoCo C max |diff| = {err:.3g}"
 
 
-@pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v"])
+@pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v", "jdot_v_jvp"])
 def test_terms_mjx_vs_pinocchio(terms, key):
     err = np.max(np.abs(terms["mjx"][key] - terms["pin"][key]))
     assert err <= TERMS_TOL, f"{terms['name']} {key}: MJX vs Pinocchio max |diff| = {err:.3g}"

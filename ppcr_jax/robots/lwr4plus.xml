@@ -32,6 +32,8 @@
   Departures from AUTh:
   * Joint damping: AUTh has 1e-3 N m s/rad on every joint; we drop it (damping = 0,
     armature = 0) so the controller sees exactly the rigid-body model M(q), C, g(q).
+    With no damping, MuJoCo's implicit damping in Euler ("eulerdamp") does nothing, so it
+    is disabled: MJX would otherwise factorise M a second time every step.
   * Joint limits +-170 / +-120 deg are declared (limited="true") but constraints are
     disabled in <option><flag>, so neither MuJoCo C nor MJX creates constraint rows:
     the limits are informative only (read them from jnt_range; they are not enforced).
@@ -42,7 +44,7 @@
 <mujoco model="lwr4plus">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.001" integrator="Euler" gravity="0 0 -9.81">
-    <flag contact="disable" constraint="disable"/>
+    <flag contact="disable" constraint="disable" eulerdamp="disable"/>
   </option>
   <default>
     <joint type="hinge" damping="0" armature="0" limited="true"/>

@@ -1,0 +1,164 @@
+#!/usr/bin/env python
+"""Where the time of one closed-loop control period goes (arm3 / LWR4+, batched, CPU).
+
+Cumulative stages of one period of ``sim._rollout``, each jitted and vmapped over a batch
+of random states, timed as µs per env-step (best of ``--reps`` calls, after compile):
+
+1. ``stages``: MJX kinematics, com, composite inertia, transmission, com velocities, RNE
+   bias (``sim._stages``);
+2. ``+ jac, M, chol``: the site position and Jacobian (``mjx.jac``), ``full_m`` and its
+   unrolled Cholesky factor;
+3. ``+ controller``: the proposed law (27)-(28) with ``feedforward="full"``;
+4. ``+ finish``: actuation, ``qfrc_applied = JᵀF``, q̈ by the Cholesky solve, Euler.
+
+and, for comparison, ``rollout``: a whole ``rollout_batch`` period (with the external
+force, the running ``Summary`` and the divergence guard) = call time / steps. For each
+stage the optimised HLO's instruction count, fusions and custom calls (LAPACK) are
+printed: the "ops per step".
+
+Usage::
+
+    python benchmarks/step_profile.py [--robot arm3] [--batch 4096] [--dtype float32]
+        [--reps 5] [--steps 100] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+import time
+
+XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"  # = ppcr_jax.cli.XLA_CPU_FLAG
+
+
+def _hlo_counts(compiled) -> dict:
+    text = compiled.as_text()
+    body = [ln for ln in text.splitlines() if "=" in ln and not ln.lstrip().startswith("//")]
+    return {
+        "instructions": len(body),
+        "fusions": len(re.findall(r"\bfusion\(", text)),
+        "custom_calls": len(re.findall(r"custom-call\(", text)),
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--robot", default="arm3")
+    p.add_argument("--batch", type=int, default=4096)
+    p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
+    p.add_argument("--reps", type=int, default=5)
+    p.add_argument("--steps", type=int, default=100, help="steps of the whole-rollout row")
+    p.add_argument("--json", action="store_true")
+    a = p.parse_args(argv)
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + XLA_CPU_FLAG).strip()
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+
+    from ppcr_jax import robots, sim
+    from ppcr_jax._mjx import mjx
+
+    dtype = getattr(jnp, a.dtype)
+    mjm = robots.load(a.robot)
+    m = sim.make_model(mjm, dtype, dt=1e-3)
+    site = robots.spec(a.robot).site
+    sid = sim._site_id(m, site)
+    bid = int(np.asarray(m.site_bodyid)[sid])
+    params = sim.default_params(a.robot, dtype)
+    cfg = sim.Config(n_steps=1, site=site)
+    rng = np.random.default_rng(0)
+    q = jnp.asarray(np.asarray(params.q0) + 0.05 * rng.standard_normal((a.batch, mjm.nq)), dtype)
+    qd = jnp.asarray(0.1 * rng.standard_normal((a.batch, mjm.nv)), dtype)
+    d0 = mjx.make_data(m)
+    d0 = jax.tree_util.tree_map(
+        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, d0
+    )
+
+    def upto(level):
+        def one(qi, qdi):
+            d = sim._stages(m, d0.replace(qpos=qi, qvel=qdi))
+            if level == 1:
+                return d.qfrc_bias, d.cdof_dot
+            p_, J = sim._site_jac(m, d, sid, bid)
+            M = mjx.full_m(m, d)
+            L = sim._cholesky(M)
+            if level == 2:
+                return p_, J, L
+            t = jnp.asarray(0.5, dtype)
+            st = sim._State(t=t, p=p_, J=J, M=M, L=L, bias=d.qfrc_bias, q=d.qpos, qd=d.qvel)
+            u, e, xi, rho = sim._proposed(m, d, st, params, cfg, sid, bid)
+            if level == 3:
+                return u, xi
+            F = jnp.zeros(3, dtype)
+            dn = sim._finish(m, d, u, F, J, L)
+            return dn.qpos, dn.qvel, xi
+
+        return jax.jit(jax.vmap(one))
+
+    names = ["stages", "+ jac, M, chol", "+ controller", "+ finish"]
+    rows = []
+    for level, name in enumerate(names, start=1):
+        fn = upto(level)
+        t0 = time.perf_counter()
+        c = fn.lower(q, qd).compile()
+        tc = time.perf_counter() - t0
+        jax.block_until_ready(c(q, qd))
+        best = min(_timed(jax, c, q, qd) for _ in range(a.reps))
+        rows.append(dict(stage=name, us_per_env_step=1e6 * best / a.batch, compile_s=tc))
+        rows[-1].update(_hlo_counts(c))
+
+    bp = sim.broadcast(params, a.batch)
+    rcfg = sim.Config(n_steps=a.steps, record="summary", site=site)
+    fn = sim._compiled(m, rcfg, batched=True)
+    t0 = time.perf_counter()
+    c = fn.lower(bp).compile()
+    tc = time.perf_counter() - t0
+    jax.block_until_ready(c(bp))
+    best = min(_timed(jax, c, bp) for _ in range(a.reps))
+    rows.append(
+        dict(stage="rollout", us_per_env_step=1e6 * best / (a.batch * a.steps), compile_s=tc)
+    )
+    rows[-1].update(_hlo_counts(c))
+    for r in rows:
+        r["env_steps_per_s"] = 1e6 / r["us_per_env_step"]
+    out = dict(
+        robot=a.robot,
+        dtype=a.dtype,
+        batch=a.batch,
+        cpu_count=os.cpu_count(),
+        load_avg=list(os.getloadavg()),
+        rows=rows,
+    )
+    if a.json:
+        print(json.dumps(out))
+        return 0
+    print(
+        f"{a.robot} {a.dtype} batch {a.batch} "
+        f"({os.cpu_count()} CPUs, load {out['load_avg'][0]:.1f})"
+    )
+    print(
+        f"{'stage':<16} {'us/env-step':>12} {'env-steps/s':>12} {'HLO instr':>10} "
+        f"{'fusions':>8} {'custom':>7} {'compile s':>10}"
+    )
+    for r in rows:
+        print(
+            f"{r['stage']:<16} {r['us_per_env_step']:12.3f} {r['env_steps_per_s']:12,.0f} "
+            f"{r['instructions']:10d} {r['fusions']:8d} {r['custom_calls']:7d} "
+            f"{r['compile_s']:10.1f}"
+        )
+    return 0
+
+
+def _timed(jax, c, *args):
+    t = time.perf_counter()
+    jax.block_until_ready(c(*args))
+    return time.perf_counter() - t
+
+
+if __name__ == "__main__":
+    sys.exit(main())
