@@ -7,6 +7,9 @@ that state — site position, ``mjx.jac``, ``mjx.jac_dot``, ``full_m``, RNE bias
 velocities — and the same pass is then finished (actuation, acceleration, integration).
 There is no second forward pass per step (DESIGN.md §4).
 
+G(q) is computed in closed form from the subtree masses and coms (``_gravity``), and the
+two RNE biases of the polarisation identity run as one vmapped pass.
+
 Small dense linear algebra (M = LLᵀ and its solve, JJᵀ + λ²I, the eigenvalues of the
 3 × 3 JJᵀ) is unrolled into elementwise arithmetic (``_cholesky``, ``_cho_solve``,
 ``_sym3_eigvalsh``) instead of LAPACK calls: a batched LAPACK call per step does not
@@ -392,6 +395,27 @@ def _bias(m, d, qvel):
     return smooth.rne(m, dv).qfrc_bias
 
 
+def _gravity(m, d):
+    """G(q) = b(q, 0) in closed form from the position stage (no RNE pass): the gravity
+    wrench of the subtree of each dof's body, taken about the point its cdof refers to
+    (the subtree com of the body's root), paired with cdof = [ω; v]:
+    G_i = −cdof_i · [(c_i − o_i) × M_i g; M_i g] with M_i, c_i the subtree mass and com.
+    Equals ``_bias(m, d, 0)`` to round-off (oracle-tested against mj_rne). -> (nv,)"""
+    b = np.asarray(m.dof_bodyid)
+    root = np.asarray(m.body_rootid)[b]
+    f = m.body_subtreemass[b][:, None] * m.opt.gravity  # (nv, 3) [N]
+    tau = jnp.cross(d.subtree_com[b] - d.subtree_com[root], f)  # (nv, 3) [N·m]
+    return -(jnp.sum(d.cdof[:, :3] * tau, axis=1) + jnp.sum(d.cdof[:, 3:] * f, axis=1))
+
+
+def _coriolis_times(m, d, v):
+    """C(q, q̇)v by polarisation of the RNE bias, ¼[b(q, q̇ + v) − b(q, q̇ − v)] (gravity
+    cancels; the Christoffel C, for which Ṁ − 2C is skew). Both biases in one vmapped
+    RNE pass. v (nv,) -> (nv,)"""
+    b = jax.vmap(lambda w: _bias(m, d, w))(jnp.stack([d.qvel + v, d.qvel - v]))
+    return 0.25 * (b[0] - b[1])
+
+
 def _jac_times(m, d, sid, bid, q, v):
     """J(q)·v for an arbitrary configuration q (kinematics + com only)."""
     from mujoco.mjx._src import smooth
@@ -506,12 +530,12 @@ def _proposed(m, d, st: _State, params: Params, cfg: Config, sid, bid):
     vr, vr_dot = jax.jvp(vr_fn, (st.t, e), (jnp.ones_like(st.t), e_dot.astype(e.dtype)))
     qr = Jp @ vr
     s = st.qd - qr
-    G = _bias(m, d, jnp.zeros_like(st.qd))
+    G = _gravity(m, d)
     u = -params.kv * s + params.g_scale * G
     if cfg.feedforward == "full":
         jdot_qr = _jdot_times(m, d, sid, bid, qr, cfg.jdot)
         qr_ddot = Jp @ (vr_dot - jdot_qr)
-        c_qr = 0.25 * (_bias(m, d, st.qd + qr) - _bias(m, d, st.qd - qr))
+        c_qr = _coriolis_times(m, d, qr)
         u = u + st.M @ qr_ddot + c_qr
     return u, e, e / rho, rho
 
@@ -529,7 +553,7 @@ def _impedance(m, d, st: _State, params: Params, cfg: Config, sid, bid, kp):
     Kd = 2.0 * imp.zeta * jnp.sqrt(kp) * Lam_half
     jdot_qd = _jdot_times(m, d, sid, bid, st.qd, cfg.jdot)
     f = Lam @ (pd_ddot - jdot_qd) + Kd @ err_dot + kp * err
-    G = _bias(m, d, jnp.zeros_like(st.qd))
+    G = _gravity(m, d)
     u = st.J.T @ f + st.bias - (1.0 - params.g_scale) * G
     # Null-space damping (redundant arms only; zero for a square J).
     Jbar = Minv_JT @ Lam  # dynamically consistent generalised inverse
@@ -863,7 +887,8 @@ class Terms(NamedTuple):
 
     p (3,) site position [m]; J (3, nv) translational site Jacobian; M (nv, nv);
     c_qr (nv,) = C(q, q̇)·v by polarisation ¼[b(q, q̇ + v) − b(q, q̇ − v)] [N·m];
-    G (nv,) = b(q, 0) [N·m]; jdot_v (3,) = J̇(q, q̇)·v by ``jax.jvp`` of q ↦ J(q)v along q̇.
+    G (nv,) = b(q, 0) [N·m] in closed form (``_gravity``); jdot_v (3,) = J̇(q, q̇)·v
+    (``mjx.jac_dot``, or ``jax.jvp`` of q ↦ J(q)v along q̇ with ``jdot="jvp"``).
     """
 
     p: jax.Array
@@ -886,8 +911,8 @@ def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx") -> Terms:
     d = mjx.make_data(m).replace(qpos=q, qvel=qd)
     d = _stages(m, d)
     p, J = _site_jac(m, d, sid, bid)
-    c = 0.25 * (_bias(m, d, qd + v) - _bias(m, d, qd - v))
-    G = _bias(m, d, jnp.zeros_like(qd))
+    c = _coriolis_times(m, d, v)
+    G = _gravity(m, d)
     if jdot not in JDOTS:
         raise ValueError(f"jdot must be one of {JDOTS}, got {jdot!r}")
     jd = _jdot_times(m, d, sid, bid, v, jdot)
