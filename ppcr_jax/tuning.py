@@ -218,6 +218,11 @@ _F_RATIO_GUESS = {
 _BRACKET_REL = 0.15
 SATURATION = 0.02  # a gain within 2 % (in log-box fraction) of a bound "touches" it
 GRID_LEVELS = {"k": 5, "ks": 5, "rho_inf": 3, "kv": 3, "l": 3}
+# Grid levels span the box up to this fraction from its ends: near-target optima sit on
+# k's Theorem-1 bound and ρ∞'s discretisation bound (measured: levels at (i + ½)/n start
+# (28 N, 1500 N/m) from F* = 33.5 N, k at fraction 0.1, and the sawtooth of K then stalls
+# the refinement at F* = 29.0 N).
+GRID_EDGE = 0.02
 U_CLIP = 1e-4  # grid coordinates (log-box fractions) stay in [U_CLIP, 1 - U_CLIP]
 U_EDGE = 2e-3  # a grid coordinate this close to 0 or 1 is on its bound (active set)
 _BINDING_NAMES = {  # (gain, side) → constraint that the bound stands for
@@ -1635,8 +1640,10 @@ def tune_grid(
 ) -> TuneResult:
     """Coarse grid in log-box fractions of the tuned gains, then local refinement.
 
-    The grid puts ``levels[gain]`` points at fractions (i + ½)/n of each gain's feasible
-    log-box (so every point satisfies the constraints); each point gets its threshold by
+    The grid puts ``levels[gain]`` points evenly over fractions [``GRID_EDGE``,
+    1 − ``GRID_EDGE``] of each gain's feasible log-box (so every point satisfies the
+    constraints, and the bounds, where the Theorem-1 and discretisation constraints bind
+    at the optimum, are sampled); each point gets its threshold by
     vectorised bisection (one force per point and round, all points in one batch) and its
     stiffness at F_ref. From the best point, each refinement evaluates a central-difference
     stencil (2p points, step h in fractions), fits the local linear model of
@@ -1695,7 +1702,7 @@ def tune_grid(
         _elasticity_check(work, g5s[0], J[0] @ inv, J[1] @ inv)
 
     # --- coarse grid
-    axes = [(np.arange(levels[n]) + 0.5) / levels[n] for n in names]
+    axes = [np.linspace(GRID_EDGE, 1.0 - GRID_EDGE, levels[n]) for n in names]
     grid = np.array(np.meshgrid(*axes, indexing="ij")).reshape(p, -1).T
     g5, F, K, loss = _grid_eval(m, work, grid, counter, tol=0.05)
     i = int(np.argmin(loss))
