@@ -217,6 +217,11 @@ _F_RATIO_GUESS = {
 }
 _BRACKET_REL = 0.15
 SATURATION = 0.02  # a gain within 2 % (in log-box fraction) of a bound "touches" it
+# Loss of a point whose F_ref impact stays nominal (no reaction stiffness to measure):
+# above any reaction-mode point (100 ↔ K off by a factor e^10), finite so that the
+# backtracking accepts steps that lower F* (measured: with ∞, a start at k = 2, where
+# F* = 71 N > F_ref, rejected every step).
+LOSS_NOMINAL = 100.0
 GRID_LEVELS = {"k": 5, "ks": 5, "rho_inf": 3, "kv": 3, "l": 3}
 # Grid levels span the box up to this fraction from its ends: near-target optima sit on
 # k's Theorem-1 bound and ρ∞'s discretisation bound (measured: levels at (i + ½)/n start
@@ -1127,8 +1132,12 @@ def _within(problem: Problem, F, K, tol_F, tol_K) -> bool:
 
 
 def _loss(problem: Problem, F, K) -> float:
-    if not (np.isfinite(F) and np.isfinite(K) and F > 0 and K > 0):
+    """(log F*/F_t)² + (log K/K_t)²; ``LOSS_NOMINAL`` + (log F*/F_t)² while F_ref is still
+    nominal (K = ∞), so that lowering F* towards F_ref counts as descent."""
+    if not (np.isfinite(F) and F > 0):
         return float("inf")
+    if not (np.isfinite(K) and K > 0):
+        return LOSS_NOMINAL + math.log(F / problem.threshold_N) ** 2
     return math.log(F / problem.threshold_N) ** 2 + math.log(K / problem.stiffness_N_per_m) ** 2
 
 
@@ -1381,7 +1390,7 @@ def _grad_eval(m, problem, theta, guess, width, counter):
             dlogK[j] = (up - logK[0]) / h[j] if np.isfinite(up) else (logK[0] - dn) / h[j]
     known = bool(np.all(np.isfinite(dlogK)))
     dlogK = np.nan_to_num(dlogK)
-    dK = K * dlogK
+    dK = K * dlogK if np.isfinite(K) else np.zeros(p)
     if not np.isfinite(hi):
         K = float("inf")
     F = lo
