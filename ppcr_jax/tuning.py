@@ -1840,7 +1840,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="gains for a target force threshold and reaction stiffness",
         description="Tune the PMPCR gains so that the nominal-mode force threshold and the "
         "reaction-mode stiffness at F_ref hit the targets (Theorem 1 and the "
-        "discretisation limits hold by construction).",
+        "discretisation limits hold by construction). Exit status: 0 feasible, 1 "
+        "infeasible (closest point and binding constraints printed), 2 bad input.",
     )
     p.add_argument(
         "--threshold",
@@ -1904,7 +1905,8 @@ class _StderrHandler(logging.StreamHandler):
 
 
 def cmd_tune(args) -> int:
-    """``ppcr tune``: validate, tune, print (ValueError → the CLI's exit status 2)."""
+    """``ppcr tune``: validate, tune, print. Exit status 0 when feasible, 1 when reported
+    infeasible (result still printed), 2 on bad input (ValueError, via the CLI)."""
     from .cli import _jax_setup
 
     _jax_setup("float64")
@@ -1934,7 +1936,7 @@ def cmd_tune(args) -> int:
     res = tune(m, problem, args.method, **kw)
     if args.json:
         print(json.dumps(res.to_dict()))
-        return 0
+        return 0 if res.feasible else 1
     g = res.gains
     print(
         f"method {res.method}, tuned {','.join(res.tune)}: "
@@ -1951,4 +1953,4 @@ def cmd_tune(args) -> int:
     for c in res.binding_constraints:
         print(f"binding: {c['name']}: {c['message']}")
     print(f"{res.iterations} iterations, {res.rollouts} rollouts, {res.seconds:.1f} s")
-    return 0
+    return 0 if res.feasible else 1

@@ -246,6 +246,20 @@ def test_cli_tuned_set_that_cannot_move_a_target_exit_2(m, capsys):
     assert not any("Traceback" in line for line in err)
 
 
+def test_cli_infeasible_target_exit_1_with_binding_constraint(m, capsys):
+    # (40 N, 300 N/m) with K_v fixed: the a-priori constraints bind; --max-iter 0 keeps it
+    # to the start point (the full run is in test_acceptance, marked slow)
+    argv = ["tune", "--threshold", "40", "--stiffness", "300", "--max-iter", "0"]
+    assert cli.main([*argv, "--json", "--quiet"]) == 1
+    out = json.loads(capsys.readouterr().out)
+    for key in ("gains", "achieved", "targets", "feasible", "iterations", "rollouts", "seconds"):
+        assert key in out
+    assert set(out["achieved"]) == {"threshold_N", "K_reaction_N_per_m"}
+    assert out["feasible"] is False
+    assert out["binding_constraint"] == "reaction_mode_at_f_ref"
+    assert "stiffness_floor" in {c["name"] for c in out["binding_constraints"]}
+
+
 def test_parser_registers_tune_without_importing_jax():
     import subprocess
     import sys
