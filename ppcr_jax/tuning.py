@@ -1584,11 +1584,11 @@ def tune_grad(
     t0 = time.perf_counter()
     orig = problem
     work = _closest_problem(problem) if problem.prior else problem
-    for c in problem.prior:
-        log.info("infeasible: %s (%s)", c.name, c.message)
     if optimizer is None or isinstance(optimizer, str):
         optimizer = default_optimizer(optimizer or "gauss_newton")
-    st = grad_init(m, work, theta0, optimizer, callback=callback, _t0=t0)
+    st = grad_init(m, work, theta0, optimizer, callback=callback, _t0=t0)  # bad input raises
+    for c in problem.prior:
+        log.info("infeasible: %s (%s)", c.name, c.message)
     stale, best_loss = 0, st.loss
     while st.iteration < max_iter:
         if _within(work, st.best[3], st.best[4], TOL_THRESHOLD_N, TOL_STIFFNESS_REL):
@@ -1664,8 +1664,6 @@ def tune_grid(
     t0 = time.perf_counter()
     orig = problem
     work = _closest_problem(problem) if problem.prior else problem
-    for c in problem.prior:
-        log.info("infeasible: %s (%s)", c.name, c.message)
     names = work.tune
     p = len(names)
     counter = _Counter()
@@ -1709,6 +1707,8 @@ def tune_grid(
         )
         inv = np.linalg.inv(dlogg)
         _elasticity_check(work, g5s[0], J[0] @ inv, J[1] @ inv)
+    for c in problem.prior:
+        log.info("infeasible: %s (%s)", c.name, c.message)
 
     # --- coarse grid
     axes = [np.linspace(GRID_EDGE, 1.0 - GRID_EDGE, levels[n]) for n in names]
@@ -1919,6 +1919,7 @@ def cmd_tune(args) -> int:
         handler.setFormatter(logging.Formatter("ppcr tune: %(message)s"))
         log.addHandler(handler)
         log.setLevel(logging.INFO)
+        log.propagate = False  # mjx's logging.info gives the root logger a handler too
     problem = make_problem(
         args.threshold,
         args.stiffness,

@@ -240,10 +240,11 @@ def test_cli_bad_input_one_line_exit_2(capsys):
 def test_cli_tuned_set_that_cannot_move_a_target_exit_2(m, capsys):
     # l at the paper's l = 20 moves neither target (e^{-l t_on} = 6e-9); the tuner finds
     # the zero Jacobian row at its start point, before any optimisation.
-    assert cli.main(["tune", "--threshold", "20", "--stiffness", "650", "--tune", "l"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("ppcr: error: --tune l cannot move"), err
-    assert not any("Traceback" in line for line in err)
+    for method in tuning.METHODS:
+        argv = ["tune", "--threshold", "20", "--stiffness", "650", "--tune", "l"]
+        assert cli.main([*argv, "--method", method]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("ppcr: error: --tune l cannot move"), err
 
 
 def test_cli_infeasible_target_exit_1_with_binding_constraint(m, capsys):
