@@ -157,6 +157,34 @@ def test_reparametrisation_maps_any_theta_into_the_feasible_set(theorem1):
         assert chk["remark2"]["holds"]
 
 
+@pytest.mark.parametrize("theorem1", ["dynamic", "dynamic-ks"])
+def test_reparametrisation_jacobian_matches_central_differences(theorem1):
+    # The tuner's dF*/dθ is dF*/dg (checked above) times this Jacobian (jax.jacfwd); with
+    # "-ks" k's lower bound depends on k_s, so dk/dθ_ks ≠ 0 is part of what is checked.
+    prob = tuning.make_problem(25.0, 900.0, tune=tuning.GAINS, theorem1=theorem1)
+    theta = np.array([0.3, 1.5, -0.4, 0.7, 2.5])
+    _, jac = tuning._gains5_jac(jnp.asarray(theta), prob.spec, prob.tune, theorem1)
+    h = 1e-6  # relative rounding ~1e-10, truncation ~1e-12 for these smooth maps
+    fd = np.stack(
+        [
+            (
+                np.asarray(
+                    tuning._gains5_jit(jnp.asarray(theta + h * e), prob.spec, prob.tune, theorem1)
+                )
+                - np.asarray(
+                    tuning._gains5_jit(jnp.asarray(theta - h * e), prob.spec, prob.tune, theorem1)
+                )
+            )
+            / (2 * h)
+            for e in np.eye(len(theta))
+        ],
+        axis=1,
+    )
+    np.testing.assert_allclose(np.asarray(jac), fd, rtol=1e-5, atol=1e-9)
+    if theorem1 == "dynamic-ks":
+        assert abs(float(jac[0, 1])) > 1e-6  # k moves with θ_ks
+
+
 def test_to_theta_inverts_to_gains():
     prob = tuning.make_problem(25.0, 900.0, tune=tuning.GAINS)
     g = {"k": 1.0, "ks": 7.0, "rho_inf": 4e-3, "kv": 12.0, "l": 15.0}
