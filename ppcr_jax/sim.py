@@ -657,12 +657,17 @@ def _rollout(m, params: Params, cfg: Config):
     d0 = jax.tree_util.tree_map(
         lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, d0
     )
-    d0 = d0.replace(qpos=params.q0.astype(dtype))
+    # The scan carries only the state (q, q̇): every other Data field is recomputed from it
+    # each step (carrying and freezing the whole Data measured ≈ 4 % slower on arm3).
+    x0 = (params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
+
+    def state(x):
+        return d0.replace(qpos=x[0], qvel=x[1])
 
     def period(carry, i):
-        d, summ, t_contact, env = carry
+        x, summ, t_contact, env = carry
         t = i.astype(dtype) * dt
-        d = _stages(m, d)
+        d = _stages(m, state(x))
         p, J = _site_jac(m, d, sid, bid)
         M = mjx.full_m(m, d)
         L = _cholesky(M)
@@ -699,29 +704,31 @@ def _rollout(m, params: Params, cfg: Config):
         env_new = _surface_step(env, F, t, t_contact, params.wall, h)
 
         def sub(c, j):
-            dc, ec = c
+            xc, ec = c
             tj = t + j.astype(dtype) * h
-            dc = _stages(m, dc)
+            dc = _stages(m, state(xc))
             pj, Jj = _site_jac(m, dc, sid, bid)
             Fj = external_force(tj, pj, params, ec[0])
             ec = _surface_step(ec, Fj, tj, t_contact, params.wall, h)
-            return (_finish(m, dc, u, Fj, Jj, _cholesky(mjx.full_m(m, dc))), ec), None
+            dn = _finish(m, dc, u, Fj, Jj, _cholesky(mjx.full_m(m, dc)))
+            return ((dn.qpos, dn.qvel), ec), None
 
+        x_new = (d_new.qpos, d_new.qvel)
         if cfg.substeps > 1:
-            (d_new, env_new), _ = jax.lax.scan(sub, (d_new, env_new), jnp.arange(1, cfg.substeps))
+            (x_new, env_new), _ = jax.lax.scan(sub, (x_new, env_new), jnp.arange(1, cfg.substeps))
         ok = (
-            jnp.all(jnp.isfinite(d_new.qpos))
-            & jnp.all(jnp.isfinite(d_new.qvel))
-            & jnp.all(jnp.abs(d_new.qvel) < MAX_JOINT_SPEED)
+            jnp.all(jnp.isfinite(x_new[0]))
+            & jnp.all(jnp.isfinite(x_new[1]))
+            & jnp.all(jnp.abs(x_new[1]) < MAX_JOINT_SPEED)
             & ~summ.diverged
         )
         # A diverged rollout is frozen at its last good state: flagged, never NaN.
-        d_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), d_new, d)
+        x_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), x_new, x)
         summ = _summary_update(summ, obs, params, dt, ~ok)
         out = obs if cfg.record == "full" else None
         # Keep the carry's dtypes: with x64 on, MJX's own constants are float64 and would
         # promote a float32 model's state (for true float32 arithmetic run without x64).
-        carry_new = (d_next, summ, t_contact, env_new)
+        carry_new = (x_next, summ, t_contact, env_new)
         carry_new = jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), carry_new, carry)
         if out is not None:
             out = jax.tree_util.tree_map(
@@ -730,7 +737,7 @@ def _rollout(m, params: Params, cfg: Config):
         return carry_new, out
 
     zero = jnp.zeros((), dtype)
-    carry0 = (d0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
+    carry0 = (x0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
     (_, summ, _, _), obs = jax.lax.scan(period, carry0, jnp.arange(cfg.n_steps))
     return Rollout(obs=obs, summary=summ)
 
