@@ -29,6 +29,9 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMMON = dict(duration=0.3, pulse_t_on=0.05, pulse_t_off=0.1)
 CLI_COMMON = ["--duration", "0.3", "--pulse-on", "0.05", "--pulse-off", "0.1", "--no-progress"]
 G1 = {"k": [0.2, 0.3], "force": [10.0, 25.0, 40.0]}
+# Programs compiled for different batch sizes may round differently (XLA vectorises each
+# on its own): measured 7e-15 relative on max|e|; 1e-12 still fails on any real change.
+BATCH_ROUNDOFF_RTOL = 1e-12
 
 
 def spec_of(axes, **kw):
@@ -118,8 +121,15 @@ def test_chunking_and_padding_do_not_change_values(tmp_path, g1):
     a, b = sweep.open(one), sweep.open(two)
     ref = g1[2].sel(k=0.3, drop=True)
     for name in sweep.VARIABLES:
-        np.testing.assert_array_equal(a[name].values, b[name].values, err_msg=name)
-        np.testing.assert_array_equal(a[name].values, ref[name].values, err_msg=name)
+        for x, y in ((a, b), (a, ref)):
+            if x[name].dtype.kind == "f":
+                # A different batch size is a different XLA program, which may vectorise
+                # (and so round) differently: float64 round-off only; flags exactly.
+                np.testing.assert_allclose(
+                    x[name].values, y[name].values, rtol=BATCH_ROUNDOFF_RTOL, err_msg=name
+                )
+            else:
+                np.testing.assert_array_equal(x[name].values, y[name].values, err_msg=name)
 
 
 def test_diverged_rollout_flagged_rest_unchanged(tmp_path, g1):
