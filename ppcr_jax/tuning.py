@@ -1452,6 +1452,30 @@ def _log_record(r, callback):
         callback(r)
 
 
+def _state_at(theta, opt_state, it, ev, counter, history, **extra) -> GradState:
+    """The ``GradState`` at an accepted point θ evaluated as ``ev`` (it becomes the best)."""
+    return GradState(
+        theta=theta,
+        opt_state=opt_state,
+        iteration=it,
+        gains5=ev["g5"],
+        threshold_N=ev["F"],
+        bracket_hi=ev["hi"],
+        K=ev["K"],
+        loss=ev["loss"],
+        grad=ev["grad"],
+        dF_dtheta=ev["dF"],
+        dK_dtheta=ev["dK"],
+        best=(ev["loss"], theta, ev["g5"], ev["F"], ev["K"], ev["grad"]),
+        rollouts=counter.rollouts,
+        tangents=counter.tangents,
+        history=history,
+        jacobian=ev["jac"],
+        residual=ev["res"],
+        **extra,
+    )
+
+
 def grad_init(
     m, problem: Problem, theta0=None, optimizer=None, *, check=True, callback=None, _t0=None
 ) -> GradState:
@@ -1478,25 +1502,7 @@ def grad_init(
         _elasticity_check(problem, ev["g5"], eF, eK)
     rec = _record(0, ev, counter, t0, problem)
     _log_record(rec, callback)
-    return GradState(
-        theta=theta,
-        opt_state=optimizer.init(jnp.asarray(theta)),
-        iteration=0,
-        gains5=ev["g5"],
-        threshold_N=ev["F"],
-        bracket_hi=ev["hi"],
-        K=ev["K"],
-        loss=ev["loss"],
-        grad=ev["grad"],
-        dF_dtheta=ev["dF"],
-        dK_dtheta=ev["dK"],
-        best=(ev["loss"], theta, ev["g5"], ev["F"], ev["K"], ev["grad"]),
-        rollouts=counter.rollouts,
-        tangents=counter.tangents,
-        history=(rec,),
-        jacobian=ev["jac"],
-        residual=ev["res"],
-    )
+    return _state_at(theta, optimizer.init(jnp.asarray(theta)), 0, ev, counter, (rec,))
 
 
 def grad_update(
@@ -1536,25 +1542,13 @@ def grad_update(
             history=state.history + (rec,),
             step_scale=0.25 * state.step_scale,
         )
-    best = (ev["loss"], theta, ev["g5"], ev["F"], ev["K"], ev["grad"])
-    return GradState(
-        theta=theta,
-        opt_state=opt_state,
-        iteration=it,
-        gains5=ev["g5"],
-        threshold_N=ev["F"],
-        bracket_hi=ev["hi"],
-        K=ev["K"],
-        loss=ev["loss"],
-        grad=ev["grad"],
-        dF_dtheta=ev["dF"],
-        dK_dtheta=ev["dK"],
-        best=best,
-        rollouts=counter.rollouts,
-        tangents=counter.tangents,
-        history=state.history + (rec,),
-        jacobian=ev["jac"],
-        residual=ev["res"],
+    return _state_at(
+        theta,
+        opt_state,
+        it,
+        ev,
+        counter,
+        state.history + (rec,),
         pred_err=abs(ev["F"] - pred),
         step_scale=min(1.0, 2.0 * state.step_scale),
     )
