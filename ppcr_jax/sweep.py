@@ -26,7 +26,13 @@ Swept parameters (``AXIS_NAMES``)::
 Scenarios: ``pulse`` — the paper's end-effector force pulse (t_on/t_off from the spec,
 0.95/1.05 s by default; 10 N along x unless swept); ``wall`` — the spring wall of
 ``reproduce``: 1000 N/m, the half-space x < x_w with x_w = p_dx(1.0 s), from t = 0 to
-1.5 s; ``partial_gravity`` — the controller's gravity model is 0.6·G, no impact.
+1.5 s; ``partial_gravity`` — the controller's gravity model is 0.6·G, no impact. On the
+LWR4+ (``robot="lwr4plus"``, section 4.2): ``push`` — the stationary push test of
+``ppcr_jax.lwr`` (hold p_d = [−0.431, 0.6, 0.5] m at ``lwr.Q_PUSH``, a push along y unless
+the axis is swept, with the spec's t_on/t_off); ``moving_contact`` — the 2 s path into
+the person's back (spring–mass, retreating after contact), no impact.
+``wall`` is arm3's and ``push``/``moving_contact`` are the LWR4+'s; ``feedforward``
+("full" = law (28), "gravity" = the paper's experimental variant) applies to all.
 
 Variables of the Dataset (one dimension per swept parameter, in ``axes`` order):
 max_abs_e [m] and max_abs_xi [–] on the disturbance axis from its onset (over all axes and
@@ -34,7 +40,8 @@ times for partial_gravity), stiffness K = F_E/max_abs_e [N/m] (NaN without a for
 or for F_E = 0), mode (0 nominal, 1 reaction: max_abs_xi ≥ 1), peak_force [N],
 return_time [s] = max(0, last instant with any |ξ_i| ≥ 1 − end of the disturbance)
 (0 if never in reaction, inf if still in reaction at the last step — as
-``metrics.return_time``; the end is t_off of the pulse/wall, 0 for partial_gravity),
+``metrics.return_time``; the end is t_off of the pulse/wall, 0 for partial_gravity, the
+instant of the peak contact force for moving_contact),
 diverged (state non-finite or |q̇| > ``sim.MAX_JOINT_SPEED``, or any value non-finite),
 singular (σ_min/σ_max of J < ``sim.SINGULAR_INV_COND`` somewhere). A diverged rollout is
 flagged and the sweep carries on.
@@ -111,7 +118,11 @@ __all__ = [
     "run",
 ]
 
-SCENARIOS = ("pulse", "wall", "partial_gravity")
+SCENARIOS = ("pulse", "wall", "partial_gravity", "push", "moving_contact")
+# Scenarios that only one robot has (the others run on every robot).
+_SCENARIO_ROBOT = {"wall": "arm3", "push": "lwr4plus", "moving_contact": "lwr4plus"}
+_FORCE_SCENARIOS = ("pulse", "push")  # where force and axis can be swept
+FEEDFORWARDS = ("full", "gravity")  # = sim.FEEDFORWARDS
 CONTROLLERS = ("proposed", "impedance", "switched")  # = sim.CONTROLLERS
 PRECISIONS = ("float64", "float32")
 AXES3 = ("x", "y", "z")
@@ -234,7 +245,9 @@ class SweepSpec:
       axes: ordered mapping name → 1-D values over any subset of ``AXIS_NAMES``; the
         grid is their Cartesian product, dimensions in this order. Strings are allowed
         for the categorical axes ("x,y"). Non-swept parameters keep the paper's values.
-      pulse_t_on, pulse_t_off: pulse timing [s] (scenario "pulse").
+      pulse_t_on, pulse_t_off: pulse timing [s] (scenarios "pulse" and "push").
+      feedforward: "full" (law (28)) | "gravity" (u = −K_v s_q + G, the paper's LWR4+
+        experiment).
     """
 
     robot: str = "arm3"
@@ -246,6 +259,7 @@ class SweepSpec:
     axes: Mapping[str, object] = dataclasses.field(default_factory=dict)
     pulse_t_on: float = 0.95
     pulse_t_off: float = 1.05
+    feedforward: str = "full"
 
     def __post_init__(self):
         from . import robots
@@ -256,11 +270,18 @@ class SweepSpec:
             ("controller", CONTROLLERS),
             ("scenario", SCENARIOS),
             ("precision", PRECISIONS),
+            ("feedforward", FEEDFORWARDS),
         ):
             if getattr(self, name) not in allowed:
                 raise ValueError(
                     f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}"
                 )
+        need = _SCENARIO_ROBOT.get(self.scenario)
+        if need is not None and self.robot != need:
+            raise ValueError(
+                f"scenario {self.scenario!r} is defined for robot {need!r}, got robot "
+                f"{self.robot!r}"
+            )
         for name in ("duration", "dt", "pulse_t_on", "pulse_t_off"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v):
@@ -289,11 +310,11 @@ class SweepSpec:
                     f"unknown sweep parameter {name!r}; allowed: {', '.join(AXIS_NAMES)}"
                 )
             axes[name] = _canonical_axis(name, values)
-        if self.scenario != "pulse":
+        if self.scenario not in _FORCE_SCENARIOS:
             for name in ("force", "axis"):
                 if name in axes:
                     raise ValueError(
-                        f"{name} can only be swept in the pulse scenario "
+                        f"{name} can only be swept in the pulse and push scenarios "
                         f"(scenario = {self.scenario!r})"
                     )
         object.__setattr__(self, "axes", axes)
@@ -363,6 +384,7 @@ class SweepSpec:
             "precision": self.precision,
             "pulse_t_on": self.pulse_t_on,
             "pulse_t_off": self.pulse_t_off,
+            "feedforward": self.feedforward,
             "axes": [[n, v.tolist()] for n, v in self.axes.items()],
         }
 
@@ -683,6 +705,13 @@ def _base_params(spec: SweepSpec, dtype):
     from . import sim
 
     p = sim.default_params(spec.robot, dtype)
+    if spec.scenario in ("push", "moving_contact"):
+        from . import lwr
+
+        if spec.scenario == "moving_contact":
+            return lwr.moving_params(dtype)
+        p = lwr.push_params(float(p.impact.amplitude), dtype=dtype)
+        return sim.replace(p, **{"impact.t_on": spec.pulse_t_on, "impact.t_off": spec.pulse_t_off})
     if spec.scenario == "pulse":
         return sim.replace(p, **{"impact.t_on": spec.pulse_t_on, "impact.t_off": spec.pulse_t_off})
     if spec.scenario == "wall":
@@ -701,9 +730,14 @@ def _base_params(spec: SweepSpec, dtype):
     return sim.replace(p, **{"impact.amplitude": 0.0, "g_scale": PARTIAL_GRAVITY_SCALE})
 
 
-def _disturbance_end(spec: SweepSpec) -> float:
+def _disturbance_end(spec: SweepSpec, s=None):
+    """End of the disturbance [s] that return_time counts from; for moving_contact the
+    instant of each rollout's peak contact force (needs the summary fields ``s``)."""
+    if spec.scenario == "moving_contact":
+        return s["t_peak_force"]
     return {
         "pulse": spec.pulse_t_off,
+        "push": spec.pulse_t_off,
         "wall": WALL_CONTACT_T + WALL_DURATION,
         "partial_gravity": 0.0,
     }[spec.scenario]
@@ -759,7 +793,7 @@ def _variables(spec: SweepSpec, s, n: int, forces) -> dict:
         with np.errstate(divide="ignore", invalid="ignore"):
             K = np.where(forces > 0, forces / e, np.nan)
     last = f["last_reaction_t"]
-    ret = np.where(last >= 0, np.maximum(last - _disturbance_end(spec), 0.0), 0.0)
+    ret = np.where(last >= 0, np.maximum(last - _disturbance_end(spec, f), 0.0), 0.0)
     t_final = (spec.n_steps - 1) * spec.dt
     ret = np.where(last >= t_final - 0.5 * spec.dt, np.inf, ret)  # never back inside
     return {
@@ -926,7 +960,13 @@ def run(
     m_rep = jax.tree_util.tree_map(lambda x: place(x, repl) if isinstance(x, jax.Array) else x, m)
     base = _base_params(spec, dtype)
     cfgs = [
-        sim.Config(n_steps=spec.n_steps, controller=c, record="summary", site=site)
+        sim.Config(
+            n_steps=spec.n_steps,
+            controller=c,
+            feedforward=spec.feedforward,
+            record="summary",
+            site=site,
+        )
         for c in spec.controllers
     ]
 
@@ -1228,8 +1268,18 @@ def add_parser(subparsers):
     g.add_argument("--l", default=None, help="l [1/s] (20)")
     g.add_argument("--kv", default=None, help="K_v = kv*I [N m s/rad] (15)")
     g.add_argument("--force", default=None, help="F_E [N], e.g. 5:61:1")
-    s.add_argument("--scenario", default="pulse", help="pulse, wall or partial_gravity")
-    s.add_argument("--robot", default="arm3", help="robot asset (arm3)")
+    s.add_argument(
+        "--scenario",
+        default="pulse",
+        help="pulse, wall, partial_gravity (arm3); pulse, partial_gravity, push, "
+        "moving_contact (lwr4plus)",
+    )
+    s.add_argument("--robot", default="arm3", help="arm3 or lwr4plus")
+    s.add_argument(
+        "--feedforward",
+        default="full",
+        help="full (law (28)) or gravity (u = -K_v s_q + G, the paper's LWR4+ test)",
+    )
     s.add_argument("--duration", type=float, default=3.0, help="simulated time [s]")
     s.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
     s.add_argument("--pulse-on", type=float, default=0.95, help="pulse t_on [s]")
@@ -1332,7 +1382,7 @@ def cmd_sweep(args) -> int:
             axes[name] = vals
         else:
             axes[name] = _parse_range(text, flag)
-    if not axes and args.scenario == "pulse":
+    if not axes and args.scenario in _FORCE_SCENARIOS:
         axes["force"] = experiments.parse_range("5:61:1", "--force")
     spec = SweepSpec(
         robot=args.robot,
@@ -1343,6 +1393,7 @@ def cmd_sweep(args) -> int:
         axes=axes,
         pulse_t_on=args.pulse_on,
         pulse_t_off=args.pulse_off,
+        feedforward=args.feedforward,
     )
     res = run(
         spec,

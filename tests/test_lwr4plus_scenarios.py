@@ -300,3 +300,60 @@ def test_cli_stiffness_lwr4plus_bad_input_exits_2_with_one_line(capsys, argv):
     err = capsys.readouterr().err
     assert rc == 2, argv
     assert err.startswith("ppcr: error:") and err.count("\n") == 1, err
+
+
+# ------------------------------------------------------------------- sweeps on the LWR4+
+
+# The sweep's summary program and the fixture's full-record program are different XLA
+# programs (and batch sizes): they agree to float64 round-off, not bit for bit.
+SWEEP_VS_ROLLOUT_RTOL = 1e-9
+
+
+def test_sweep_push_and_moving_contact_equal_the_scenario_rollouts(runs, tmp_path):
+    """`ppcr_jax.sweep` on scenarios "push" and "moving_contact" (gravity feed-forward)
+    gives the values that the direct rollouts of ``lwr.push_params``/``lwr.moving_params``
+    (the ``runs`` fixture, full records, metrics from the trajectories) give."""
+    from ppcr_jax import sweep
+
+    scen, r, _ = runs
+    common = dict(robot="lwr4plus", duration=lwr.HORIZON_S, feedforward="gravity")
+    push = sweep.SweepSpec(
+        scenario="push",
+        pulse_t_on=lwr.PUSH_T_ON,
+        pulse_t_off=lwr.PUSH_T_ON + lwr.PUSH_DURATION,
+        axes={"force": [lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N]},
+        **common,
+    )
+    moving = sweep.SweepSpec(scenario="moving_contact", axes={"k": [0.4]}, **common)
+    ds_push = sweep.open(sweep.run(push, tmp_path / "push.zarr", progress=False)["out"])
+    ds_mov = sweep.open(sweep.run(moving, tmp_path / "mov.zarr", progress=False)["out"])
+    for F in (lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N):
+        o = lwr.take(r.obs, scen.index(f"push_{F:g}"))
+        after = o.t >= lwr.PUSH_T_ON
+        e_y = np.max(np.abs(o.e[after, 1]))
+        pt = ds_push.sel(force=F)
+        np.testing.assert_allclose(float(pt.max_abs_e), e_y, rtol=SWEEP_VS_ROLLOUT_RTOL)
+        np.testing.assert_allclose(float(pt.stiffness), F / e_y, rtol=SWEEP_VS_ROLLOUT_RTOL)
+        assert int(pt.mode) == int(np.max(np.abs(o.xi[after, 1])) >= 1.0)
+    o = lwr.take(r.obs, scen.index("moving"))
+    peak = np.max(np.linalg.norm(o.force, axis=1))
+    np.testing.assert_allclose(
+        float(ds_mov.peak_force.sel(k=0.4)), peak, rtol=SWEEP_VS_ROLLOUT_RTOL
+    )
+    assert not bool(ds_mov.diverged.any()) and not bool(ds_push.diverged.any())
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        (dict(robot="arm3", scenario="push"), "defined for robot 'lwr4plus'"),
+        (dict(robot="lwr4plus", scenario="wall"), "defined for robot 'arm3'"),
+        (dict(robot="lwr4plus", scenario="moving_contact", axes={"force": [10.0]}), "force"),
+        (dict(robot="lwr4plus", scenario="push", feedforward="none"), "feedforward"),
+    ],
+)
+def test_sweep_scenario_robot_mismatch_is_refused(kw, words):
+    from ppcr_jax import sweep
+
+    with pytest.raises(ValueError, match=words):
+        sweep.SweepSpec(**kw)
