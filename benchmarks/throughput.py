@@ -291,6 +291,19 @@ def _point_child(args):
 # ------------------------------------------------------------------------ parent process
 
 
+def _failed(robot, dtype_name, batch, n_steps, error):
+    """The result row of a point that gave no measurement."""
+    return dict(
+        robot=robot,
+        dtype=dtype_name,
+        batch=batch,
+        steps=n_steps,
+        env_steps_per_s=None,
+        compile_s=None,
+        error=error,
+    )
+
+
 def _run_point(
     args, robot, dtype_name, batch, n_steps, sharded=False, x64_off=False, point_timeout=None
 ):
@@ -323,25 +336,17 @@ def _run_point(
     except subprocess.TimeoutExpired:
         proc.kill()
         proc.communicate()
-        return dict(
-            robot=robot,
-            dtype=dtype_name,
-            batch=batch,
-            steps=n_steps,
-            env_steps_per_s=None,
-            compile_s=None,
-            error=f"child killed after {point_timeout + COMPILE_ALLOWANCE_S:.0f} s",
+        return _failed(
+            robot,
+            dtype_name,
+            batch,
+            n_steps,
+            f"child killed after {point_timeout + COMPILE_ALLOWANCE_S:.0f} s",
         )
     lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
     if proc.returncode != 0 or not lines:
-        return dict(
-            robot=robot,
-            dtype=dtype_name,
-            batch=batch,
-            steps=n_steps,
-            env_steps_per_s=None,
-            compile_s=None,
-            error=f"child exited with status {proc.returncode}",
+        return _failed(
+            robot, dtype_name, batch, n_steps, f"child exited with status {proc.returncode}"
         )
     return json.loads(lines[-1])
 
@@ -493,15 +498,8 @@ def main(argv=None):
             for b in args.batches:
                 n = _steps_for(b, est, args)
                 if failed:  # a smaller batch already hung or crawled: do not wait again
-                    points[robot][dt][str(b)] = dict(
-                        robot=robot,
-                        dtype=dt,
-                        batch=b,
-                        steps=n,
-                        env_steps_per_s=None,
-                        compile_s=None,
-                        error=f"skipped: batch {failed} failed",
-                    )
+                    err = f"skipped: batch {failed} failed"
+                    points[robot][dt][str(b)] = _failed(robot, dt, b, n, err)
                     continue
                 log(f"[{robot} {dt} {b}] {n} steps ...")
                 r = _run_point(args, robot, dt, b, n)

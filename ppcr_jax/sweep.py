@@ -1428,19 +1428,11 @@ def cmd_sweep(args) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """``ppcr sweep`` on its own (until ``cli`` registers it): bad input → one line on
-    stderr, exit status 2."""
+    """``ppcr sweep ARGS`` (``python -m ppcr_jax.sweep ARGS``): the CLI's own parser and
+    error handling (bad input → one line on stderr, exit status 2)."""
     from . import cli
 
-    p = cli._Parser(prog="ppcr")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=cli._Parser)
-    add_parser(sub)
-    args = p.parse_args(["sweep", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except ValueError as exc:
-        sys.stderr.write(f"ppcr: error: {exc}\n")
-        return 2
+    return cli.main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":
