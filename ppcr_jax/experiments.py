@@ -28,6 +28,7 @@ __all__ = [
     "parse_range",
     "setup",
     "stiffness_curve",
+    "wall_params",
 ]
 
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
@@ -36,6 +37,12 @@ REACTION_MIN_FORCE_N = 30.0
 # How a rollout's mode is read: "axis" = |ξ| on the force axis only (the paper's Fig. 6,
 # arm3), "any" = any |ξ_i| (the LWR4+, whose y-pushes leave the funnel through x first).
 MODE_AXES = ("axis", "any")
+
+# The paper's spring wall (Fig. 8; ``reproduce`` and ``sweep``'s "wall" scenario): stiffness
+# [N/m], the time at which p_d reaches the surface [s], how long the wall stays [s].
+WALL_STIFFNESS = 1000.0
+WALL_CONTACT_T = 1.0
+WALL_DURATION = 0.5
 
 # ``ppcr stiffness`` defaults per robot: forces (parse_range text) [N], axis, duration [s],
 # feed-forward variant (``sim.FEEDFORWARDS``), mode axes. The pulse timing and gains are
@@ -87,6 +94,24 @@ def parse_range(text: str, name: str = "range") -> np.ndarray:
     if not np.all(np.isfinite(vals)):
         raise ValueError(f"{name} must be finite, got {text!r}")
     return vals
+
+
+def wall_params(p: sim.Params) -> sim.Params:
+    """``p`` with the spring wall instead of the pulse: WALL_STIFFNESS [N/m] on the
+    half-space x < x_w, x_w = p_dx(WALL_CONTACT_T) (where the desired path is then),
+    present from t = 0 to WALL_CONTACT_T + WALL_DURATION [s]."""
+    x_w = float(sim.quintic(WALL_CONTACT_T, p.task)[0][0])
+    return sim.replace(
+        p,
+        **{
+            "impact.amplitude": 0.0,
+            "wall.stiffness": WALL_STIFFNESS,
+            "wall.point": np.array([x_w, 0.0, 0.0]),
+            "wall.normal": np.array([1.0, 0.0, 0.0]),
+            "wall.t_on": 0.0,
+            "wall.t_off": WALL_CONTACT_T + WALL_DURATION,
+        },
+    )
 
 
 def setup(robot: str = "arm3", dt: float = 1e-3, dtype=jnp.float64, substeps: int = 1):

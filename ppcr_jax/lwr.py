@@ -58,6 +58,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import experiments, law, metrics, plots, robots, sim
+from .cli import XLA_CPU_FLAG  # (cli imports no JAX)
 
 __all__ = [
     "BACK_MASS_KG",
@@ -343,7 +344,7 @@ def config(feedforward: str, controller: str = "proposed", record: str = "full")
     )
 
 
-FAST_XLA_FLAG = "--xla_cpu_use_fusion_emitters=false"
+FAST_XLA_FLAG = XLA_CPU_FLAG
 
 
 def make_model(dtype=jnp.float64):
@@ -643,8 +644,7 @@ def fig_moving_force(runs: dict, path):
 # ------------------------------------------------------------------------- reproduction
 
 
-def _pct(ours, paper):
-    return 100.0 * (ours - paper) / paper
+_pct = metrics.pct_difference
 
 
 def reproduce_section(

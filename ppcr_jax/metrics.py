@@ -36,6 +36,11 @@ __all__ = [
 MODES = ("nominal", "reaction")
 
 
+def pct_difference(ours, paper):
+    """Relative difference of ``ours`` from ``paper`` in percent (paper ≠ 0)."""
+    return 100.0 * (ours - paper) / paper
+
+
 def max_abs_on_axis(x, t, axis, t_on):
     """max_{t ≥ t_on} |x(t)·axis|.
 

@@ -54,9 +54,9 @@ PAPER = {
     "tracking.ratio_min": 10.0,  # impedance at 660 N/m "at least one order of magnitude" worse
     "partial_gravity.max_abs_xi": 1.0,  # "stays in nominal operation" (|ξ| < 1)
 }
-WALL_STIFFNESS = 1000.0
-WALL_CONTACT_T = 1.0
-WALL_DURATION = 0.5
+WALL_STIFFNESS = experiments.WALL_STIFFNESS
+WALL_CONTACT_T = experiments.WALL_CONTACT_T
+WALL_DURATION = experiments.WALL_DURATION
 TRACKING_KP = 660.0
 # Fig. 9's ρ∞ values by control period (each group is one batched call).
 RHO_SWEEP_FULL = ((1e-4, (1e-3, 5e-4, 2e-4, 1e-4)), (1e-5, (5e-5, 2e-5, 1e-5)))
@@ -80,22 +80,7 @@ class _Progress:
         self.bar.close()
 
 
-def _take(obs, i):
-    return jax.tree_util.tree_map(lambda x: np.asarray(x[i]), obs)
-
-
-def _wall_params(p, x_w):
-    return sim.replace(
-        p,
-        **{
-            "impact.amplitude": 0.0,
-            "wall.stiffness": WALL_STIFFNESS,
-            "wall.point": np.array([x_w, 0.0, 0.0]),
-            "wall.normal": np.array([1.0, 0.0, 0.0]),
-            "wall.t_on": 0.0,
-            "wall.t_off": WALL_CONTACT_T + WALL_DURATION,
-        },
-    )
+_take = lwr.take
 
 
 def _cartesian_disturbance(mj, q, tau):
@@ -155,7 +140,7 @@ def run(out="ppcr-reproduction", quick=False, progress=True) -> dict:
         "pulse_40": sim.replace(p, **{"impact.amplitude": 40.0}),
         "tracking": sim.replace(p, **{"impact.amplitude": 0.0}),
         "gravity_0.6": sim.replace(p, **{"impact.amplitude": 0.0, "g_scale": 0.6}),
-        "wall": _wall_params(p, x_w),
+        "wall": experiments.wall_params(p),
     }
     names = list(cases)
     batch = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *cases.values())
@@ -322,8 +307,7 @@ def _gravity_torques(mj, q):
     return out
 
 
-def _pct(ours, paper):
-    return 100.0 * (ours - paper) / paper
+_pct = metrics.pct_difference
 
 
 def _lwr_section(mt: dict, rows: list[str]) -> list[str]:

@@ -185,8 +185,6 @@ MEMORY_SAFETY = 4.0
 # program: only for the up-front time estimate.
 ROUGH_ENV_STEPS_PER_S = {"float64": 2.0e5, "float32": 2.5e5}
 ROUGH_COMPILE_S = 30.0
-# Wall scenario (as ``reproduce``): stiffness [N/m], contact time [s], duration [s].
-WALL_STIFFNESS, WALL_CONTACT_T, WALL_DURATION = 1000.0, 1.0, 0.5
 PARTIAL_GRAVITY_SCALE = 0.6
 # How long a non-zero process waits for process 0's store to appear [s].
 STORE_WAIT_S = 120.0
@@ -711,22 +709,12 @@ def _base_params(spec: SweepSpec, dtype):
         if spec.scenario == "moving_contact":
             return lwr.moving_params(dtype)
         p = lwr.push_params(float(p.impact.amplitude), dtype=dtype)
-        return sim.replace(p, **{"impact.t_on": spec.pulse_t_on, "impact.t_off": spec.pulse_t_off})
-    if spec.scenario == "pulse":
+    if spec.scenario in _FORCE_SCENARIOS:
         return sim.replace(p, **{"impact.t_on": spec.pulse_t_on, "impact.t_off": spec.pulse_t_off})
     if spec.scenario == "wall":
-        x_w = float(sim.quintic(WALL_CONTACT_T, p.task)[0][0])
-        return sim.replace(
-            p,
-            **{
-                "impact.amplitude": 0.0,
-                "wall.stiffness": WALL_STIFFNESS,
-                "wall.point": np.array([x_w, 0.0, 0.0]),
-                "wall.normal": np.array([1.0, 0, 0]),
-                "wall.t_on": 0.0,
-                "wall.t_off": WALL_CONTACT_T + WALL_DURATION,
-            },
-        )
+        from . import experiments
+
+        return experiments.wall_params(p)
     return sim.replace(p, **{"impact.amplitude": 0.0, "g_scale": PARTIAL_GRAVITY_SCALE})
 
 
@@ -735,6 +723,8 @@ def _disturbance_end(spec: SweepSpec, s=None):
     instant of each rollout's peak contact force (needs the summary fields ``s``)."""
     if spec.scenario == "moving_contact":
         return s["t_peak_force"]
+    from .experiments import WALL_CONTACT_T, WALL_DURATION
+
     return {
         "pulse": spec.pulse_t_off,
         "push": spec.pulse_t_off,
