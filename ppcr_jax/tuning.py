@@ -610,8 +610,14 @@ def _gains5_jac(theta, spec, names, theorem1):
 
 
 @_jit(static_argnames=("model",))
-def _delta_jit(kv_vec, spec, model):
+def _delta_program(kv_vec, spec, model):
     return _delta_unit(kv_vec, spec, model)
+
+
+def _delta_jit(kv_vec, spec, model):
+    """Jitted ``_delta_unit``; ``model`` is normalised first, so that each Δ model
+    compiles once whatever Theorem-1 name a caller passes."""
+    return _delta_program(kv_vec, spec, _delta_model(model))
 
 
 def _as_dict(g5) -> dict:
@@ -706,7 +712,7 @@ def predicted_threshold(problem: Problem, g: dict, model: str | None = None) -> 
     F_pred = h_M·k/δ(kv), or k·b(k_s·ρ∞/k)/δ(kv) for the "-ks" models."""
     model = model or ("static" if problem.theorem1 == "off" else problem.theorem1)
     kv_vec = jnp.asarray(g["kv"] * np.asarray(problem.spec.kv_shape))
-    d = float(_delta_jit(kv_vec, problem.spec, _delta_model(model)))
+    d = float(_delta_jit(kv_vec, problem.spec, model))
     if _keeps_ks(model):
         return g["k"] * float(_b_ks(g["ks"] * g["rho_inf"] / g["k"])) / d
     return float(problem.spec.h_m) * g["k"] / d
@@ -941,15 +947,29 @@ def _core(m, x, base: sim.Params, kv_shape, cfg):
 N_TANGENTS = 6  # one compiled forward-mode program for every tuned set (padded tangents)
 
 
-@_jit(static_argnames=("cfg",))
+# Forward-mode programs, one per (model, cfg), the model closed over as in
+# ``sim._compiled`` (a traced model measured 1.7x slower on arm3); the entry keeps the
+# model alive so that its id is never reused.
+_JVP_PROGRAMS: dict = {}
+
+
 def _jvp(m, x, tangents, base, kv_shape, cfg):
     """``_core`` at x (6,) and its derivatives along each row of ``tangents`` (6, 6)."""
-    f = functools.partial(_core, m, base=base, kv_shape=kv_shape, cfg=cfg)
+    key = (id(m), cfg)
+    hit = _JVP_PROGRAMS.get(key)
+    if hit is None or hit[0] is not m:
 
-    def one(v):
-        return jax.jvp(f, (x,), (v,), has_aux=True)
+        def program(x, tangents, base, kv_shape):
+            f = functools.partial(_core, m, base=base, kv_shape=kv_shape, cfg=cfg)
 
-    return jax.vmap(one, out_axes=(None, 0, None))(tangents)
+            def one(v):
+                return jax.jvp(f, (x,), (v,), has_aux=True)
+
+            return jax.vmap(one, out_axes=(None, 0, None))(tangents)
+
+        hit = (m, jax.jit(program))
+        _JVP_PROGRAMS[key] = hit
+    return hit[1](x, tangents, base, kv_shape)
 
 
 def _evaluate_jvp(m, problem, g5, force, tangents, counter):
@@ -1035,7 +1055,7 @@ def check_gains(problem: Problem, gains: dict) -> dict:
     kv_vec = jnp.asarray(g["kv"] * np.asarray(sp.kv_shape))
     a = g["ks"] * g["rho_inf"] / g["k"]
     for model in ("static", "dynamic", "static-ks", "dynamic-ks"):
-        d = float(_delta_jit(kv_vec, sp, _delta_model(model)))
+        d = float(_delta_jit(kv_vec, sp, model))
         bound = g["k"] * (float(_b_ks(a)) if _keeps_ks(model) else float(sp.h_m))
         out[f"theorem1_{model}"] = {
             "delta_at_target_m_per_s": F_t * d,
@@ -1050,7 +1070,7 @@ def check_gains(problem: Problem, gains: dict) -> dict:
     rho0 = float(sp.rho0)
     e0 = float(np.max(np.abs(problem.e0)))
     model = "static" if problem.theorem1 == "off" else problem.theorem1
-    d = F_t * float(_delta_jit(kv_vec, sp, _delta_model(model)))
+    d = F_t * float(_delta_jit(kv_vec, sp, model))
     if _keeps_ks(model):  # largest ζ with k·h(ζ) + k_s·ρ∞·ζ ≥ Δ (on a fine grid)
         z = np.linspace(0.0, 1.0, 100001)
         ok = g["k"] * math.pi / 4 * np.sin(math.pi * z) + g["ks"] * g["rho_inf"] * z >= d
