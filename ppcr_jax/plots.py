@@ -73,7 +73,7 @@ def fig_stiffness(result, path, title="Apparent stiffness vs impact force (paper
     f = np.asarray(result.forces)
     K = np.asarray(result.stiffness)
     nom = np.asarray(result.modes) == "nominal"
-    any_axis = getattr(result, "mode_axes", "axis") == "any"
+    any_axis = result.mode_axes == "any"
     fig, (a, b) = plt.subplots(2, 1, figsize=(7, 6), sharex=True)
     a.semilogy(f, K, "k-", lw=0.8)
     a.semilogy(f[nom], K[nom], "o", color="tab:blue", ms=4, label="nominal mode")

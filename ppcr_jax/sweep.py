@@ -947,7 +947,11 @@ def run(
     else:
         shard = repl = None
     place = (lambda x, s: x) if shard is None else jax.device_put
-    m_rep = jax.tree_util.tree_map(lambda x: place(x, repl) if isinstance(x, jax.Array) else x, m)
+    m_rep = (
+        m
+        if shard is None  # the same model object: sim._compiled's entry is shared
+        else jax.tree_util.tree_map(lambda x: place(x, repl) if isinstance(x, jax.Array) else x, m)
+    )
     base = _base_params(spec, dtype)
     cfgs = [
         sim.Config(

@@ -1833,7 +1833,7 @@ def resimulate(
         kv = np.asarray(params.kv, dtype=float)
         params = sim.replace(params, kv=float(gains["kv"]) * kv / kv.max())
     if forces is None:
-        forces = np.arange(5.0, 61.0, 1.0)
+        forces = experiments.parse_range(experiments.STIFFNESS_DEFAULTS[robot]["forces"])
     forces = np.union1d(np.asarray(forces, dtype=float), [f_ref])
     res = experiments.stiffness_curve(m, params, forces, "x", site=site, duration=duration)
     i = int(np.flatnonzero(forces == f_ref)[0])
