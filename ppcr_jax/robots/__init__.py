@@ -1,96 +1,42 @@
-"""MJCF assets of the robots of the paper, and loading with validation.
+"""Robots: a registry, one module per robot, and the asset contract.
 
-``arm3``      the paper's 3-DOF spatial arm of section 4.1 (``arm3.xml``).
-``lwr4plus``  a KUKA LWR4+ (7-DOF) for section 4.2 (``lwr4plus.xml``), when present.
+A robot is one ``Robot`` value (``base.py``): its MJCF, end-effector site, start
+configuration, the paper's (or derived) gains, the K_v *pattern* with its default scale,
+impedance values, nominal task and the defaults of its stiffness test. Register it once
+(``register``) and every command accepts it by name; nothing else in the package needs to
+know it. Built in: ``arm3`` (the paper's 3-DOF arm, section 4.1) and ``lwr4plus`` (the KUKA
+LWR4+, section 4.2).
+
+    from ppcr_jax import robots
+    r = robots.get("arm3")
+    mj = r.load()                    # mujoco.MjModel (contract-checked)
+    p = r.params(jnp.float64)        # its default Params
 """
 
 from __future__ import annotations
 
-import dataclasses
-import pathlib
+from . import arm3, lwr4plus
+from .base import (
+    Robot,
+    StiffnessTest,
+    get,
+    load_xml,
+    names,
+    register,
+    unregister,
+)
+from .contract import check_contract
 
-import mujoco
-import numpy as np
+__all__ = [
+    "Robot",
+    "StiffnessTest",
+    "check_contract",
+    "get",
+    "load_xml",
+    "names",
+    "register",
+    "unregister",
+]
 
-__all__ = ["ROBOTS", "RobotSpec", "load", "load_xml", "spec", "asset_path"]
-
-_HERE = pathlib.Path(__file__).resolve().parent
-
-
-@dataclasses.dataclass(frozen=True)
-class RobotSpec:
-    """Static description of a robot asset.
-
-    Attributes:
-      name: registry key.
-      xml: file name of the MJCF next to this module.
-      site: name of the end-effector site (task point p_e).
-      q0_deg: the paper's initial configuration [deg], shape (nq,).
-      description: one line for humans.
-    """
-
-    name: str
-    xml: str
-    site: str
-    q0_deg: tuple[float, ...]
-    description: str
-
-    @property
-    def q0(self) -> np.ndarray:
-        """Initial configuration [rad], shape (nq,)."""
-        return np.deg2rad(np.asarray(self.q0_deg, dtype=float))
-
-
-ROBOTS: dict[str, RobotSpec] = {
-    "arm3": RobotSpec(
-        name="arm3",
-        xml="arm3.xml",
-        site="ee",
-        q0_deg=(45.0, 53.0, -35.4),
-        description="the paper's 3-DOF spatial arm (section 4.1)",
-    ),
-    "lwr4plus": RobotSpec(
-        name="lwr4plus",
-        xml="lwr4plus.xml",
-        site="flange",
-        q0_deg=(0.0, 30.0, 9.0, -60.0, -14.0, 22.0, -9.0),
-        description="KUKA LWR4+ 7-DOF (section 4.2), AUTh inertials, standard DH kinematics",
-    ),
-}
-
-
-def spec(name: str) -> RobotSpec:
-    """Return the ``RobotSpec`` called ``name``; ``ValueError`` lists the known robots."""
-    if name not in ROBOTS:
-        raise ValueError(f"robot must be one of {sorted(ROBOTS)}, got {name!r}")
-    return ROBOTS[name]
-
-
-def asset_path(name: str) -> pathlib.Path:
-    """Path of the MJCF file of robot ``name``."""
-    return _HERE / spec(name).xml
-
-
-def load_xml(path: str | pathlib.Path, site: str | None = None) -> mujoco.MjModel:
-    """Load an MJCF file; ``ValueError`` (not a MuJoCo traceback) if it cannot be read.
-
-    Args:
-      path: MJCF file.
-      site: if given, the model must contain a site of this name.
-    """
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise ValueError(f"MJCF file not found: {path}")
-    try:
-        model = mujoco.MjModel.from_xml_path(str(path))
-    except Exception as exc:  # mujoco raises ValueError with the XML parser's message
-        raise ValueError(f"cannot load MJCF {path}: {exc}") from None
-    if site is not None and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site) < 0:
-        raise ValueError(f"MJCF {path} has no site named {site!r}")
-    return model
-
-
-def load(name: str) -> mujoco.MjModel:
-    """Load robot ``name`` as a MuJoCo C ``MjModel`` (pass to ``mjx.put_model`` for MJX)."""
-    s = spec(name)
-    return load_xml(asset_path(name), site=s.site)
+register(arm3.ROBOT)
+register(lwr4plus.ROBOT)

@@ -1,5 +1,5 @@
 <!--
-  The paper's 3-DOF spatial arm (section 4.1; shared/DESIGN.md section 2).
+  The paper's 3-DOF spatial arm (section 4.1).
 
   m1 = m2 = m3 = 1 kg, l2 = l3 = 0.5 m, centre of mass at mid-link,
   I_z1 = I_x2 = I_x3 = 4.15e-4, I_y2 = I_z2 = 2.1e-2, I_y3 = I_z3 = 0.39e-2 kg m^2.

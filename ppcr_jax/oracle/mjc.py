@@ -1,8 +1,8 @@
-"""The closed loop of ``sim.rollout`` in plain numpy + MuJoCo C (no JAX, no MJX).
+"""The closed loop of ``engine.rollout`` in plain numpy + MuJoCo C (no JAX, no MJX).
 
 Two uses: the oracle that tests the MJX closed loop step by step, and the speed peer of
 the benchmarks ("MuJoCo C stepping the same closed loop from a Python loop with a numpy
-controller", DESIGN.md §4). Everything the controller needs comes from MuJoCo C's own
+controller"). Everything the controller needs comes from MuJoCo C's own
 functions, at the state at the start of each control period:
 
 * ``mj_fwdPosition`` + ``mj_fwdVelocity``: kinematics, com, M, com velocities, RNE bias;
@@ -14,8 +14,8 @@ functions, at the state at the start of each control period:
 
 Then ``d.ctrl = u``, ``d.qfrc_applied = Jᵀ F_ext`` and ``mj_step`` (held for the period).
 The law (27)-(28), the desired quintic and ρ(t) are re-implemented here in numpy, with
-v̇_r in closed form, so that nothing is shared with ``law``/``sim`` but the ``Params``
-container. The timing is sim's: the state at the start of period i has t = i·dt; what is
+v̇_r in closed form, so that nothing is shared with ``core.law``/``engine`` but the ``Params``
+container. The timing is the engine's: the state at the start of period i has t = i·dt; what is
 recorded is that state and the control computed from it.
 
 Units: m, s, N, N·m, rad. Shapes: nq = nv = nu (hinge arms), task space 3.
@@ -37,11 +37,9 @@ __all__ = [
     "steps_per_second",
 ]
 
-CONTROLLERS = ("proposed", "impedance", "switched")
-FEEDFORWARDS = ("full", "gravity")
-# Same divergence rule as sim.MAX_JOINT_SPEED [rad/s] (kept separate: no sim import).
-MAX_JOINT_SPEED = 1.0e3
-
+# The divergence rule and controller names are the engine's (the data types are shared;
+# the arithmetic is not).
+from ..core.types import CONTROLLERS, FEEDFORWARDS, MAX_JOINT_SPEED  # noqa: E402
 
 # ----------------------------------------------------------------- law, numpy re-write
 
@@ -110,7 +108,7 @@ def _pinv(J, lam):
 
 
 def _np_params(params):
-    """``sim.Params`` (or anything of that shape) → the same NamedTuple of float64 numpy."""
+    """``core.types.Params`` (or anything of that shape) → the same NamedTuple of float64 numpy."""
     import jax  # only for tree_map over the NamedTuple; no JAX computation here
 
     return jax.tree_util.tree_map(lambda x: np.asarray(x, dtype=np.float64), params)
@@ -234,16 +232,16 @@ def rollout(
     substeps: int = 1,
     dt: float | None = None,
 ) -> dict[str, np.ndarray]:
-    """Simulate the closed loop of ``sim.rollout`` with MuJoCo C and a numpy controller.
+    """Simulate the closed loop of ``engine.rollout`` with MuJoCo C and a numpy controller.
 
     Args:
       mj_model: MuJoCo C model (e.g. ``robots.load("arm3")``); not modified (copied when
         ``dt`` is given). The physics step is ``opt.timestep`` (or ``dt/substeps``).
-      params: ``sim.Params`` with unbatched leaves (JAX or numpy; read as float64).
+      params: ``core.types.Params`` with unbatched leaves (JAX or numpy; read as float64).
       n_steps: number of control periods.
       controller: "proposed" (27)-(28), "impedance" (constant K_p = kp_high) or
         "switched" (kp_high → kp_low ``delay`` s after the first nonzero force); the
-        impedance laws are those of ``sim._impedance``.
+        impedance laws are those of ``engine.controllers``.
       feedforward: "full" (28) or "gravity" (u = −K_v s_q + g_scale·G).
       site: end-effector site name.
       substeps: physics steps per control period (control held; force re-evaluated).
@@ -252,7 +250,7 @@ def rollout(
       dict of numpy arrays, leading axis n_steps, recorded at the start of each period:
       t (n,) [s]; p, pd, e, xi, rho, force (n, 3) [m, m, m, –, m, N]; u (n, nv) [N·m];
       q (n, nq) [rad]; qd (n, nv) [rad/s]; manip (n,) √det(JJᵀ); and ``diverged`` (bool
-      scalar array: state went non-finite or |q̇| ≥ MAX_JOINT_SPEED, then frozen as sim).
+      scalar array: state went non-finite or |q̇| ≥ MAX_JOINT_SPEED, then frozen as the engine does).
     """
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
@@ -362,7 +360,7 @@ def rollout(
             mujoco.mj_step(m, d)
         # (NaN compares False, so the max test also catches a non-finite q̇.)
         ok = not diverged and np.abs(d.qvel).max() < MAX_JOINT_SPEED and np.isfinite(d.qpos).all()
-        if not ok:  # frozen at the last good state, like sim
+        if not ok:  # frozen at the last good state, like the engine
             diverged = True
             d.qpos[:] = q
             d.qvel[:] = qd

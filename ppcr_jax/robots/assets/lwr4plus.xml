@@ -1,8 +1,8 @@
 <!--
   KUKA LWR4+ (7-DOF) for the paper's section 4.2 experiments.
 
-  Where the numbers come from (all of them are in shared/data/lwr4plus.json; see
-  shared/data/NOTES.md section 1):
+  Where the numbers come from (all of them are in ppcr_jax/data/lwr4plus.json; see
+  ppcr_jax/data/SOURCES.md section 1):
   * Body tree, joint axes and inertials: the AUTh-ARL MuJoCo model
     (github.com/iSaran/robamine @ 40cbb5e, robamine/envs/assets/xml/lwr/lwr_robot.xml,
     "Model :: KUKA LWR4+ Source: https://github.com/auth-arl/autharl_core").

@@ -24,7 +24,6 @@ import numpy as np
 
 __all__ = [
     "MODES",
-    "apparent_stiffness",
     "bisect_threshold",
     "first_peak",
     "max_abs_on_axis",
@@ -49,11 +48,6 @@ def max_abs_on_axis(x, t, axis, t_on):
     """
     proj = jnp.abs(x @ axis)
     return jnp.max(jnp.where(t >= t_on, proj, 0.0))
-
-
-def apparent_stiffness(force, max_abs_e):
-    """Apparent stiffness F_E / max |e| [N/m] (inf if the error is exactly zero)."""
-    return jnp.asarray(force) / jnp.asarray(max_abs_e)
 
 
 def mode_name(max_abs_xi) -> str:

@@ -1,14 +1,11 @@
-"""The paper's experiments, built on ``sim`` and ``metrics`` (what the CLI calls).
+"""The stiffness curve: the one threshold search every caller uses.
 
-``stiffness_curve``: the Fig. 6 experiment — a batch of end-effector force pulses along
-one axis, the apparent stiffness F_E/max|e| and the mode of each, the nominal-mode
-threshold refined by batched bisection, and the median stiffness of each plateau.
-
-``STIFFNESS_DEFAULTS``: the per-robot defaults of ``ppcr stiffness`` — arm3: the paper's
-Fig. 6 (x-pulses of 5-60 N in 1 N steps, 3 s, full feed-forward (28), mode from the
-force axis); lwr4plus: the paper's section 4.2 push test (+y pushes of 5-60 N in 5 N
-steps, 1.5 s, the experimental gravity-only feed-forward, mode from any axis: a y-push
-leaves the funnel through x first, see ``ppcr_jax.lwr``).
+``stiffness_curve``: a batch of end-effector force pulses along one axis, the apparent
+stiffness F_E/max|e| and the mode of each, the nominal-mode threshold refined by batched
+bisection (``metrics.bisect_threshold``), and the median stiffness of each plateau (the
+paper's Fig. 6 on arm3; section 4.2's push test on the LWR4+). ``setup`` builds the model
+and ``Params`` of a robot × scenario; ``check_gains`` refuses gains the sampled loop cannot
+run (the discretisation and inner-loop limits) before anything is simulated.
 """
 
 from __future__ import annotations
@@ -18,107 +15,106 @@ import dataclasses
 import jax.numpy as jnp
 import numpy as np
 
-from . import metrics, robots, sim
+from .. import robots, scenarios
+from ..core import law, theorem1
+from ..core.types import AXES, MODE_AXES, Config, Params, broadcast, replace
+from ..engine import make_model, rollout_batch
+from . import metrics
 
 __all__ = [
-    "AXES",
-    "MODE_AXES",
-    "STIFFNESS_DEFAULTS",
+    "REACTION_MIN_FORCE_N",
+    "Setup",
     "StiffnessResult",
-    "parse_range",
+    "check_gains",
     "setup",
     "stiffness_curve",
-    "wall_params",
 ]
 
-AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 # The paper's reaction plateau is read at F_E >= 30 N (well past the threshold).
 REACTION_MIN_FORCE_N = 30.0
-# How a rollout's mode is read: "axis" = |ξ| on the force axis only (the paper's Fig. 6,
-# arm3), "any" = any |ξ_i| (the LWR4+, whose y-pushes leave the funnel through x first).
-MODE_AXES = ("axis", "any")
-
-# The paper's spring wall (Fig. 8; ``reproduce`` and ``sweep``'s "wall" scenario): stiffness
-# [N/m], the time at which p_d reaches the surface [s], how long the wall stays [s].
-WALL_STIFFNESS = 1000.0
-WALL_CONTACT_T = 1.0
-WALL_DURATION = 0.5
-
-# ``ppcr stiffness`` defaults per robot: forces (parse_range text) [N], axis, duration [s],
-# feed-forward variant (``sim.FEEDFORWARDS``), mode axes. The pulse timing and gains are
-# those of ``sim.default_params(robot)`` (arm3: 0.95-1.05 s; lwr4plus: 0.5-0.8 s, 30 1/s
-# edges, the paper's 4.2 gains and K_v = diag(25, 50, 25, 25, 2.5, 0.25, 0.025)).
-STIFFNESS_DEFAULTS = {
-    "arm3": {
-        "forces": "5:61:1",
-        "axis": "x",
-        "duration": 3.0,
-        "feedforward": "full",
-        "mode_axes": "axis",
-    },
-    "lwr4plus": {
-        "forces": "5:61:5",
-        "axis": "y",
-        "duration": 1.5,
-        "feedforward": "gravity",
-        "mode_axes": "any",
-    },
-}
 
 
-def parse_range(text: str, name: str = "range") -> np.ndarray:
-    """Parse ``start:stop:step`` (stop exclusive, like ``numpy.arange``) or ``a,b,c``.
+@dataclasses.dataclass(frozen=True)
+class Setup:
+    """What a command needs to simulate ``scenario`` on ``robot`` (from ``setup``).
 
-    Raises ``ValueError`` naming ``name`` for malformed or empty ranges.
+    robot: ``robots.Robot``; scenario: ``scenarios.Scenario``; m: ``mjx.Model`` at the
+    control period dt [s]; params: the scenario's unbatched ``Params``; site: end-effector
+    site; duration [s], feedforward, mode_axes: the scenario's defaults for this robot.
     """
-    text = str(text).strip()
-    try:
-        if ":" in text:
-            parts = [float(p) for p in text.split(":")]
-            if len(parts) != 3:
-                raise ValueError
-            start, stop, step = parts
-            if step <= 0:
-                raise ValueError(f"{name}: step must be > 0 in {text!r}")
-            vals = np.arange(start, stop - 1e-9 * step, step)
-        else:
-            vals = np.array([float(p) for p in text.split(",") if p.strip()])
-    except ValueError as exc:
-        if str(exc).startswith(name):
-            raise
-        raise ValueError(
-            f"{name} must be start:stop:step or a comma list of numbers, got {text!r}"
-        ) from None
-    if vals.size == 0:
-        raise ValueError(f"{name} is empty: {text!r}")
-    if not np.all(np.isfinite(vals)):
-        raise ValueError(f"{name} must be finite, got {text!r}")
-    return vals
+
+    robot: robots.Robot
+    scenario: scenarios.Scenario
+    m: object
+    params: Params
+    dt: float
+    duration: float
+    feedforward: str
+    mode_axes: str
+
+    @property
+    def site(self) -> str:
+        return self.robot.site
 
 
-def wall_params(p: sim.Params) -> sim.Params:
-    """``p`` with the spring wall instead of the pulse: WALL_STIFFNESS [N/m] on the
-    half-space x < x_w, x_w = p_dx(WALL_CONTACT_T) (where the desired path is then),
-    present from t = 0 to WALL_CONTACT_T + WALL_DURATION [s]."""
-    x_w = float(sim.quintic(WALL_CONTACT_T, p.task)[0][0])
-    return sim.replace(
-        p,
-        **{
-            "impact.amplitude": 0.0,
-            "wall.stiffness": WALL_STIFFNESS,
-            "wall.point": np.array([x_w, 0.0, 0.0]),
-            "wall.normal": np.array([1.0, 0.0, 0.0]),
-            "wall.t_on": 0.0,
-            "wall.t_off": WALL_CONTACT_T + WALL_DURATION,
-        },
+def setup(
+    robot="arm3",
+    scenario="pulse",
+    dt: float = 1e-3,
+    dtype=jnp.float64,
+    substeps: int = 1,
+    *,
+    t_on=None,
+    t_off=None,
+    device=None,
+) -> Setup:
+    """Model, ``Params`` and defaults of ``scenario`` on ``robot`` at control period ``dt``.
+
+    Raises ``ValueError`` for an unknown robot/scenario, a scenario that does not support
+    the robot, or dt ≤ 0."""
+    rb = robots.get(robot)
+    sc = scenarios.get(scenario)
+    sc.check(rb)
+    if not dt > 0:
+        raise ValueError(f"dt must be > 0 s, got {dt}")
+    m = make_model(rb.load(), dtype, dt=dt, substeps=substeps, device=device)
+    p = scenarios.params(sc, rb, dtype, t_on=t_on, t_off=t_off)
+    return Setup(
+        robot=rb,
+        scenario=sc,
+        m=m,
+        params=p,
+        dt=float(dt),
+        duration=float(sc.duration(rb)),
+        feedforward=sc.feedforward(rb),
+        mode_axes=sc.mode_axes(rb),
     )
 
 
-def setup(robot: str = "arm3", dt: float = 1e-3, dtype=jnp.float64, substeps: int = 1):
-    """(mjx model, default params, site) for ``robot`` at control period ``dt`` [s]."""
-    spec = robots.spec(robot)
-    m = sim.make_model(robots.load(robot), dtype, dt=dt, substeps=substeps)
-    return m, sim.default_params(robot, dtype), spec.site
+def check_gains(robot, params: Params, dt: float, controller: str = "proposed") -> None:
+    """Refuse gains the sampled closed loop cannot run, before simulating anything.
+
+    Checks ``law.validate_gains``, K_v > 0, the outer loop's discretisation limit
+    k·π²·dt/(4ρ∞) ≤ 1 (``theorem1.check_discretisation``) and the inner loop's
+    dt·λ_max(M⁻¹K_v) ≤ 1 at the start configuration q0 (``theorem1.check_inner_loop``,
+    M from MuJoCo C). Host-side; leaves may carry a leading batch axis (every row is
+    checked). Raises ``ValueError`` naming the parameter and the value that works.
+    """
+    rb = robots.get(robot)
+    law.validate_gains(params.gains)
+    kv = np.atleast_2d(np.asarray(params.kv, dtype=float))
+    if not np.all(kv > 0):
+        raise ValueError(f"kv must be > 0, got kv = {np.asarray(params.kv)}")
+    if controller == "proposed":
+        theorem1.check_discretisation(params.gains.k, params.gains.rho_inf, dt)
+    q0 = np.atleast_2d(np.asarray(params.q0, dtype=float))
+    Ms = {}
+    for i in range(max(kv.shape[0], q0.shape[0])):
+        q = q0[min(i, q0.shape[0] - 1)]
+        key = q.tobytes()
+        if key not in Ms:
+            Ms[key] = rb.inertia(q)
+        theorem1.check_inner_loop(kv[min(i, kv.shape[0] - 1)], Ms[key], dt)
 
 
 @dataclasses.dataclass
@@ -182,7 +178,7 @@ def _median(x):
 
 def stiffness_curve(
     m,
-    params: sim.Params,
+    params: Params,
     forces,
     axis="x",
     *,
@@ -198,11 +194,11 @@ def stiffness_curve(
 
     Args:
       m: mjx model (control period = opt.timestep·substeps).
-      params: unbatched ``sim.Params`` (its impact timing is kept; amplitude/direction set).
+      params: unbatched ``Params`` (its impact timing is kept; amplitude/direction set).
       forces: (n,) pulse amplitudes F_E [N], n ≥ 2, increasing.
       axis: "x", "y", "z" or a (3,) unit vector.
       duration: simulated time [s], > the pulse's end t_off; tol: threshold resolution [N].
-      feedforward: ``sim.Config.feedforward`` ("full" = law (28); "gravity" = the paper's
+      feedforward: ``Config.feedforward`` ("full" = law (28); "gravity" = the paper's
         experimental u = −K_v s_q + G).
       mode_axes: "axis" (reaction mode when |ξ| on the force axis reaches 1; the paper's
         Fig. 6) or "any" (when any |ξ_i| does; the threshold is then the first force
@@ -226,7 +222,7 @@ def stiffness_curve(
     if not duration > t_off:
         raise ValueError(f"duration must be > the pulse's end t_off = {t_off:g} s, got {duration}")
     dt = float(np.asarray(m.opt.timestep)) * substeps
-    cfg = sim.Config(
+    cfg = Config(
         n_steps=int(round(duration / dt)),
         substeps=substeps,
         controller=controller,
@@ -235,12 +231,12 @@ def stiffness_curve(
         site=site,
     )
     n = forces.size
-    base = sim.replace(params, **{"impact.direction": direction})
-    batch = sim.broadcast(base, n)
+    base = replace(params, **{"impact.direction": direction})
+    batch = broadcast(base, n)
 
     def run(f):
-        p = sim.replace(batch, **{"impact.amplitude": f})
-        return sim.rollout_batch(m, p, cfg).summary
+        p = replace(batch, **{"impact.amplitude": f})
+        return rollout_batch(m, p, cfg).summary
 
     def mode_xi(summary):
         return np.asarray(summary.max_abs_xi if mode_axes == "axis" else summary.max_abs_xi_all)

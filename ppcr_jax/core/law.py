@@ -1,7 +1,7 @@
 """The control law of the paper as pure ``jax.numpy`` functions (no MuJoCo import).
 
 Equation numbers refer to Doulgeri, Karayiannidis et al., *Robot Control for Task
-Performance and Enhanced Safety under Impact* (``shared/paper``). Every function is
+Performance and Enhanced Safety under Impact*. Every function is
 unbatched and elementwise in its array arguments: batch with ``jax.vmap`` (or plain
 broadcasting) at the call site. Units: time in s, errors in m (or the task's unit),
 velocities in m/s; ξ is dimensionless.
@@ -17,7 +17,7 @@ h(ξ)          = T'·T = ½ dV/dξ (9), (13), ``h``
 h_M           = max |h| (12), ``h_max``
 u             scalar law (14), ``scalar_control``
 v_r           reference velocity per task axis (27), ``reference_velocity``
-ζ1 < ζ2       roots of h(|ξ|) = Δ/k, Theorem 1 (17)-(24), ``invariant_set``
+ζ1 < ζ2       roots of h(|ξ|) = Δ/k, Theorem 1 (17)-(24), ``theorem1.invariant_set``
 
 Transformation kinds (static, a Python string):
 
@@ -42,11 +42,9 @@ __all__ = [
     "Gains",
     "alpha",
     "alpha_dot",
-    "bound",
     "h",
     "h_dot",
     "h_max",
-    "invariant_set",
     "mode",
     "performance",
     "performance_dot",
@@ -54,8 +52,6 @@ __all__ = [
     "potential",
     "reference_velocity",
     "reference_velocity_dot",
-    "remark2_rho0_min",
-    "remark3_return_time",
     "scalar_control",
     "transform",
     "transform_prime",
@@ -288,78 +284,3 @@ def reference_velocity_dot(t, e, e_dot, pd_ddot, gains: Gains, kind: str = "sine
     xi = e / rho
     xi_dot = (e_dot + a * e) / rho
     return pd_ddot - ad * e - (a + gains.k_s) * e_dot - gains.k * h_dot(xi, kind) * xi_dot
-
-
-# ------------------------------------------------------------------ Theorem 1, Remarks 2-3
-
-
-def bound(k, kind: str = "sine"):
-    """Theorem 1's disturbance bound h_M·k (17) (= πk/4 for the sine) [units of d]."""
-    return h_max(kind) * k
-
-
-def _bisect(f, lo, hi, iters=80):
-    """Fixed-iteration bisection for a sign change of f on [lo, hi] (f(lo) < 0 < f(hi))."""
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        fm = f(mid)
-        lo = np.where(fm < 0, mid, lo)
-        hi = np.where(fm < 0, hi, mid)
-    return 0.5 * (lo + hi)
-
-
-def invariant_set(delta, k, kind: str = "sine"):
-    """Roots ζ1 < ζ2 of h(|ξ|) = Δ/k (Theorem 1); D0 = {|ξ| ≤ ζ2} (22).
-
-    For the sine, closed form (23)-(24): ζ2 = 1 − ℓ, ζ1 = ℓ, ℓ = arcsin(4Δ/(πk))/π.
-    For other kinds, bisection of h on [0, x*] and [x*, 1] (x* = argmax h) to ~1e-15.
-
-    Args:
-      delta: disturbance bound Δ ≥ 0 [units of d], scalar or array (host values).
-      k: gain k > 0, broadcastable with ``delta``.
-    Returns:
-      (zeta1, zeta2): numpy arrays (0-d for scalar inputs) with 0 ≤ ζ1 < ζ2 ≤ 1.
-    Raises:
-      ValueError: k ≤ 0, Δ < 0, or Δ ≥ h_M·k (no invariant set), naming both numbers.
-    """
-    _check_kind(kind)
-    delta = np.asarray(delta, dtype=float)
-    k = np.asarray(k, dtype=float)
-    if np.any(~(k > 0)):
-        raise ValueError(f"k must be > 0, got k = {k}")
-    if np.any(~(delta >= 0)):
-        raise ValueError(f"delta must be >= 0, got delta = {delta}")
-    hk = h_max(kind) * k
-    if np.any(delta >= hk):
-        raise ValueError(
-            f"Theorem 1 needs delta < h_M*k: delta = {delta} >= h_M*k = {hk} "
-            f"(h_M = {h_max(kind):.6g} for kind={kind!r}, k = {k}); no invariant set exists"
-        )
-    c = delta / k
-    if kind == "sine":
-        ell = np.arcsin(4.0 * c / np.pi) / np.pi
-        return ell, 1.0 - ell
-    xs = _H_ARGMAX[kind]
-    hn = lambda x: np.asarray(h(jnp.asarray(x, dtype=jnp.float64), kind), dtype=float)  # noqa: E731
-    lo0, hi0 = np.zeros_like(c), np.full_like(c, xs)
-    z1 = _bisect(lambda x: hn(x) - c, lo0, hi0)
-    z2 = _bisect(lambda x: c - hn(x), np.full_like(c, xs), np.ones_like(c))
-    z1 = np.where(c == 0, 0.0, z1)
-    z2 = np.where(c == 0, 1.0, z2)
-    return z1, z2
-
-
-def remark2_rho0_min(e0, delta, k, kind: str = "sine"):
-    """Remark 2: smallest admissible ρ0 = |e(0)|/ζ2 so that ξ(0) ∈ D0 [m]."""
-    _, z2 = invariant_set(delta, k, kind)
-    return np.abs(np.asarray(e0, dtype=float)) / z2
-
-
-def remark3_return_time(xi_te, k_s):
-    """Remark 3: time to return to |ξ| < 1 after the disturbance vanishes at t_e [s].
-
-    Outside D the unforced loop is ξ̇ = −k_s ξ, so |ξ(t)| = |ξ(t_e)| e^{−k_s (t − t_e)}
-    reaches 1 after ln|ξ(t_e)|/k_s. Zero if already nominal (|ξ(t_e)| < 1).
-    """
-    a = jnp.abs(xi_te)
-    return jnp.where(a > 1.0, jnp.log(jnp.maximum(a, 1.0)) / k_s, 0.0)

@@ -5,7 +5,8 @@
 rolled out with ``lax.scan`` at a fixed step ``dt``; the disturbance is given as data,
 one sample per step (held over the step), so any bounded signal can be fed in.
 Everything is unbatched: ``jax.vmap`` over gains, ``e0``, ``dt`` or disturbance
-realisations at the call site. The disturbance generators below build such samples.
+realisations at the call site. The disturbance generators below build such samples
+(the paper's pulse is ``signals.pulse``).
 """
 
 from __future__ import annotations
@@ -17,13 +18,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import _checks, law
+from . import checks, law
 
 __all__ = [
     "ScalarTrajectory",
     "bounded_random",
     "constant",
-    "pulse",
     "rollout",
     "time_grid",
 ]
@@ -56,18 +56,6 @@ def time_grid(n: int, dt: float) -> np.ndarray:
 def constant(delta, n: int):
     """A constant disturbance d(t) = Δ, shape (n,)."""
     return jnp.full((n,), delta, dtype=jnp.result_type(float))
-
-
-def pulse(t, amplitude, t0=0.95, t1=1.05, steepness=100.0):
-    """The paper's smooth pulse: (A/2)(tanh(s(t − t0)) − tanh(s(t − t1))).
-
-    Args:
-      t: sample times [s], shape (n,).
-      amplitude: A; t0, t1: rise and fall instants [s]; steepness: s [1/s].
-    Returns:
-      shape (n,); |pulse| < |A|.
-    """
-    return 0.5 * amplitude * (jnp.tanh(steepness * (t - t0)) - jnp.tanh(steepness * (t - t1)))
 
 
 def bounded_random(key, n: int, delta, hold: int = 10):
@@ -144,8 +132,8 @@ def rollout(gains: law.Gains, e0, d, dt, kind: str = "sine", method: str = "rk4"
         raise ValueError(f"d must have shape (n,), got shape {d.shape}")
     if not jnp.issubdtype(d.dtype, jnp.floating):
         d = d.astype(jnp.result_type(float))
-    if _checks.is_concrete(gains, e0, dt):
+    if checks.is_concrete(gains, e0, dt):
         law.validate_gains(gains)
-        _checks.positive("dt", dt)
+        checks.positive("dt", dt)
     gains = law.Gains(*(jnp.asarray(g, d.dtype) for g in gains))
     return _rollout(gains, e0, d, jnp.asarray(dt, d.dtype), kind, method)

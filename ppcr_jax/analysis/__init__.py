@@ -1,0 +1,25 @@
+"""Metrics of rollouts, and the one stiffness curve / threshold search every caller uses.
+
+``metrics``    per-rollout reductions (first peak, return time, threshold from a grid,
+               batched bisection of a threshold)
+``stiffness``  ``setup`` (robot × scenario → model, Params, defaults), ``check_gains``
+               (discretisation and inner-loop limits), ``stiffness_curve``
+"""
+
+from .stiffness import (
+    REACTION_MIN_FORCE_N,
+    Setup,
+    StiffnessResult,
+    check_gains,
+    setup,
+    stiffness_curve,
+)
+
+__all__ = [
+    "REACTION_MIN_FORCE_N",
+    "Setup",
+    "StiffnessResult",
+    "check_gains",
+    "setup",
+    "stiffness_curve",
+]

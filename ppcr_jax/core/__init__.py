@@ -1,0 +1,9 @@
+"""The law and its guarantees, and the rollout's data types — pure JAX/numpy, no MuJoCo.
+
+``law``       ρ, α, T, V, h, v_r, the scalar law (14), ``Gains``            (3)-(14), (27)
+``theorem1``  Theorem 1 (ζ1/ζ2, D0, the bound), Remarks 2-3, the discretisation limits
+``scalar``    the scalar closed loop (15)/(16) and disturbance generators
+``signals``   the task's quintic, the force pulse, the spring wall
+``types``     ``Params`` (dynamic), ``Config`` (static), ``Obs``, ``Summary``, ``Rollout``
+``checks``    host-side validation helpers
+"""

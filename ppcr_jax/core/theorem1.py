@@ -1,0 +1,185 @@
+"""Theorem 1, Remarks 2-3 and the discretisation limits: the paper's guarantees as host-side
+algebra (numpy; ``remark3_return_time`` is jnp so it can sit inside a rollout).
+
+Symbols: h_M = max |h| (12); Δ the disturbance bound; ζ1 < ζ2 the roots of h(|ξ|) = Δ/k
+(17)-(24); D0 = {|ξ| ≤ ζ2} the invariant set.
+
+Discretisation (not in the paper, but what a sampled controller must respect):
+- outer loop: inside the funnel the slope of v_r in e is k·h'(0)/ρ = k·π²/(4ρ) for the sine,
+  largest at ρ = ρ∞; explicit Euler at the control period dt resolves it while
+  r = k·π²·dt/(4ρ∞) (``discretisation_ratio``) stays well below 2; we require
+  r ≤ ``DISCRETISATION_LIMIT`` = 1 (a factor-2 margin, so the loop does not ring).
+- inner loop: the torque −K_v s_q is computed from the velocity at the start of the period,
+  so the joint-velocity loop is explicit in K_v: dt·λ_max(M⁻¹K_v) ≤ ``INNER_LOOP_LIMIT``
+  (``inner_loop_ratio``), or the arm chatters and diverges.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from .law import _H_ARGMAX, _check_kind, h, h_max
+
+__all__ = [
+    "DISCRETISATION_LIMIT",
+    "INNER_LOOP_LIMIT",
+    "bound",
+    "check_discretisation",
+    "check_inner_loop",
+    "discretisation_ratio",
+    "inner_loop_ratio",
+    "invariant_set",
+    "remark2_rho0_min",
+    "remark3_return_time",
+]
+
+# Largest admissible k·π²·dt/(4ρ∞): explicit Euler on the outer loop's slope kπ²/(4ρ) is
+# stable below 2; a factor-2 margin so the discrete loop does not ring.
+DISCRETISATION_LIMIT = 1.0
+# Largest admissible dt·λ_max(M⁻¹K_v): explicit Euler on the inner loop's rate is stable
+# below 2; the same factor-2 margin (measured on arm3 at 1 kHz: K_v = 25·I chatters,
+# K_v ≥ 60·I diverges, K_v = 15·I — the paper's — has r ≈ 0.8).
+INNER_LOOP_LIMIT = 1.0
+
+
+def bound(k, kind: str = "sine"):
+    """Theorem 1's disturbance bound h_M·k (17) (= πk/4 for the sine) [units of d]."""
+    return h_max(kind) * k
+
+
+def _bisect(f, lo, hi, iters=80):
+    """Fixed-iteration bisection for a sign change of f on [lo, hi] (f(lo) < 0 < f(hi))."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        fm = f(mid)
+        lo = np.where(fm < 0, mid, lo)
+        hi = np.where(fm < 0, hi, mid)
+    return 0.5 * (lo + hi)
+
+
+def invariant_set(delta, k, kind: str = "sine"):
+    """Roots ζ1 < ζ2 of h(|ξ|) = Δ/k (Theorem 1); D0 = {|ξ| ≤ ζ2} (22).
+
+    For the sine, closed form (23)-(24): ζ2 = 1 − ℓ, ζ1 = ℓ, ℓ = arcsin(4Δ/(πk))/π.
+    For other kinds, bisection of h on [0, x*] and [x*, 1] (x* = argmax h) to ~1e-15.
+
+    Args:
+      delta: disturbance bound Δ ≥ 0 [units of d], scalar or array (host values).
+      k: gain k > 0, broadcastable with ``delta``.
+    Returns:
+      (zeta1, zeta2): numpy arrays (0-d for scalar inputs) with 0 ≤ ζ1 < ζ2 ≤ 1.
+    Raises:
+      ValueError: k ≤ 0, Δ < 0, or Δ ≥ h_M·k (no invariant set), naming both numbers.
+    """
+    _check_kind(kind)
+    delta = np.asarray(delta, dtype=float)
+    k = np.asarray(k, dtype=float)
+    if np.any(~(k > 0)):
+        raise ValueError(f"k must be > 0, got k = {k}")
+    if np.any(~(delta >= 0)):
+        raise ValueError(f"delta must be >= 0, got delta = {delta}")
+    hk = h_max(kind) * k
+    if np.any(delta >= hk):
+        raise ValueError(
+            f"Theorem 1 needs delta < h_M*k: delta = {delta} >= h_M*k = {hk} "
+            f"(h_M = {h_max(kind):.6g} for kind={kind!r}, k = {k}); no invariant set exists"
+        )
+    c = delta / k
+    if kind == "sine":
+        ell = np.arcsin(4.0 * c / np.pi) / np.pi
+        return ell, 1.0 - ell
+    xs = _H_ARGMAX[kind]
+    hn = lambda x: np.asarray(h(jnp.asarray(x, dtype=jnp.float64), kind), dtype=float)  # noqa: E731
+    lo0, hi0 = np.zeros_like(c), np.full_like(c, xs)
+    z1 = _bisect(lambda x: hn(x) - c, lo0, hi0)
+    z2 = _bisect(lambda x: c - hn(x), np.full_like(c, xs), np.ones_like(c))
+    z1 = np.where(c == 0, 0.0, z1)
+    z2 = np.where(c == 0, 1.0, z2)
+    return z1, z2
+
+
+def remark2_rho0_min(e0, delta, k, kind: str = "sine"):
+    """Remark 2: smallest admissible ρ0 = |e(0)|/ζ2 so that ξ(0) ∈ D0 [m]."""
+    _, z2 = invariant_set(delta, k, kind)
+    return np.abs(np.asarray(e0, dtype=float)) / z2
+
+
+def remark3_return_time(xi_te, k_s):
+    """Remark 3: time to return to |ξ| < 1 after the disturbance vanishes at t_e [s].
+
+    Outside D the unforced loop is ξ̇ = −k_s ξ, so |ξ(t)| = |ξ(t_e)| e^{−k_s (t − t_e)}
+    reaches 1 after ln|ξ(t_e)|/k_s. Zero if already nominal (|ξ(t_e)| < 1).
+    """
+    a = jnp.abs(xi_te)
+    return jnp.where(a > 1.0, jnp.log(jnp.maximum(a, 1.0)) / k_s, 0.0)
+
+
+def discretisation_ratio(k, rho_inf, dt, kind: str = "sine"):
+    """r = k·h'(0)·dt/ρ∞ — for the sine k·π²·dt/(4ρ∞) — the outer loop's step ratio.
+
+    Args: k [m/s], rho_inf [m], dt [s] (broadcast; numpy or jnp arrays).
+    Returns: r (broadcast shape) [–]; admissible while r ≤ ``DISCRETISATION_LIMIT``.
+    """
+    return k * _h_slope0(kind) * dt / rho_inf
+
+
+def _h_slope0(kind: str) -> float:
+    """h'(0): π²/4 for the sine, 9/4 for the cubic."""
+    return {"sine": np.pi**2 / 4.0, "cubic": 2.25}[_check_kind(kind)]
+
+
+def check_discretisation(k, rho_inf, dt, limit: float = DISCRETISATION_LIMIT) -> None:
+    """Refuse a control period too coarse for the funnel.
+
+    Raises ``ValueError`` saying which dt would do when r = k·π²·dt/(4ρ∞) > ``limit``
+    anywhere. Host-side; k, rho_inf broadcast.
+    """
+    k = np.asarray(k, dtype=float)
+    rho_inf = np.asarray(rho_inf, dtype=float)
+    r = np.asarray(discretisation_ratio(k, rho_inf, dt))
+    if np.any(r > limit):
+        worst = np.unravel_index(np.argmax(r), r.shape) if r.ndim else ()
+        kw = np.broadcast_to(k, r.shape)[worst]
+        rw = np.broadcast_to(rho_inf, r.shape)[worst]
+        dt_ok = limit * dt / float(discretisation_ratio(kw, rw, dt))
+        raise ValueError(
+            f"dt = {dt:g} s is too coarse for k = {kw:g}, rho_inf = {rw:g}: "
+            f"k*pi^2*dt/(4*rho_inf) = {np.max(r):.3g} > {limit:g}; "
+            f"use dt <= {dt_ok:.3g} s (or physics substeps / a larger rho_inf)"
+        )
+
+
+def inner_loop_ratio(kv, M, dt):
+    """r = dt·λ_max(M⁻¹K_v), the inner loop's step ratio (K_v = diag(kv)).
+
+    Args: kv (nv,) [N·m·s/rad]; M (..., nv, nv) joint-space inertia at one or more
+    configurations (e.g. along the task) [kg·m², kg]; dt [s].
+    Returns: r [–], the worst over the leading axes of M; admissible while
+    r ≤ ``INNER_LOOP_LIMIT``.
+    """
+    kv = np.asarray(kv, dtype=float)
+    M = np.asarray(M, dtype=float)
+    s = np.sqrt(kv)
+    # λ(M⁻¹K) = λ(K^½ M⁻¹ K^½): symmetric, so eigvalsh.
+    A = s[:, None] * np.linalg.inv(M) * s[None, :]
+    return float(dt * np.max(np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, -1, -2)))))
+
+
+def check_inner_loop(kv, M, dt, limit: float = INNER_LOOP_LIMIT) -> None:
+    """Refuse a K_v whose explicit inner loop diverges at the control period dt.
+
+    Raises ``ValueError`` naming the largest admissible scale of ``kv`` (r is linear in
+    K_v, so kv·limit/r is the K_v that works).
+    """
+    r = inner_loop_ratio(kv, M, dt)
+    if r > limit:
+        kv = np.asarray(kv, dtype=float)
+        ok = kv * limit / r
+        raise ValueError(
+            f"kv = {np.array2string(kv, precision=4, separator=', ')} N m s/rad is too "
+            f"stiff for dt = {dt:g} s: dt*lambda_max(M^-1 K_v) = {r:.3g} > {limit:g}, so "
+            f"the explicit inner loop diverges; use K_v <= "
+            f"{np.array2string(ok, precision=4, separator=', ')} (a scale <= "
+            f"{limit / r:.3g} times this one) or a smaller dt"
+        )

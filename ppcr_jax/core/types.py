@@ -1,0 +1,293 @@
+"""The data types of a closed-loop rollout (no MuJoCo import).
+
+Static vs dynamic: ``Config`` (a frozen, hashable dataclass) holds what changes the
+program — number of steps, substeps, controller, transform kind, what is recorded.
+``Params`` (a NamedTuple of float arrays) holds everything a user may sweep or
+differentiate — gains, K_v, impact force and pulse, wall, trajectory, gravity scale.
+Functions that take them are unbatched; batch with ``jax.vmap`` over ``Params`` (or
+``broadcast`` + ``rollout_batch``) at the call site.
+
+Conventions: e = p_e − p_d [m] (the paper's); forces in N; torques in N·m; the external
+end-effector force F enters the plant as ``qfrc_applied = Jᵀ F``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from . import checks, law
+
+__all__ = [
+    "AXES",
+    "CONTROLLERS",
+    "MODE_AXES",
+    "FEEDFORWARDS",
+    "JDOTS",
+    "MAX_JOINT_SPEED",
+    "SINGULAR_INV_COND",
+    "Config",
+    "Impact",
+    "Impedance",
+    "Obs",
+    "Params",
+    "Rollout",
+    "Summary",
+    "Task",
+    "Wall",
+    "broadcast",
+    "replace",
+]
+
+# Named task axes (unit vectors in the world frame).
+AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+# How a rollout's mode is read: "axis" = |ξ| on the disturbance axis only (the paper's
+# Fig. 6, arm3), "any" = any |ξ_i| (the LWR4+, whose y-pushes leave the funnel through x).
+MODE_AXES = ("axis", "any")
+# The controllers an engine provides (``engine.controllers.REGISTRY`` implements them).
+CONTROLLERS = ("proposed", "impedance", "switched")
+FEEDFORWARDS = ("full", "gravity")
+# How J̇·v is computed: "mjx" = ``mjx.jac_dot`` from the velocity stage's cdof_dot (equals
+# mj_jacDot; the default, cheapest); "jvp" = ``jax.jvp`` of q ↦ J(q)v along q̇ (a second
+# kinematics pass per step; kept as an independent check).
+JDOTS = ("mjx", "jvp")
+# A rollout is flagged diverged when the state is non-finite or a joint speed exceeds
+# this [rad/s]: no arm of the paper moves faster than a few rad/s.
+MAX_JOINT_SPEED = 1.0e3
+# The Jacobian counts as singular when its inverse condition number σ_min/σ_max falls
+# below this. Theorem 2 assumes "motion away from singular positions"; the paper's arm
+# starts at ≈ 0.2 and J⁺ amplifies errors by 1/σ_min, so 1e-2 (cond > 100) is flagged.
+SINGULAR_INV_COND = 1.0e-2
+
+
+class Task(NamedTuple):
+    """Desired end-effector trajectory: the paper's quintic p_d(t) from p0 to pf.
+
+    Attributes: p0, pf: (3,) [m]; duration: () [s] (p_d = pf after it; p0 = pf holds).
+    """
+
+    p0: jax.Array
+    pf: jax.Array
+    duration: jax.Array
+
+
+class Impact(NamedTuple):
+    """End-effector force pulse F(t) = (F_E/2)(tanh(s(t − t_on)) − tanh(s(t − t_off)))·n.
+
+    Attributes: amplitude F_E () [N]; direction n (3,) unit; t_on, t_off () [s];
+    steepness s () [1/s]. The paper: t_on = 0.95, t_off = 1.05, s = 100, n = x.
+    """
+
+    amplitude: jax.Array
+    direction: jax.Array
+    t_on: jax.Array
+    t_off: jax.Array
+    steepness: jax.Array
+
+
+class Wall(NamedTuple):
+    """A spring environment: the half-space behind a plane, present for t ∈ [t_on, t_off).
+
+    The plane passes through ``point`` with unit ``normal`` pointing into free space (towards
+    the robot). The surface may move away along −normal by s(t) ≥ 0: with penetration
+    δ = max(0, (point − s·normal − p_e)·normal) it pushes F = stiffness·δ·normal on the
+    robot and −F on a body of effective ``mass`` behind it (m s̈ = stiffness·δ; mass = 0:
+    a fixed wall). From ``retreat_delay`` after the first contact on, the body walks away
+    at ``retreat_speed`` (ṡ = retreat_speed; a person who moves away once they notice the
+    contact). ``stiffness = 0`` switches it off.
+
+    Attributes: stiffness () [N/m]; point, normal (3,) [m]; t_on, t_off () [s];
+    mass () [kg]; retreat_delay () [s] (inf: never); retreat_speed () [m/s].
+    The paper's 3-DOF wall: 1000 N/m, mass 0. A person's back (ISO/TS 15066 Table A.3):
+    35,000 N/m, 40 kg.
+    """
+
+    stiffness: jax.Array
+    point: jax.Array
+    normal: jax.Array
+    t_on: jax.Array
+    t_off: jax.Array
+    mass: jax.Array
+    retreat_delay: jax.Array
+    retreat_speed: jax.Array
+
+
+class Impedance(NamedTuple):
+    """Gains of the force-free impedance baselines (closed loop M_d ë + K_d ė + K_p e =
+    M_d J M⁻¹ τ_d, with M_d = Λ(q) the arm's own operational-space inertia, so a static
+    end-effector force F gives e = F/K_p: K_p *is* the apparent stiffness).
+
+    Attributes: kp_high () [N/m] (the constant impedance's stiffness and the switched
+    one's before the switch); kp_low () [N/m] (after the switch); delay () [s] from the
+    first contact to the switch; zeta () damping ratio (K_d = 2ζ Λ^½ K_p^½);
+    contact_threshold () [N]: "contact begins" when ‖F_ext‖ first exceeds it (an ideal
+    detector; a tanh pulse is never exactly zero, so a strictly positive threshold is
+    needed to make the instant well defined — 0.01 N by default).
+    """
+
+    kp_high: jax.Array
+    kp_low: jax.Array
+    delay: jax.Array
+    zeta: jax.Array
+    contact_threshold: jax.Array
+
+
+class Params(NamedTuple):
+    """All dynamic inputs of a rollout (float array leaves; vmap over any of them).
+
+    Attributes:
+      gains: ``law.Gains`` of (27), leaves () or (3,) per task axis.
+      kv: K_v, (nv,) [N·m·s/rad].
+      g_scale: the controller's gravity model is g_scale·G(q) () (plant: G).
+      q0: initial configuration (nq,) [rad]; the arm starts at rest.
+      task: ``Task``; impact: ``Impact``; wall: ``Wall``; impedance: ``Impedance``.
+      damping: λ of the damped pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ () [m] (0: exact).
+    """
+
+    gains: law.Gains
+    kv: jax.Array
+    g_scale: jax.Array
+    q0: jax.Array
+    task: Task
+    impact: Impact
+    wall: Wall
+    impedance: Impedance
+    damping: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """Static configuration (changing it recompiles).
+
+    Attributes:
+      n_steps: control periods to simulate.
+      substeps: physics steps per control period (the physics step is the model's
+        ``opt.timestep``; the control period is ``substeps·timestep``).
+      controller: one of ``CONTROLLERS``.
+      feedforward: "full" = law (28); "gravity" = the paper's experimental variant
+        u = −K_v s_q + g_scale·G (inertia and Coriolis terms left out).
+      kind: transformation kind of h (``law.KINDS``).
+      record: "full" returns every step's ``Obs``; "summary" only the running ``Summary``.
+      site: name of the end-effector site.
+      jdot: how J̇·v is computed, one of ``JDOTS``.
+    """
+
+    n_steps: int
+    substeps: int = 1
+    controller: str = "proposed"
+    feedforward: str = "full"
+    kind: str = "sine"
+    record: str = "full"
+    site: str = "ee"
+    jdot: str = "mjx"
+
+    def __post_init__(self):
+        checks.require(
+            isinstance(self.n_steps, int) and self.n_steps > 0,
+            "n_steps",
+            "an int > 0",
+            self.n_steps,
+        )
+        checks.require(
+            isinstance(self.substeps, int) and self.substeps > 0,
+            "substeps",
+            "an int > 0",
+            self.substeps,
+        )
+        for name, allowed in (
+            ("controller", CONTROLLERS),
+            ("feedforward", FEEDFORWARDS),
+            ("kind", law.KINDS),
+            ("record", ("full", "summary")),
+            ("jdot", JDOTS),
+        ):
+            val = getattr(self, name)
+            if val not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {val!r}")
+
+
+class Obs(NamedTuple):
+    """What a control period records (at its start). Shapes for one rollout, per step.
+
+    t () [s]; p, pd, e, xi (3,) [m, m, m, –]; rho (3,) [m]; force (3,) external force
+    at the end-effector [N]; u (nv,) commanded torque [N·m]; q (nq,) [rad]; qd (nv,)
+    [rad/s]; inv_cond () inverse condition number σ_min/σ_max of J; surface () how
+    far the wall's surface has moved away, s [m].
+    """
+
+    t: jax.Array
+    p: jax.Array
+    pd: jax.Array
+    e: jax.Array
+    xi: jax.Array
+    rho: jax.Array
+    force: jax.Array
+    u: jax.Array
+    q: jax.Array
+    qd: jax.Array
+    inv_cond: jax.Array
+    surface: jax.Array
+
+
+class Summary(NamedTuple):
+    """Running reductions over a rollout (the ``record="summary"`` output).
+
+    The "axis" is the impact direction if the impact is on (amplitude ≠ 0), else the wall
+    normal; "after" means t ≥ t_on of that disturbance.
+
+    max_abs_e () [m], max_abs_xi (): max |e·n|, |ξ·n| after onset (ξ on the axis of n).
+    max_abs_xi_all (): max over axes and all times of |ξ_i|.
+    max_abs_e_all () [m]: max over all times of ‖e‖∞.
+    peak_force () [N], t_peak_force () [s]: max ‖F‖ and when.
+    reaction_time () [s]: time spent with any |ξ_i| ≥ 1.
+    last_reaction_t () [s]: last time with any |ξ_i| ≥ 1 (−1 if never).
+    min_inv_cond (): min σ_min/σ_max of J (a singular Jacobian → 0).
+    max_abs_u () [N·m]: max |u_j|.
+    singular (): bool, σ_min/σ_max < SINGULAR_INV_COND at some step.
+    diverged (): bool, state went non-finite or |q̇| > MAX_JOINT_SPEED (then frozen).
+    """
+
+    max_abs_e: jax.Array
+    max_abs_xi: jax.Array
+    max_abs_xi_all: jax.Array
+    max_abs_e_all: jax.Array
+    peak_force: jax.Array
+    t_peak_force: jax.Array
+    reaction_time: jax.Array
+    last_reaction_t: jax.Array
+    min_inv_cond: jax.Array
+    max_abs_u: jax.Array
+    singular: jax.Array
+    diverged: jax.Array
+
+
+class Rollout(NamedTuple):
+    """Result of ``rollout``: ``obs`` (stacked ``Obs``, leading axis n_steps, or None
+    when ``record="summary"``) and ``summary`` (``Summary``)."""
+
+    obs: Obs | None
+    summary: Summary
+
+
+def broadcast(params: Params, n: int) -> Params:
+    """Give every leaf of ``params`` a leading batch axis of length ``n`` (a copy)."""
+    return jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (n,) + jnp.shape(x)), params)
+
+
+def replace(params: Params, **paths) -> Params:
+    """Replace nested fields by dotted path, e.g. ``replace(p, **{"impact.amplitude": F})``;
+    values are cast to the dtype of the field they replace."""
+    for path, value in paths.items():
+        head, *rest = path.split(".")
+        if not hasattr(params, head):
+            raise ValueError(f"unknown parameter {path!r}")
+        sub = getattr(params, head)
+        if rest:
+            new = replace(sub, **{".".join(rest): value})
+        else:
+            new = jnp.asarray(value, jnp.asarray(sub).dtype)
+        params = params._replace(**{head: new})
+    return params

@@ -1,0 +1,22 @@
+"""The MJX engine: per-step model quantities, small linear algebra, the controllers, the
+rollout and its one compiled-program cache.
+
+``model``        ``make_model``, the engine stages, J, M, C(q, q̇)v, G, J̇v, ``dynamics_terms``
+``linalg``       unrolled Cholesky/solve, damped pseudo-inverse, 3 × 3 eigenvalues
+``controllers``  ``REGISTRY``: "proposed" (27)-(28), "impedance", "switched"
+``loop``         ``rollout``, ``rollout_batch``, ``simulate``, ``program``, ``clear_cache``
+"""
+
+from .loop import clear_cache, program, rollout, rollout_batch, simulate
+from .model import Terms, dynamics_terms, make_model
+
+__all__ = [
+    "Terms",
+    "clear_cache",
+    "dynamics_terms",
+    "make_model",
+    "program",
+    "rollout",
+    "rollout_batch",
+    "simulate",
+]

@@ -1,0 +1,101 @@
+"""The controllers, as a registry: name → function of the current state.
+
+Every controller has the signature ``f(m, d, st, params, cfg, sid, bid) -> (u, e, ξ, ρ)``
+(u (nv,) [N·m]; e, ξ, ρ (3,) for the report); the rollout looks its ``cfg.controller`` up
+in ``REGISTRY`` at trace time, so the scan holds no if-branches over controllers.
+
+``proposed``   law (27)-(28): q̇_r = J⁺v_r, s_q = q̇ − q̇_r,
+               u = −K_v s_q + M q̈_r + C(q, q̇) q̇_r + G ("full") or −K_v s_q + G ("gravity").
+``impedance``  force-free impedance M_d ë + K_d ė + K_p e = M_d J M⁻¹ τ_d at K_p = kp_high.
+``switched``   the same with K_p = kp_high → kp_low at ``delay`` after the first contact
+               (an ideal collision detector).
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..core import law
+from ..core.signals import quintic
+from ..core.types import Config, Params
+from . import linalg, model
+
+__all__ = ["REGISTRY", "State"]
+
+
+class State(NamedTuple):
+    """Controller-side quantities of the current state (computed once per period)."""
+
+    t: jax.Array
+    p: jax.Array
+    J: jax.Array
+    M: jax.Array
+    L: jax.Array  # Cholesky factor of M (M = LLᵀ)
+    bias: jax.Array  # b(q, q̇) = C(q, q̇)q̇ + G, the plant's own RNE bias
+    q: jax.Array
+    qd: jax.Array
+    t_contact: jax.Array  # first instant with ‖F‖ > contact_threshold (inf: none yet)
+
+
+def _proposed(m, d, st: State, params: Params, cfg: Config, sid, bid):
+    g = params.gains
+    pd, pd_dot, _ = quintic(st.t, params.task)
+    e = st.p - pd
+    rho = law.performance(st.t, g.rho0, g.rho_inf, g.l)
+
+    def vr_fn(t, e_):
+        return law.reference_velocity(t, e_, quintic(t, params.task)[1], g, cfg.kind)
+
+    Jp = linalg.pinv(st.J, params.damping)
+    e_dot = st.J @ st.qd - pd_dot
+    vr, vr_dot = jax.jvp(vr_fn, (st.t, e), (jnp.ones_like(st.t), e_dot.astype(e.dtype)))
+    qr = Jp @ vr
+    s = st.qd - qr
+    G = model.gravity(m, d)
+    u = -params.kv * s + params.g_scale * G
+    if cfg.feedforward == "full":
+        jdot_qr = model.jdot_times(m, d, sid, bid, qr, cfg.jdot)
+        qr_ddot = Jp @ (vr_dot - jdot_qr)
+        c_qr = model.coriolis_times(m, d, qr)
+        u = u + st.M @ qr_ddot + c_qr
+    return u, e, e / rho, rho
+
+
+def _impedance_law(m, d, st: State, params: Params, cfg: Config, sid, bid, kp):
+    imp = params.impedance
+    pd, pd_dot, pd_ddot = quintic(st.t, params.task)
+    e = st.p - pd  # reported with the paper's sign
+    err, err_dot = -e, pd_dot - st.J @ st.qd  # the impedance's x̃ = p_d − p
+    Minv_JT = linalg.cho_solve(st.L, st.J.T)
+    lam_inv = st.J @ Minv_JT
+    w, V = jnp.linalg.eigh(0.5 * (lam_inv + lam_inv.T))
+    Lam = (V / w) @ V.T
+    Lam_half = (V / jnp.sqrt(w)) @ V.T
+    Kd = 2.0 * imp.zeta * jnp.sqrt(kp) * Lam_half
+    jdot_qd = model.jdot_times(m, d, sid, bid, st.qd, cfg.jdot)
+    f = Lam @ (pd_ddot - jdot_qd) + Kd @ err_dot + kp * err
+    G = model.gravity(m, d)
+    u = st.J.T @ f + st.bias - (1.0 - params.g_scale) * G
+    # Null-space damping (redundant arms only; zero for a square J).
+    Jbar = Minv_JT @ Lam  # dynamically consistent generalised inverse
+    null = jnp.eye(st.J.shape[1], dtype=st.J.dtype) - st.J.T @ Jbar.T
+    u = u - null @ (params.kv * st.qd)
+    g = params.gains
+    rho = law.performance(st.t, g.rho0, g.rho_inf, g.l)
+    return u, e, e / rho, rho
+
+
+def _impedance(m, d, st: State, params: Params, cfg: Config, sid, bid):
+    return _impedance_law(m, d, st, params, cfg, sid, bid, params.impedance.kp_high)
+
+
+def _switched(m, d, st: State, params: Params, cfg: Config, sid, bid):
+    imp = params.impedance
+    kp = jnp.where(st.t >= st.t_contact + imp.delay, imp.kp_low, imp.kp_high)
+    return _impedance_law(m, d, st, params, cfg, sid, bid, kp)
+
+
+REGISTRY = {"proposed": _proposed, "impedance": _impedance, "switched": _switched}

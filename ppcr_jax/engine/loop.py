@@ -1,0 +1,249 @@
+"""The MJX closed loop: one rollout of the controller on an arm, and its program cache.
+
+One control period = ``substeps`` physics steps of MuJoCo's semi-implicit Euler. At the
+start of a period the engine's position and velocity stages run once (``model.stages``);
+the controller (``controllers.REGISTRY[cfg.controller]``) reads the quantities of that
+state, and the same pass is then finished (``model.finish``). There is no second forward
+pass per step. Functions here are unbatched; ``rollout_batch`` vmaps over ``Params``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core import checks, law, theorem1
+from ..core.signals import external_force, surface_step
+from ..core.types import MAX_JOINT_SPEED, SINGULAR_INV_COND, Config, Obs, Params, Rollout, Summary
+from . import controllers, linalg, model
+from ._mjx import mjx
+
+__all__ = ["clear_cache", "program", "rollout", "rollout_batch", "simulate"]
+
+
+def _summary_init(dtype):
+    z = jnp.zeros((), dtype)
+    return Summary(
+        max_abs_e=z,
+        max_abs_xi=z,
+        max_abs_xi_all=z,
+        max_abs_e_all=z,
+        peak_force=z,
+        t_peak_force=z,
+        reaction_time=z,
+        last_reaction_t=-jnp.ones((), dtype),
+        min_inv_cond=jnp.ones((), dtype),
+        max_abs_u=z,
+        singular=jnp.zeros((), bool),
+        diverged=jnp.zeros((), bool),
+    )
+
+
+def _axis(params: Params):
+    """(unit axis, onset time) that the summary's axis metrics refer to."""
+    imp_on = params.impact.amplitude != 0
+    n = jnp.where(imp_on, params.impact.direction, params.wall.normal)
+    t0 = jnp.where(imp_on, params.impact.t_on, params.wall.t_on)
+    return n, t0
+
+
+def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
+    n, t0 = _axis(params)
+    after = o.t >= t0
+    e_ax = jnp.abs(jnp.dot(o.e, n))
+    xi_ax = jnp.abs(jnp.dot(o.xi, n))
+    fmag = jnp.linalg.norm(o.force)
+    react = jnp.any(jnp.abs(o.xi) >= 1.0)
+    better = fmag > s.peak_force
+    return Summary(
+        max_abs_e=jnp.maximum(s.max_abs_e, jnp.where(after, e_ax, 0.0)),
+        max_abs_xi=jnp.maximum(s.max_abs_xi, jnp.where(after, xi_ax, 0.0)),
+        max_abs_xi_all=jnp.maximum(s.max_abs_xi_all, jnp.max(jnp.abs(o.xi))),
+        max_abs_e_all=jnp.maximum(s.max_abs_e_all, jnp.max(jnp.abs(o.e))),
+        peak_force=jnp.where(better, fmag, s.peak_force),
+        t_peak_force=jnp.where(better, o.t, s.t_peak_force),
+        reaction_time=s.reaction_time + jnp.where(react, dt, 0.0),
+        last_reaction_t=jnp.where(react, o.t, s.last_reaction_t),
+        min_inv_cond=jnp.minimum(s.min_inv_cond, o.inv_cond),
+        max_abs_u=jnp.maximum(s.max_abs_u, jnp.max(jnp.abs(o.u))),
+        singular=s.singular | (o.inv_cond < SINGULAR_INV_COND),
+        diverged=s.diverged | diverged,
+    )
+
+
+def _rollout(m, params: Params, cfg: Config):
+    sid = model.site_id(m, cfg.site)
+    bid = int(np.asarray(m.site_bodyid)[sid])
+    control = controllers.REGISTRY[cfg.controller]
+    h = m.opt.timestep
+    dt = h * cfg.substeps
+    dtype = h.dtype
+    d0 = mjx.make_data(m)
+    d0 = jax.tree_util.tree_map(
+        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, d0
+    )
+    # The scan carries only the state (q, q̇): every other Data field is recomputed from it
+    # each step (carrying and freezing the whole Data measured ≈ 4 % slower on arm3).
+    x0 = (params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
+
+    def state(x):
+        return d0.replace(qpos=x[0], qvel=x[1])
+
+    def period(carry, i):
+        x, summ, t_contact, env = carry
+        t = i.astype(dtype) * dt
+        d = model.stages(m, state(x))
+        p, J = model.site_jac(m, d, sid, bid)
+        M = mjx.full_m(m, d)
+        L = linalg.cholesky(M)
+        F = external_force(t, p, params, env[0])
+        touched = jnp.linalg.norm(F) > params.impedance.contact_threshold
+        t_contact = jnp.where((t_contact == jnp.inf) & touched, t, t_contact)
+        st = controllers.State(
+            t=t, p=p, J=J, M=M, L=L, bias=d.qfrc_bias, q=d.qpos, qd=d.qvel, t_contact=t_contact
+        )
+        u, e, xi, rho = control(m, d, st, params, cfg, sid, bid)
+        pd = p - e
+        inv_cond = linalg.inv_cond(J)
+        obs = Obs(
+            t=t,
+            p=p,
+            pd=pd,
+            e=e,
+            xi=xi,
+            rho=rho * jnp.ones(3, dtype),
+            force=F,
+            u=u,
+            q=d.qpos,
+            qd=d.qvel,
+            inv_cond=inv_cond,
+            surface=env[0],
+        )
+        d_new = model.finish(m, d, u, F, J, L)
+        env_new = surface_step(env, F, t, t_contact, params.wall, h)
+
+        def sub(c, j):
+            xc, ec = c
+            tj = t + j.astype(dtype) * h
+            dc = model.stages(m, state(xc))
+            pj, Jj = model.site_jac(m, dc, sid, bid)
+            Fj = external_force(tj, pj, params, ec[0])
+            ec = surface_step(ec, Fj, tj, t_contact, params.wall, h)
+            dn = model.finish(m, dc, u, Fj, Jj, linalg.cholesky(mjx.full_m(m, dc)))
+            return ((dn.qpos, dn.qvel), ec), None
+
+        x_new = (d_new.qpos, d_new.qvel)
+        if cfg.substeps > 1:
+            (x_new, env_new), _ = jax.lax.scan(sub, (x_new, env_new), jnp.arange(1, cfg.substeps))
+        ok = (
+            jnp.all(jnp.isfinite(x_new[0]))
+            & jnp.all(jnp.isfinite(x_new[1]))
+            & jnp.all(jnp.abs(x_new[1]) < MAX_JOINT_SPEED)
+            & ~summ.diverged
+        )
+        # A diverged rollout is frozen at its last good state: flagged, never NaN.
+        x_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), x_new, x)
+        summ = _summary_update(summ, obs, params, dt, ~ok)
+        out = obs if cfg.record == "full" else None
+        # Keep the carry's dtypes: with x64 on, MJX's own constants are float64 and would
+        # promote a float32 model's state (for true float32 arithmetic run without x64).
+        carry_new = (x_next, summ, t_contact, env_new)
+        carry_new = jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), carry_new, carry)
+        if out is not None:
+            out = jax.tree_util.tree_map(
+                lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, out
+            )
+        return carry_new, out
+
+    zero = jnp.zeros((), dtype)
+    carry0 = (x0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
+    (_, summ, _, _), obs = jax.lax.scan(period, carry0, jnp.arange(cfg.n_steps))
+    return Rollout(obs=obs, summary=summ)
+
+
+# ------------------------------------------------------------------------- public API
+
+# The one program cache: compiled programs per (model, cfg, name). The model is closed
+# over rather than traced: MJX's tree scans index the model's arrays, and as compile-time
+# constants they fold away (measured: 1.7x faster on arm3, ~100x on the LWR4+ than a
+# traced model). Params stay traced, so new gain values never recompile. The cache holds a
+# reference to each model so that its id is never reused; ``clear_cache()`` empties it.
+_COMPILED: dict = {}
+
+
+def program(m, cfg: Config, name: str, make):
+    """The compiled program ``name`` for (model ``m``, ``cfg``), built once by ``make()``.
+
+    ``make`` returns a jitted function that closes over ``m`` and ``cfg`` (e.g. the
+    tuner's forward-mode derivative of ``simulate``); later calls return the same object,
+    so the program compiles once per input shape. ``name`` must identify the program.
+    """
+    key = (id(m), cfg, name)
+    hit = _COMPILED.get(key)
+    if hit is None or hit[0] is not m:
+        hit = (m, make())
+        _COMPILED[key] = hit
+    return hit[1]
+
+
+def simulate(m, params: Params, cfg: Config) -> Rollout:
+    """The rollout as a plain traceable function (not jitted, not validated): compose it
+    with ``jax.jvp``/``jax.vmap`` inside your own jitted program (use ``program`` to cache
+    it). ``rollout`` is this, validated and compiled."""
+    return _rollout(m, params, cfg)
+
+
+def _compiled(m, cfg: Config, batched: bool):
+    def make():
+        def one(params):
+            return _rollout(m, params, cfg)
+
+        return jax.jit(jax.vmap(one) if batched else one)
+
+    return program(m, cfg, "batch" if batched else "single", make)
+
+
+def clear_cache() -> None:
+    """Forget every compiled program (and the models they hold)."""
+    _COMPILED.clear()
+
+
+def rollout(m, params: Params, cfg: Config) -> Rollout:
+    """Simulate one closed-loop rollout (jitted; vmap over ``params`` for batches).
+
+    Args:
+      m: ``mjx.Model`` from ``make_model`` (its ``opt.timestep`` is the physics step).
+      params: ``Params`` (unbatched leaves; see ``default_params``).
+      cfg: ``Config`` (static).
+    Returns:
+      ``Rollout``: ``obs`` stacked over ``cfg.n_steps`` control periods (or None) and
+      the ``Summary``.
+    Raises:
+      ValueError: on concrete bad input — gains (``law.validate_gains``), K_v ≤ 0, a
+        control period too coarse for k and ρ∞ (``theorem1.check_discretisation``), unknown site.
+    """
+    if checks.is_concrete(params):
+        _validate(m, params, cfg)
+    return _compiled(m, cfg, batched=False)(params)
+
+
+def _validate(m, params: Params, cfg: Config) -> None:
+    law.validate_gains(params.gains)
+    checks.positive("kv", params.kv)
+    if cfg.controller == "proposed":
+        dt = float(np.asarray(m.opt.timestep)) * cfg.substeps
+        theorem1.check_discretisation(params.gains.k, params.gains.rho_inf, dt)
+    nq = int(m.nq)
+    if np.shape(params.q0)[-1:] != (nq,):
+        raise ValueError(f"q0 must have shape (..., {nq}), got {np.shape(params.q0)}")
+    model.site_id(m, cfg.site)
+
+
+def rollout_batch(m, params: Params, cfg: Config) -> Rollout:
+    """``rollout`` vmapped over a leading batch axis of every ``params`` leaf (jitted once
+    per batch size and ``cfg``; new values never recompile). Use ``broadcast`` to build
+    the batch. Raises ``ValueError`` on concrete bad input, like ``rollout``."""
+    if checks.is_concrete(params):
+        _validate(m, params, cfg)
+    return _compiled(m, cfg, batched=True)(params)

@@ -1,0 +1,206 @@
+"""Per-step model quantities of a fixed-base arm from MJX's engine stages.
+
+At the start of a control period the engine's position and velocity stages run once
+(kinematics, com, composite inertia, com velocities, RNE bias, ``stages``); the
+controller reads the quantities of that state — site position and Jacobian (``site_jac``),
+``mjx.full_m``, J̇v (``jdot_times``), C(q, q̇)v by polarisation of the RNE bias
+(``coriolis_times``), G(q) in closed form (``gravity``) — and the same pass is then finished
+(``finish``: actuation, acceleration, integration). No second forward pass per step.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from ..core import checks
+from ..core.types import JDOTS
+from . import linalg
+from ._mjx import mjx
+
+__all__ = [
+    "Terms",
+    "coriolis_times",
+    "dynamics_terms",
+    "finish",
+    "gravity",
+    "jdot_times",
+    "make_model",
+    "site_id",
+    "site_jac",
+    "stages",
+]
+
+
+def make_model(
+    mj_model: mujoco.MjModel, dtype=None, dt: float | None = None, substeps=1, device=None
+):
+    """``mjx.put_model`` with float leaves cast to ``dtype`` (default: JAX's default float).
+
+    Args:
+      mj_model: MuJoCo C model (e.g. ``robots.get("arm3").load()``); not modified.
+      dtype: jnp.float32 or jnp.float64 (the latter needs x64 enabled).
+      dt: control period [s]; sets ``opt.timestep = dt/substeps`` if given.
+      device: where the model's arrays live (default: ``jax.devices()[0]``; in a
+        multi-process run pass one of this process's ``jax.local_devices()``).
+    """
+    if not mj_model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT:
+        raise ValueError(
+            'mj_model must disable constraints (<option><flag constraint="disable"/>): '
+            "the closed loop integrates the unconstrained acceleration qacc_smooth"
+        )
+    if dt is not None:
+        checks.positive("dt", dt)
+        mj_model = _copy_model(mj_model)
+        mj_model.opt.timestep = float(dt) / int(substeps)
+    m = mjx.put_model(mj_model, device=device)
+    dtype = jnp.dtype(dtype or jnp.result_type(float))
+
+    def cast(x):
+        if isinstance(x, jax.Array | np.ndarray) and jnp.issubdtype(x.dtype, jnp.floating):
+            x = x.astype(dtype) if isinstance(x, jax.Array) else np.asarray(x, dtype)
+            return jax.device_put(x, device) if device is not None else jnp.asarray(x)
+        return x
+
+    return jax.tree_util.tree_map(cast, m)
+
+
+def _copy_model(mj_model):
+    import copy
+
+    return copy.copy(mj_model)
+
+
+def site_jac(m, d, sid, bid):
+    p = d.site_xpos[sid]
+    jacp, _ = mjx.jac(m, d, p, bid)
+    return p, jacp.T  # (3,), (3, nv)
+
+
+def bias(m, d, qvel):
+    """RNE bias b(q, v) = C(q, v)v + G(q) at the current q and an arbitrary velocity v."""
+    from mujoco.mjx._src import smooth
+
+    dv = d.replace(qvel=qvel)
+    dv = smooth.com_vel(m, dv)
+    return smooth.rne(m, dv).qfrc_bias
+
+
+def gravity(m, d):
+    """G(q) = b(q, 0) in closed form from the position stage (no RNE pass): the gravity
+    wrench of the subtree of each dof's body, taken about the point its cdof refers to
+    (the subtree com of the body's root), paired with cdof = [ω; v]:
+    G_i = −cdof_i · [(c_i − o_i) × M_i g; M_i g] with M_i, c_i the subtree mass and com.
+    Equals ``bias(m, d, 0)`` to round-off (oracle-tested against mj_rne). -> (nv,)"""
+    b = np.asarray(m.dof_bodyid)
+    root = np.asarray(m.body_rootid)[b]
+    f = m.body_subtreemass[b][:, None] * m.opt.gravity  # (nv, 3) [N]
+    tau = jnp.cross(d.subtree_com[b] - d.subtree_com[root], f)  # (nv, 3) [N·m]
+    return -(jnp.sum(d.cdof[:, :3] * tau, axis=1) + jnp.sum(d.cdof[:, 3:] * f, axis=1))
+
+
+def coriolis_times(m, d, v):
+    """C(q, q̇)v by polarisation of the RNE bias, ¼[b(q, q̇ + v) − b(q, q̇ − v)] (gravity
+    cancels; the Christoffel C, for which Ṁ − 2C is skew). Both biases in one vmapped
+    RNE pass. v (nv,) -> (nv,)"""
+    b = jax.vmap(lambda w: bias(m, d, w))(jnp.stack([d.qvel + v, d.qvel - v]))
+    return 0.25 * (b[0] - b[1])
+
+
+def jac_times(m, d, sid, bid, q, v):
+    """J(q)·v for an arbitrary configuration q (kinematics + com only)."""
+    from mujoco.mjx._src import smooth
+
+    dq = d.replace(qpos=q)
+    dq = smooth.kinematics(m, dq)
+    dq = smooth.com_pos(m, dq)
+    return site_jac(m, dq, sid, bid)[1] @ v
+
+
+def jdot_times(m, d, sid, bid, v, how: str):
+    """J̇(q, q̇)·v at the current state (nv,) -> (3,); ``how`` one of ``JDOTS``."""
+    if how == "mjx":
+        from mujoco.mjx._src import support
+
+        return support.jac_dot(m, d, d.site_xpos[sid], bid)[0].T @ v
+    return jax.jvp(lambda q: jac_times(m, d, sid, bid, q, v), (d.qpos,), (d.qvel,))[1]
+
+
+def stages(m, d):
+    """The stages of MJX's ``fwd_position`` that a contact-free, camera-free arm needs
+    (kinematics, com, [tendons], composite inertia, transmission — not ``factor_m``: M is
+    factorised by ``linalg.cholesky``; not collision/constraint: the closed loop integrates
+    ``qacc_smooth``, and the assets disable contacts and constraints), then
+    ``fwd_velocity``. Skipping the no-op stages measured 1.4× the env-steps/s (arm3)."""
+    from mujoco.mjx._src import smooth
+
+    d = smooth.kinematics(m, d)
+    d = smooth.com_pos(m, d)
+    if m.ntendon:
+        d = smooth.tendon(m, d)
+    d = smooth.crb(m, d)
+    if m.ntendon:
+        d = smooth.tendon_armature(m, d)
+    d = smooth.transmission(m, d)
+    return mjx.fwd_velocity(m, d)
+
+
+def finish(m, d, u, F, J, L):
+    """Actuate, apply F at the site (qfrc_applied = JᵀF), solve M q̈ = f with M = LLᵀ,
+    and integrate one semi-implicit Euler step (MJX's ``fwd_actuation``, ``euler``)."""
+    d = d.replace(ctrl=u, qfrc_applied=J.T @ F)
+    d = mjx.fwd_actuation(m, d)
+    f = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied  # no xfrc
+    d = d.replace(qfrc_smooth=f, qacc_smooth=linalg.cho_solve(L, f))
+    d = d.replace(qacc=d.qacc_smooth)
+    return mjx.euler(m, d)
+
+
+def site_id(m, name: str) -> int:
+    from mujoco.mjx._src import support
+
+    sid = support.name2id(m, mujoco.mjtObj.mjOBJ_SITE, name)
+    if sid < 0:
+        raise ValueError(f"site {name!r} not found in the model")
+    return sid
+
+
+class Terms(NamedTuple):
+    """Model terms of (26)/(28) at one state, computed the way the controller does.
+
+    p (3,) site position [m]; J (3, nv) translational site Jacobian; M (nv, nv);
+    c_qr (nv,) = C(q, q̇)·v by polarisation ¼[b(q, q̇ + v) − b(q, q̇ − v)] [N·m];
+    G (nv,) = b(q, 0) [N·m] in closed form (``gravity``); jdot_v (3,) = J̇(q, q̇)·v
+    (``mjx.jac_dot``, or ``jax.jvp`` of q ↦ J(q)v along q̇ with ``jdot="jvp"``).
+    """
+
+    p: jax.Array
+    J: jax.Array
+    M: jax.Array
+    c_qr: jax.Array
+    G: jax.Array
+    jdot_v: jax.Array
+
+
+def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx") -> Terms:
+    """The controller's engine quantities at state (q, q̇) for a velocity v (e.g. q̇_r).
+
+    Exposed for oracle tests against MuJoCo C and Pinocchio; the rollout uses the same
+    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,); jdot one of ``JDOTS``.
+    Returns ``Terms``.
+    """
+    sid = site_id(m, site)
+    bid = int(np.asarray(m.site_bodyid)[sid])
+    d = mjx.make_data(m).replace(qpos=q, qvel=qd)
+    d = stages(m, d)
+    p, J = site_jac(m, d, sid, bid)
+    c = coriolis_times(m, d, v)
+    G = gravity(m, d)
+    if jdot not in JDOTS:
+        raise ValueError(f"jdot must be one of {JDOTS}, got {jdot!r}")
+    jd = jdot_times(m, d, sid, bid, v, jdot)
+    return Terms(p=p, J=J, M=mjx.full_m(m, d), c_qr=c, G=G, jdot_v=jd)

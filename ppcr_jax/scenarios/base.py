@@ -1,0 +1,112 @@
+"""``Scenario``: how one disturbance fills ``Params`` for a robot, and the registry.
+
+A scenario module builds one ``Scenario`` and the package registers it; a user's own is
+registered the same way. Every command (``stiffness``, ``sweep``, ``tune``) takes its
+defaults — pulse timing, horizon, which axis a force acts on, how the mode is read — from
+the scenario and the robot, never from another scenario's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import numpy as np
+
+from ..core.types import MODE_AXES, Params
+from ..robots import Robot
+from ..robots import get as get_robot
+
+__all__ = ["Scenario", "get", "names", "params", "register"]
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """One disturbance scenario.
+
+    Attributes:
+      name: registry key (``--scenario NAME``).
+      description: one line for humans.
+      build: ``build(robot, dtype, t_on, t_off) -> Params`` (unbatched); t_on/t_off [s]
+        are the force pulse's timing for scenarios with a force (None: the scenario's own
+        default), ignored otherwise.
+      duration: ``duration(robot) -> float``, the default horizon [s].
+      force: True when the scenario is driven by the end-effector pulse, so its amplitude
+        and direction (``impact.amplitude``, ``impact.direction``) may be swept and an
+        apparent stiffness F/max|e| is defined.
+      mode_axes: ``mode_axes(robot) -> "axis" | "any"``: the mode is read from |ξ| on the
+        disturbance axis after its onset ("axis") or from any |ξ_i| over the whole run.
+      end: ``end(params, summary) -> float | (n,)``: when the disturbance is over [s]
+        (return times count from it); ``summary`` is a dict of ``Summary`` fields (numpy).
+      supports: ``supports(robot) -> str | None``: None if the scenario runs on this robot,
+        else the reason it does not (shown to the user).
+      feedforward: ``feedforward(robot) -> "full" | "gravity"``, the default variant.
+    """
+
+    name: str
+    description: str
+    build: Callable
+    duration: Callable
+    force: bool
+    mode_axes: Callable
+    end: Callable
+    supports: Callable = lambda robot: None
+    feedforward: Callable = lambda robot: robot.stiffness.feedforward
+
+    def check(self, robot: Robot | str) -> Robot:
+        """The ``Robot``; ``ValueError`` naming both if this scenario does not support it."""
+        robot = get_robot(robot)
+        why = self.supports(robot)
+        if why is not None:
+            raise ValueError(f"scenario {self.name!r} does not support robot {robot.name!r}: {why}")
+        return robot
+
+
+_REGISTRY: dict[str, Scenario] = {}
+
+
+def register(scenario: Scenario, replace: bool = False) -> Scenario:
+    """Add ``scenario`` to the registry (``replace=True`` to overwrite a name)."""
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"register needs a scenarios.Scenario, got {type(scenario).__name__}")
+    if scenario.name in _REGISTRY and not replace:
+        raise ValueError(f"scenario {scenario.name!r} is already registered (pass replace=True)")
+    _REGISTRY[scenario.name] = scenario
+    return scenario
+
+
+def names() -> tuple[str, ...]:
+    """The registered scenario names."""
+    return tuple(_REGISTRY)
+
+
+def get(name: str | Scenario) -> Scenario:
+    """The ``Scenario`` called ``name``; ``ValueError`` lists the registered names."""
+    if isinstance(name, Scenario):
+        return name
+    if name not in _REGISTRY:
+        raise ValueError(f"scenario must be one of {', '.join(_REGISTRY)}, got {name!r}")
+    return _REGISTRY[name]
+
+
+def params(scenario, robot, dtype=None, *, t_on=None, t_off=None) -> Params:
+    """``Params`` of ``scenario`` on ``robot`` (names or objects), checked for support;
+    ``t_on``/``t_off`` [s] override the pulse timing of scenarios with a force."""
+    sc = get(scenario)
+    rb = sc.check(robot)
+    if (t_on is not None or t_off is not None) and not sc.force:
+        raise ValueError(f"scenario {sc.name!r} has no force pulse; t_on/t_off do not apply")
+    if t_on is not None and t_off is not None and not 0 <= t_on < t_off:
+        raise ValueError(f"pulse timing must satisfy 0 <= t_on < t_off, got {t_on:g}, {t_off:g}")
+    p = sc.build(rb, dtype, t_on, t_off)
+    mode = sc.mode_axes(rb)
+    if mode not in MODE_AXES:  # a user scenario's mistake, caught where it is made
+        raise ValueError(
+            f"scenario {sc.name!r}: mode_axes must be one of {MODE_AXES}, got {mode!r}"
+        )
+    return p
+
+
+def pulse_end(params: Params, summary=None):
+    """End of the force pulse [s] (t_off), for ``Scenario.end``."""
+    return float(np.max(np.asarray(params.impact.t_off)))
