@@ -16,6 +16,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ppcr_jax import law
+from ppcr_jax.core import theorem1
 
 # ------------------------------------------------------------------------- tolerances
 
@@ -229,7 +230,7 @@ def test_h_bound_eq12(grid_vals):
     assert abs(hv.max() - law.h_max(kind)) <= HMAX_GRID_TOL
     assert abs(hv.min() + law.h_max(kind)) <= HMAX_GRID_TOL
     assert abs(GRID[np.argmax(hv)] - ARGMAX[kind]) < 1e-4
-    assert float(law.bound(2.0, kind)) == pytest.approx(2.0 * H_M[kind], rel=ULP_TOL)
+    assert float(theorem1.bound(2.0, kind)) == pytest.approx(2.0 * H_M[kind], rel=ULP_TOL)
 
 
 @pytest.mark.parametrize("kind", law.KINDS)
@@ -438,7 +439,7 @@ def test_invariant_set_closed_form_eq24(kind):
     k = rng.uniform(0.1, 5.0, 300)
     delta = rng.uniform(0.0, 0.99, 300) * H_M[kind] * k
     delta[:3] = [0.0, 1e-9 * k[1], 0.999999 * H_M[kind] * k[2]]
-    z1, z2 = law.invariant_set(delta, k, kind)
+    z1, z2 = theorem1.invariant_set(delta, k, kind)
     z1, z2 = np.asarray(z1), np.asarray(z2)
     c = delta / k
     if kind == "sine":
@@ -472,7 +473,7 @@ def test_remark2_rho0_min(kind):
         z2 = 1.0 - np.arcsin(4 * delta / (np.pi * k)) / np.pi
     else:
         z2 = np.array([_cubic_roots(ci)[1] for ci in delta / k])
-    got = np.asarray(law.remark2_rho0_min(e0, delta, k, kind))
+    got = np.asarray(theorem1.remark2_rho0_min(e0, delta, k, kind))
     np.testing.assert_allclose(got, np.abs(e0) / z2, rtol=1e-7)
 
 
@@ -516,14 +517,14 @@ def test_invariant_set_rejects_delta_at_or_above_bound(kind, factor):
     bound = H_M[kind] * k
     delta = factor * bound if factor != 1.0 else float(law.h_max(kind) * k)
     with pytest.raises(ValueError) as exc:
-        law.invariant_set(delta, k, kind)
+        theorem1.invariant_set(delta, k, kind)
     msg = str(exc.value)
     assert str(delta) in msg
     nums = [float(s) for s in _NUM.findall(msg)]
     assert any(abs(x - bound) <= ULP_TOL * 10 for x in nums), msg
     with pytest.raises(ValueError, match="k must be > 0"):
-        law.invariant_set(0.1, 0.0, kind)
+        theorem1.invariant_set(0.1, 0.0, kind)
     with pytest.raises(ValueError, match="delta must be >= 0"):
-        law.invariant_set(-0.1, 1.0, kind)
+        theorem1.invariant_set(-0.1, 1.0, kind)
     with pytest.raises(ValueError, match="kind"):
-        law.invariant_set(0.1, 1.0, "tanh")
+        theorem1.invariant_set(0.1, 1.0, "tanh")

@@ -1,4 +1,4 @@
-"""Checks of the KUKA LWR4+ MJCF asset (ppcr_jax/robots/lwr4plus.xml).
+"""Checks of the KUKA LWR4+ MJCF asset (ppcr_jax/robots/assets/lwr4plus.xml).
 
 * kinematics against an independent numpy implementation of the standard DH table;
 * inertials against shared/data/lwr4plus.json (AUTh values);
@@ -16,8 +16,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from ppcr_jax.robots import asset_path, load, spec
+from ppcr_jax import robots
 from ppcr_jax.robots.ik import ik_position, site_position
+from ppcr_jax.scenarios import moving_contact
 
 JSON_PATH = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "lwr4plus.json"
 
@@ -91,7 +92,7 @@ def random_q(model: mujoco.MjModel, n: int, seed: int) -> np.ndarray:
 
 @pytest.fixture(scope="module")
 def model() -> mujoco.MjModel:
-    return load("lwr4plus")
+    return robots.get("lwr4plus").load()
 
 
 @pytest.fixture(scope="module")
@@ -125,8 +126,8 @@ def test_structure(model):
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     np.testing.assert_array_equal(model.opt.gravity, [0.0, 0.0, -9.81])
     assert np.all(model.geom_contype == 0) and np.all(model.geom_conaffinity == 0)
-    assert spec("lwr4plus").site == "flange"
-    assert asset_path("lwr4plus").name == "lwr4plus.xml"
+    assert robots.get("lwr4plus").site == "flange"
+    assert robots.get("lwr4plus").mjcf.name == "lwr4plus.xml"
 
 
 def test_limits_are_not_enforced(model):
@@ -223,7 +224,7 @@ def test_joint_axes_and_offsets_match_json(model, lwr_json):
 
 def test_pinocchio_matches_mujoco(model):
     pin = pytest.importorskip("pinocchio")
-    pmodel = pin.buildModelFromMJCF(str(asset_path("lwr4plus")))
+    pmodel = pin.buildModelFromMJCF(str(robots.get("lwr4plus").mjcf))
     # No floating root joint, same joints in the same order, 1 dof each.
     assert (pmodel.nq, pmodel.nv) == (7, 7)
     assert tuple(pmodel.names)[1:] == JOINT_NAMES
@@ -303,7 +304,7 @@ def test_ik_recovers_reachable_target(model):
 
 
 def test_paper_moving_contact_q0(model):
-    q0 = spec("lwr4plus").q0
+    q0 = np.deg2rad(moving_contact.Q0_DEG)
     np.testing.assert_allclose(q0, np.deg2rad(Q0_MOVING_DEG))
     p = site_position(model, "flange", q0)
     print(

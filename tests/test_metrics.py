@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from ppcr_jax import metrics
+from ppcr_jax.analysis import metrics
 
 
 def test_first_peak_of_two_bumps():

@@ -1,12 +1,12 @@
-"""Oracle tests of the MJX closed loop (ppcr_jax/sim.py) against MuJoCo C and Pinocchio.
+"""Oracle tests of the MJX closed loop (ppcr_jax/engine) against MuJoCo C and Pinocchio.
 
-1. Model terms: at random states (q, q̇, v) of arm3 and of the LWR4+, ``sim.dynamics_terms``
+1. Model terms: at random states (q, q̇, v) of arm3 and of the LWR4+, ``engine.dynamics_terms``
    (MJX, one compiled call per robot) agrees with MuJoCo C (``mjc.Oracle``:
    mj_jacSite, mj_fullM, mj_rne polarisation, mj_jacDot) and with Pinocchio (CRBA,
    Christoffel Coriolis matrix, RNEA gravity, frame Jacobian and its time variation).
    v is drawn independently of q̇, so C(q, q̇)·v is tested off the diagonal q̇ = v, where a
    non-Christoffel factorisation would differ.
-2. Closed loop: whole rollouts of ``sim.rollout`` agree step by step with
+2. Closed loop: whole rollouts of ``engine.rollout`` agree step by step with
    ``mjc.rollout`` (MuJoCo C stepping the same loop from a numpy controller): arm3 with the
    proposed law at F_E = 10 N (nominal) and 40 N (reaction mode) over the paper's 3 s, the
    impedance baseline over 1.5 s, and an LWR4+ hold-and-push (0.05 s by default, the
@@ -25,7 +25,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from ppcr_jax import mjc, robots, sim
+from ppcr_jax import engine, robots
+from ppcr_jax.core import types
+from ppcr_jax.oracle import mjc
 
 # ------------------------------------------------------------------------- tolerances
 
@@ -53,9 +55,9 @@ IMPEDANCE_STEPS = 1500  # 1.5 s: impact at 0.95-1.05 s and 0.45 s of recovery
 LWR_FORCE = 20.0  # N along y
 LWR_DAMPING = 1e-3  # lambda of J+ [m] (J is 3x7: exact J+ is fine, a small lambda too)
 # (n_steps at dt = 1 ms, pulse t_on, t_off [s]). The brief's case is 0.5 s with the push at
-# 0.2-0.3 s; it is marked slow because sim.rollout runs the LWR4+ at ~0.2 s per control
+# 0.2-0.3 s; it is marked slow because engine.rollout runs the LWR4+ at ~0.2 s per control
 # period on this CPU (the MJX model is a traced jit argument: ~400x slower per step than
-# with the model closed over, a sim.py performance issue). The default run keeps a
+# with the model closed over, an engine performance issue). The default run keeps a
 # 0.05 s loop with the whole push (0.015-0.035 s, rise time ~0.01 s) inside it.
 LWR_CASES = [
     pytest.param(50, 0.015, 0.035, id="0.05s"),
@@ -70,7 +72,7 @@ ROBOT_SITES = {"arm3": "ee", "lwr4plus": "flange"}
 
 @pytest.fixture(scope="module")
 def mj_models():
-    return {name: robots.load(name) for name in ROBOT_SITES}
+    return {name: robots.get(name).load() for name in ROBOT_SITES}
 
 
 def random_states(mj_model: mujoco.MjModel, n: int, seed: int):
@@ -92,15 +94,17 @@ def terms(request, mj_models):
     mjm = mj_models[name]
     q, qd, v = random_states(mjm, N_STATES, seed=1 + len(name))
 
-    m = sim.make_model(mjm, jnp.float64)
+    m = engine.make_model(mjm, jnp.float64)
     # One compiled call over all states. lax.map, not vmap: XLA compiles the batched
     # LWR4+ terms ~2x slower than the unbatched body, and run time is negligible here.
-    fn = jax.jit(lambda a, b, c: jax.lax.map(lambda x: sim.dynamics_terms(m, *x, site), (a, b, c)))
+    fn = jax.jit(
+        lambda a, b, c: jax.lax.map(lambda x: engine.dynamics_terms(m, *x, site), (a, b, c))
+    )
     mjx_terms = {k: np.asarray(x) for k, x in fn(q, qd, v)._asdict().items()}
     # The rollout's default J̇v is mjx.jac_dot; the jax.jvp variant is checked too.
     fn_jvp = jax.jit(
         lambda a, b, c: jax.lax.map(
-            lambda x: sim.dynamics_terms(m, *x, site, "jvp").jdot_v, (a, b, c)
+            lambda x: engine.dynamics_terms(m, *x, site, "jvp").jdot_v, (a, b, c)
         )
     )
     jdot_jvp = np.asarray(fn_jvp(q, qd, v))
@@ -109,7 +113,7 @@ def terms(request, mj_models):
     per_state = [orc.terms(*x) for x in zip(q, qd, v, strict=True)]
     mjc_terms = {k: np.stack([t[k] for t in per_state]) for k in per_state[0]}
 
-    pm = pin.buildModelFromMJCF(str(robots.asset_path(name)))
+    pm = pin.buildModelFromMJCF(str(robots.get(name).mjcf))
     pd = pm.createData()
     fid = pm.getFrameId(site)
     out = {k: [] for k in mjc_terms}
@@ -138,25 +142,25 @@ def _batched(params_list):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *params_list)
 
 
-def arm3_params(force: float, **overrides) -> sim.Params:
+def arm3_params(force: float, **overrides) -> types.Params:
     """The paper's arm3 case with an x-pulse of ``force`` N at 0.95-1.05 s."""
-    p = sim.default_params("arm3", jnp.float64, **overrides)
+    p = robots.get("arm3").params(jnp.float64, **overrides)
     return p._replace(impact=p.impact._replace(amplitude=jnp.asarray(force)))
 
 
 @pytest.fixture(scope="module")
 def arm3_proposed(mj_models):
     """MJX obs (numpy, leading axis = ARM3_FORCES) of the proposed law, one vmapped call."""
-    m = sim.make_model(mj_models["arm3"], jnp.float64)
-    cfg = sim.Config(n_steps=ARM3_STEPS)
+    m = engine.make_model(mj_models["arm3"], jnp.float64)
+    cfg = types.Config(n_steps=ARM3_STEPS)
     plist = [arm3_params(f) for f in ARM3_FORCES]
-    obs = jax.vmap(lambda p: sim.rollout(m, p, cfg).obs)(_batched(plist))
+    obs = jax.vmap(lambda p: engine.rollout(m, p, cfg).obs)(_batched(plist))
     return plist, jax.tree_util.tree_map(np.asarray, obs)
 
 
-def lwr_params(mjm: mujoco.MjModel, t_on: float = 0.2, t_off: float = 0.3) -> sim.Params:
+def lwr_params(mjm: mujoco.MjModel, t_on: float = 0.2, t_off: float = 0.3) -> types.Params:
     """LWR4+ holding the flange at FK(q0) (MuJoCo C), 20 N y-pulse at t_on-t_off [s]."""
-    p = sim.default_params("lwr4plus", jnp.float64)
+    p = robots.get("lwr4plus").params(jnp.float64)
     d = mujoco.MjData(mjm)
     d.qpos[:] = np.asarray(p.q0)
     mujoco.mj_kinematics(mjm, d)
@@ -186,7 +190,7 @@ def _max_diff(obs, ref, key, index=None):
 def test_pinocchio_gravity_matches_model(mj_models):
     """Pinocchio ignores MJCF <option gravity>; its default must equal the model's."""
     for name, mjm in mj_models.items():
-        pm = pin.buildModelFromMJCF(str(robots.asset_path(name)))
+        pm = pin.buildModelFromMJCF(str(robots.get(name).mjcf))
         np.testing.assert_array_equal(pm.gravity.linear, mjm.opt.gravity)
         assert (pm.nq, pm.nv) == (mjm.nq, mjm.nv)
 
@@ -238,8 +242,8 @@ def test_closed_loop_arm3_impedance(mj_models):
     mjm = mj_models["arm3"]
     p = arm3_params(IMPEDANCE_FORCE)
     assert float(p.impedance.kp_high) == 28000.0
-    m = sim.make_model(mjm, jnp.float64)
-    obs = sim.rollout(m, p, sim.Config(n_steps=IMPEDANCE_STEPS, controller="impedance")).obs
+    m = engine.make_model(mjm, jnp.float64)
+    obs = engine.rollout(m, p, types.Config(n_steps=IMPEDANCE_STEPS, controller="impedance")).obs
     ref = mjc.rollout(mjm, p, IMPEDANCE_STEPS, controller="impedance")
     assert not ref["diverged"]
     dp, dq = _max_diff(obs, ref, "p"), _max_diff(obs, ref, "q")
@@ -255,8 +259,8 @@ def test_closed_loop_lwr4plus_hold_and_push(mj_models, n_steps, t_on, t_off):
     mjm = mj_models["lwr4plus"]
     p = lwr_params(mjm, t_on, t_off)
     site = ROBOT_SITES["lwr4plus"]
-    m = sim.make_model(mjm, jnp.float64)
-    obs = sim.rollout(m, p, sim.Config(n_steps=n_steps, site=site)).obs
+    m = engine.make_model(mjm, jnp.float64)
+    obs = engine.rollout(m, p, types.Config(n_steps=n_steps, site=site)).obs
     ref = mjc.rollout(mjm, p, n_steps, site=site)
     assert not ref["diverged"]
     dp, dq = _max_diff(obs, ref, "p"), _max_diff(obs, ref, "q")

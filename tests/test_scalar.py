@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from ppcr_jax import law, scalar
+from ppcr_jax.core import signals, theorem1
 
 # ------------------------------------------------------------------- constants
 
@@ -119,7 +120,7 @@ def _theorem_batch(kind, seed):
         us.append(np.full(n, u))
     H = horizon[:, None]
     for sign in (1, -1):  # the paper's pulse, rescaled to the horizon, amplitude Δ
-        fam.append(np.asarray(scalar.pulse(t, sign * D, 0.3 * H, 0.4 * H, 100.0 / H)))
+        fam.append(np.asarray(signals.pulse(t, sign * D, 0.3 * H, 0.4 * H, 100.0 / H)))
         us.append(rng.uniform(-1, 1, n))
     # bounded_random: one long unit-bound signal per hold, cut into rows (every hold divides
     # N_STEPS, so no level straddles two rows) and scaled by each row's Δ; the last
@@ -260,7 +261,7 @@ def test_remark3_return_time(kind):
     assert np.all(inside.any(axis=1))  # returned within the horizon
     j = np.argmax(inside, axis=1)
     t_sim = (j - n_e) * dt  # first sample back in D, measured from t_e
-    t_formula = np.asarray(law.remark3_return_time(jnp.asarray(xi_te), jnp.asarray(k_s)))
+    t_formula = np.asarray(theorem1.remark3_return_time(jnp.asarray(xi_te), jnp.asarray(k_s)))
     t_paper = np.log(np.abs(xi_te)) / k_s  # Remark 3, written out
     np.testing.assert_allclose(t_formula, t_paper, rtol=1e-14)
     # the true crossing lies in (t_sim − dt, t_sim]
@@ -275,8 +276,8 @@ def test_remark3_return_time(kind):
 
 
 def test_remark3_formula_zero_inside():
-    assert float(law.remark3_return_time(0.5, 2.0)) == 0.0
-    assert float(law.remark3_return_time(-math.e, 2.0)) == pytest.approx(0.5, rel=1e-15)
+    assert float(theorem1.remark3_return_time(0.5, 2.0)) == 0.0
+    assert float(theorem1.remark3_return_time(-math.e, 2.0)) == pytest.approx(0.5, rel=1e-15)
 
 
 # ------------------------------------------------------- batching and recompilation

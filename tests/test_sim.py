@@ -13,7 +13,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from ppcr_jax import cli, experiments, robots, sim
+from ppcr_jax import cli, engine, robots
+from ppcr_jax.analysis import metrics
+from ppcr_jax.core import checks, theorem1, types
 
 # DESIGN.md §2: q(0) = [45, 53, -35.4] deg gives p_e(0) ≈ [0.55, 0.55, 0.55] m; the paper
 # rounds to 1 cm... the check value is stated to 2 decimals, so 1 mm is the honest margin.
@@ -28,7 +30,7 @@ VMAP_TOL = 1e-12
 
 @pytest.fixture(scope="module")
 def model():
-    return sim.make_model(robots.load("arm3"), jnp.float64)
+    return engine.make_model(robots.get("arm3").load(), jnp.float64)
 
 
 @pytest.fixture(scope="module")
@@ -45,15 +47,15 @@ def stiffness_json(capsys_module=None):
 
 
 def test_initial_configuration_puts_site_at_paper_position():
-    mj = robots.load("arm3")
+    mj = robots.get("arm3").load()
     d = mujoco.MjData(mj)
-    d.qpos[:] = robots.spec("arm3").q0
+    d.qpos[:] = robots.get("arm3").q0
     mujoco.mj_kinematics(mj, d)
     assert np.allclose(d.site_xpos[0], [0.55, 0.55, 0.55], atol=Q0_POSITION_TOL_M)
 
 
 def test_model_has_paper_masses_and_inertias():
-    mj = robots.load("arm3")
+    mj = robots.get("arm3").load()
     assert np.allclose(mj.body_mass[1:], [1.0, 1.0, 1.0])
     # I_z1 (link 1 turns about z only), then (I_x, I_y, I_z) of links 2 and 3.
     assert np.isclose(mj.body_inertia[1, 2], 4.15e-4)
@@ -89,14 +91,14 @@ def test_fig6_reproduces_paper(stiffness_json):
 
 def _batch(params, **paths):
     n = len(next(iter(paths.values())))
-    return sim.replace(sim.broadcast(params, n), **paths)
+    return types.replace(types.broadcast(params, n), **paths)
 
 
 @pytest.fixture(scope="module")
 def short_batch(model):
     """4 rollouts of 0.3 s with different gains/forces, summary-only."""
-    p = sim.default_params("arm3")
-    p = sim.replace(p, **{"impact.t_on": 0.1, "impact.t_off": 0.2})
+    p = robots.get("arm3").params()
+    p = types.replace(p, **{"impact.t_on": 0.1, "impact.t_off": 0.2})
     batch = _batch(
         p,
         **{
@@ -105,15 +107,15 @@ def short_batch(model):
             "impact.amplitude": np.array([10.0, 40.0, 5.0, 20.0]),
         },
     )
-    cfg = sim.Config(n_steps=300, record="full")
+    cfg = types.Config(n_steps=300, record="full")
     return p, batch, cfg
 
 
 def test_vmap_equals_loop_of_single_calls(model, short_batch):
     _, batch, cfg = short_batch
-    out = sim.rollout_batch(model, batch, cfg)
+    out = engine.rollout_batch(model, batch, cfg)
     for i in range(2):  # two single calls share one compile
-        single = sim.rollout(model, jax.tree_util.tree_map(lambda x, i=i: x[i], batch), cfg)
+        single = engine.rollout(model, jax.tree_util.tree_map(lambda x, i=i: x[i], batch), cfg)
         np.testing.assert_allclose(out.obs.p[i], single.obs.p, atol=VMAP_TOL, rtol=0)
         np.testing.assert_allclose(out.obs.u[i], single.obs.u, atol=VMAP_TOL * 1e3, rtol=0)
         assert float(out.summary.max_abs_xi[i]) == pytest.approx(
@@ -123,9 +125,9 @@ def test_vmap_equals_loop_of_single_calls(model, short_batch):
 
 def test_changing_gains_does_not_recompile(model, short_batch):
     _, batch, cfg = short_batch
-    sim.rollout_batch(model, batch, cfg)
-    before = sim._compiled(model, cfg, batched=True)._cache_size()
-    other = sim.replace(
+    engine.rollout_batch(model, batch, cfg)
+    before = engine.loop._compiled(model, cfg, batched=True)._cache_size()
+    other = types.replace(
         batch,
         **{
             "gains.k": np.array([0.5, 0.6, 0.7, 0.8]),
@@ -137,15 +139,14 @@ def test_changing_gains_does_not_recompile(model, short_batch):
             "impact.direction": np.tile([0.0, 1.0, 0.0], (4, 1)),
         },
     )
-    sim.rollout_batch(model, other, cfg)
-    assert sim._compiled(model, cfg, batched=True)._cache_size() == before == 1
+    engine.rollout_batch(model, other, cfg)
+    assert engine.loop._compiled(model, cfg, batched=True)._cache_size() == before == 1
 
 
 def test_summary_matches_trajectory_metrics(model, short_batch):
-    from ppcr_jax import metrics
 
     _, batch, cfg = short_batch
-    out = sim.rollout_batch(model, batch, cfg)
+    out = engine.rollout_batch(model, batch, cfg)
     for i in range(4):
         o = jax.tree_util.tree_map(lambda x, i=i: x[i], out.obs)
         n = np.asarray(batch.impact.direction[i])
@@ -159,34 +160,34 @@ def test_summary_matches_trajectory_metrics(model, short_batch):
 
 
 def test_singular_and_diverged_runs_are_flagged_without_poisoning_batch(model):
-    p = sim.default_params("arm3")
+    p = robots.get("arm3").params()
     # Rollout 0: the paper's case. Rollout 1: the desired path leaves the workspace
     # (|p_f| = 1.39 m > l2 + l3 = 1 m), so the arm stretches into a singular J.
     # Rollout 2: an absurd velocity gain that the explicit step cannot integrate.
-    batch = sim.broadcast(p, 3)
+    batch = types.broadcast(p, 3)
     pf = np.array([[0.249] * 3, [0.8] * 3, [0.249] * 3])
     kv = np.array([[15.0] * 3, [15.0] * 3, [1e6] * 3])
-    batch = sim.replace(batch, **{"task.pf": pf, "kv": kv})
-    cfg = sim.Config(n_steps=3000, record="summary")
-    s = sim.rollout_batch(model, batch, cfg).summary
+    batch = types.replace(batch, **{"task.pf": pf, "kv": kv})
+    cfg = types.Config(n_steps=3000, record="summary")
+    s = engine.rollout_batch(model, batch, cfg).summary
     assert not bool(s.singular[0]) and not bool(s.diverged[0])
     assert bool(s.singular[1])
     assert bool(s.diverged[2])
     # The good rollout is bit-for-bit what it is alone.
-    alone = sim.rollout_batch(model, sim.broadcast(p, 3), cfg).summary
+    alone = engine.rollout_batch(model, types.broadcast(p, 3), cfg).summary
     assert float(s.max_abs_e[0]) == float(alone.max_abs_e[0])
     for leaf in jax.tree_util.tree_leaves(s):
         assert np.all(np.isfinite(np.asarray(leaf, dtype=float))) or leaf.dtype == bool
 
 
 def test_too_coarse_control_period_is_refused_with_a_working_dt(model):
-    p = sim.replace(sim.default_params("arm3"), **{"gains.rho_inf": 1e-4})
+    p = types.replace(robots.get("arm3").params(), **{"gains.rho_inf": 1e-4})
     with pytest.raises(ValueError, match=r"use dt <= ([0-9.e-]+) s") as exc:
-        sim.rollout(model, p, sim.Config(n_steps=10))
+        engine.rollout(model, p, types.Config(n_steps=10))
     import re
 
     dt_ok = float(re.search(r"use dt <= ([0-9.e-]+) s", str(exc.value)).group(1))
-    sim.check_discretisation(0.3, 1e-4, dt_ok * 0.999)  # the suggested dt is accepted
+    theorem1.check_discretisation(0.3, 1e-4, dt_ok * 0.999)  # the suggested dt is accepted
 
 
 @pytest.mark.parametrize(
@@ -200,9 +201,9 @@ def test_too_coarse_control_period_is_refused_with_a_working_dt(model):
     ],
 )
 def test_bad_params_name_the_parameter(model, paths, name):
-    p = sim.replace(sim.default_params("arm3"), **paths)
+    p = types.replace(robots.get("arm3").params(), **paths)
     with pytest.raises(ValueError, match=rf"\b{name}\b"):
-        sim.rollout(model, p, sim.Config(n_steps=10))
+        engine.rollout(model, p, types.Config(n_steps=10))
 
 
 def test_cli_bad_input_exits_2_with_one_line(capsys):
@@ -219,11 +220,11 @@ def test_cli_bad_input_exits_2_with_one_line(capsys):
 
 
 def test_parse_range():
-    assert np.allclose(experiments.parse_range("5:61:1"), np.arange(5, 61))
-    assert np.allclose(experiments.parse_range("1,2.5,4"), [1, 2.5, 4])
+    assert np.allclose(checks.parse_range("5:61:1"), np.arange(5, 61))
+    assert np.allclose(checks.parse_range("1,2.5,4"), [1, 2.5, 4])
     for bad in ("", "1:2", "3:1:1", "1:5:0", "x"):
         with pytest.raises(ValueError):
-            experiments.parse_range(bad, "--forces")
+            checks.parse_range(bad, "--forces")
 
 
 # float32 is for throughput; its answers must track float64's. The paper's 40 N reaction
@@ -235,26 +236,30 @@ SUBSTEP_POS_TOL_M = 1e-4
 
 
 def test_float32_tracks_float64():
-    p64 = sim.replace(sim.default_params("arm3"), **{"impact.amplitude": 40.0})
-    cfg = sim.Config(n_steps=3000, record="summary")
-    s64 = sim.rollout(sim.make_model(robots.load("arm3"), jnp.float64), p64, cfg).summary
-    p32 = sim.replace(sim.default_params("arm3", jnp.float32), **{"impact.amplitude": 40.0})
-    s32 = sim.rollout(sim.make_model(robots.load("arm3"), jnp.float32), p32, cfg).summary
+    p64 = types.replace(robots.get("arm3").params(), **{"impact.amplitude": 40.0})
+    cfg = types.Config(n_steps=3000, record="summary")
+    s64 = engine.rollout(
+        engine.make_model(robots.get("arm3").load(), jnp.float64), p64, cfg
+    ).summary
+    p32 = types.replace(robots.get("arm3").params(jnp.float32), **{"impact.amplitude": 40.0})
+    s32 = engine.rollout(
+        engine.make_model(robots.get("arm3").load(), jnp.float32), p32, cfg
+    ).summary
     assert s32.max_abs_e.dtype == jnp.float32
     assert float(s32.max_abs_e) == pytest.approx(float(s64.max_abs_e), rel=FLOAT32_REL_TOL)
     assert float(s32.max_abs_xi) == pytest.approx(float(s64.max_abs_xi), rel=FLOAT32_REL_TOL)
 
 
 def test_physics_substeps_hold_the_control_over_the_period():
-    p = sim.replace(sim.default_params("arm3"), **{"impact.amplitude": 10.0})
-    mj = robots.load("arm3")
-    one = sim.rollout(
-        sim.make_model(mj, jnp.float64, dt=1e-3), p, sim.Config(n_steps=3000, record="full")
+    p = types.replace(robots.get("arm3").params(), **{"impact.amplitude": 10.0})
+    mj = robots.get("arm3").load()
+    one = engine.rollout(
+        engine.make_model(mj, jnp.float64, dt=1e-3), p, types.Config(n_steps=3000, record="full")
     )
-    two = sim.rollout(
-        sim.make_model(mj, jnp.float64, dt=1e-3, substeps=2),
+    two = engine.rollout(
+        engine.make_model(mj, jnp.float64, dt=1e-3, substeps=2),
         p,
-        sim.Config(n_steps=3000, substeps=2, record="full"),
+        types.Config(n_steps=3000, substeps=2, record="full"),
     )
     assert float(np.asarray(two.obs.t)[-1]) == pytest.approx(2.999)
     np.testing.assert_allclose(two.obs.p, one.obs.p, atol=SUBSTEP_POS_TOL_M, rtol=0)
