@@ -260,7 +260,7 @@ class SweepSpec:
     feedforward: str = "full"
 
     def __post_init__(self):
-        from . import robots
+        from .. import robots
 
         if self.robot not in robots.ROBOTS:
             raise ValueError(f"robot must be one of {', '.join(robots.ROBOTS)}, got {self.robot!r}")
@@ -319,7 +319,7 @@ class SweepSpec:
         self._check_gains()
 
     def _check_gains(self):
-        from . import sim
+        from .. import sim
 
         g = sim.default_params(self.robot).gains
         lo = {
@@ -495,8 +495,8 @@ def _rollout_bytes(m, robot: str, dtype) -> int:
     """Bytes of one rollout's scan carry and inputs: MJX Data + Params + Summary."""
     import jax
 
-    from . import sim
-    from ._mjx import mjx
+    from .. import sim
+    from .._mjx import mjx
 
     def nbytes(tree):
         return sum(
@@ -561,7 +561,7 @@ def plan(
     """
     import jax
 
-    from . import experiments
+    from .. import experiments
 
     budget = parse_bytes(max_memory_bytes)
     devs = _local_devices(devices)
@@ -617,7 +617,7 @@ def plan(
 
 
 def _config(spec: SweepSpec, pl: Plan) -> dict:
-    from . import __version__
+    from .. import __version__
 
     return {
         "format": FORMAT,
@@ -640,7 +640,7 @@ def _create_store(out: pathlib.Path, spec: SweepSpec, pl: Plan) -> None:
     """Create the whole store in a temporary folder, then rename it into place."""
     import zarr
 
-    from . import __version__
+    from .. import __version__
 
     cfg = _config(spec, pl)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -700,11 +700,11 @@ def _done(out: pathlib.Path) -> np.ndarray:
 
 
 def _base_params(spec: SweepSpec, dtype):
-    from . import sim
+    from .. import sim
 
     p = sim.default_params(spec.robot, dtype)
     if spec.scenario in ("push", "moving_contact"):
-        from . import lwr
+        from .. import lwr
 
         if spec.scenario == "moving_contact":
             return lwr.moving_params(dtype)
@@ -712,7 +712,7 @@ def _base_params(spec: SweepSpec, dtype):
     if spec.scenario in _FORCE_SCENARIOS:
         return sim.replace(p, **{"impact.t_on": spec.pulse_t_on, "impact.t_off": spec.pulse_t_off})
     if spec.scenario == "wall":
-        from . import experiments
+        from .. import experiments
 
         return experiments.wall_params(p)
     return sim.replace(p, **{"impact.amplitude": 0.0, "g_scale": PARTIAL_GRAVITY_SCALE})
@@ -723,7 +723,7 @@ def _disturbance_end(spec: SweepSpec, s=None):
     instant of each rollout's peak contact force (needs the summary fields ``s``)."""
     if spec.scenario == "moving_contact":
         return s["t_peak_force"]
-    from .experiments import WALL_CONTACT_T, WALL_DURATION
+    from ..experiments import WALL_CONTACT_T, WALL_DURATION
 
     return {
         "pulse": spec.pulse_t_off,
@@ -745,7 +745,7 @@ def _chunk_indices(pl: Plan, i: int):
 
 def _chunk_params(spec: SweepSpec, base, idx: np.ndarray):
     """Batched ``sim.Params`` for the flat inner-grid indices ``idx``."""
-    from . import experiments, sim
+    from .. import experiments, sim
 
     B = idx.size
     batch = sim.broadcast(base, B)
@@ -804,7 +804,7 @@ def _variables(spec: SweepSpec, s, n: int, forces) -> dict:
 def _make_model(spec: SweepSpec, dtype, device):
     """``sim.make_model`` for ``spec`` with its arrays on ``device`` (a local device: in
     a distributed run ``jax.devices()[0]`` belongs to process 0)."""
-    from . import robots, sim
+    from .. import robots, sim
 
     return sim.make_model(robots.load(spec.robot), dtype, dt=spec.dt, device=device)
 
@@ -870,7 +870,7 @@ def run(
     import jax.numpy as jnp
     from jax.sharding import Mesh, NamedSharding, PartitionSpec, SingleDeviceSharding
 
-    from . import robots, sim
+    from .. import robots, sim
 
     t0 = time.perf_counter()
     if not isinstance(spec, SweepSpec):
@@ -1126,7 +1126,7 @@ def _label(ds, d):
 def _heatmap(da, xd, yd, ds, title, cbar, path):
     import matplotlib.pyplot as plt
 
-    from . import plots
+    from .. import plots
 
     da = da.transpose(yd, xd)
     fig, ax = plt.subplots(figsize=(5.6, 4.4))
@@ -1147,7 +1147,7 @@ def _heatmap(da, xd, yd, ds, title, cbar, path):
 def _line(da, xd, ds, title, ylabel, path):
     import matplotlib.pyplot as plt
 
-    from . import plots
+    from .. import plots
 
     fig, ax = plt.subplots(figsize=(5.6, 3.8))
     ax.plot(ds[xd].values, da.values, "o-")
@@ -1333,7 +1333,7 @@ def _set_devices(n: int) -> None:
 
 def _parse_range(text: str, flag: str) -> np.ndarray:
     """``experiments.parse_range`` with every message naming the flag."""
-    from . import experiments
+    from .. import experiments
 
     try:
         return experiments.parse_range(text, flag)
@@ -1360,7 +1360,7 @@ def cmd_sweep(args) -> int:
         raise ValueError("--num-processes > 1 needs --coordinator HOST:PORT")
     if args.precision not in PRECISIONS:
         raise ValueError(f"--precision must be float64 or float32, got {args.precision!r}")
-    from . import cli, experiments
+    from .. import cli, experiments
 
     cli._jax_setup(args.precision)
     axes = {}
@@ -1424,7 +1424,7 @@ def cmd_sweep(args) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     """``ppcr sweep ARGS`` (``python -m ppcr_jax.sweep ARGS``): the CLI's own parser and
     error handling (bad input → one line on stderr, exit status 2)."""
-    from . import cli
+    from .. import cli
 
     return cli.main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 
