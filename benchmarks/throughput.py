@@ -116,9 +116,8 @@ def _program(robot, dtype_name, batch, n_steps):
     params = _batch_params(robot, dtype, batch)
     cfg = sim.Config(n_steps=n_steps, record="summary", site=robots.spec(robot).site)
     sim._validate(m, params, cfg)  # what rollout_batch checks before its jit
-    if hasattr(sim, "_compiled"):  # the model closed over: fn(params)
-        return sim._compiled(m, cfg, batched=True), (params,)
-    return (lambda *a: sim._rollout_batch_jit(*a, cfg)), (m, params)  # older sim
+    # rollout_batch's own compiled entry (the model closed over): fn(params).
+    return sim._compiled(m, cfg, batched=True), (params,)
 
 
 def _peer_setup(robot):

@@ -1,7 +1,8 @@
 """Checks of the KUKA LWR4+ MJCF asset (ppcr_jax/robots/lwr4plus.xml).
 
 * kinematics against an independent numpy implementation of the standard DH table;
-* inertials against shared/data/lwr4plus.json (AUTh values);
+* inertials against ppcr_jax/data/lwr4plus.json (AUTh values; sources in
+  ppcr_jax/data/SOURCES.md);
 * dynamics (mass matrix, gravity) of MuJoCo C against Pinocchio's MJCF loader;
 * the paper's section 4.2 configurations, and a position IK that makes the stationary
   push test's (q, p_d) pair consistent.
@@ -9,8 +10,8 @@
 
 from __future__ import annotations
 
+import importlib.resources
 import json
-import pathlib
 
 import mujoco
 import numpy as np
@@ -19,9 +20,10 @@ import pytest
 from ppcr_jax.robots import asset_path, load, spec
 from ppcr_jax.robots.ik import ik_position, site_position
 
-JSON_PATH = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "lwr4plus.json"
+# The package's copy of the LWR4+ data (installed with it, so these tests always run).
+JSON_RESOURCE = importlib.resources.files("ppcr_jax") / "data" / "lwr4plus.json"
 
-# Standard (distal) DH table of the LWR4+ (shared/data/NOTES.md section 1), a_i = 0.
+# Standard (distal) DH table of the LWR4+ (ppcr_jax/data/SOURCES.md section 1), a_i = 0.
 DH_D = np.array([0.3105, 0.0, 0.4, 0.0, 0.39, 0.0, 0.078])
 DH_ALPHA = np.pi / 2 * np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0, 0.0])
 
@@ -34,6 +36,12 @@ FK_TOL_M = 1e-12
 FK_TOL_ROT = 1e-12
 # Masses are copied from the JSON digit by digit; only float summation error remains.
 MASS_TOL_KG = 1e-12
+# The JSON's DERIVED moving-mass total is printed to 5 decimals (13.71026 kg).
+JSON_TOTAL_TOL_KG = 1e-5
+# COM positions are copied digit by digit; MuJoCo keeps them as written (float64 parse).
+COM_TOL_M = 1e-15
+# Principal moments: MuJoCo re-diagonalises the fullinertia (eigen-solver round-off).
+PRINCIPAL_RTOL = 1e-9
 # The XML's fullinertia entries are the JSON's DERIVED values rounded to 12 significant digits.
 INERTIA_TOL = 1e-13
 # Pinocchio vs MuJoCo C: same rigid-body model, different algorithms (CRBA/RNEA vs
@@ -45,6 +53,18 @@ PAPER_FK_TOL_M = 5e-3
 IK_POS_TOL_M = 1e-9
 # First-order optimality of min ||q - q_paper|| on the constraint manifold [rad].
 IK_NULL_TOL = 1e-8
+# Joint 7 does not move the flange origin (zero Jacobian column), so it enters only
+# through ||q - q_paper||: it ends at q_paper's value to the IK's null_tol (1e-9 rad).
+IK_J7_TOL = 1e-9
+# Two converged IK solutions' distances to q_paper are compared up to this slack [rad]
+# (each is a stationary point to IK_NULL_TOL; 1e-9 is far below the 0.1 rad scale of a
+# different local minimum).
+IK_DIST_SLACK = 1e-9
+# IK from q_true + 0.2 rad with q_rest = q_true stops at pos_tol 1e-11 m / null_tol
+# 1e-9 rad; through the Jacobian's conditioning at q_true that leaves < 1e-7 rad [rad].
+IK_RECOVER_TOL = 1e-7
+# Bodies of the MJCF besides the world: the fixed base and the 7 links.
+N_BODIES = 8
 
 # Paper, section 4.2 (deg / m).
 Q_PUSH_DEG = np.array([-7.03, 44.45, 7.789, -113.26, -8.54, 21.27, -8.99])
@@ -96,9 +116,7 @@ def model() -> mujoco.MjModel:
 
 @pytest.fixture(scope="module")
 def lwr_json() -> dict:
-    if not JSON_PATH.is_file():
-        pytest.skip(f"LWR4+ data file not found at {JSON_PATH} (shared/data not checked out)")
-    return json.loads(JSON_PATH.read_text())
+    return json.loads(JSON_RESOURCE.read_text(encoding="utf-8"))
 
 
 def moving_bodies(data: dict) -> list[dict]:
@@ -167,13 +185,22 @@ def test_fk_matches_standard_dh(model):
 # ----------------------------------------------------------------------------- inertials
 
 
+def test_bodies_match_json(model, lwr_json):
+    """The JSON and the MJCF have the same bodies, in the same order (the loops below
+    compare body by body, so an empty or shorter list would make them vacuous)."""
+    names = [b["name"] for b in lwr_json["auth_mujoco_model"]["bodies"]]
+    assert len(names) == N_BODIES
+    assert names == [model.body(i).name for i in range(1, model.nbody)]
+    assert len(moving_bodies(lwr_json)) == model.njnt
+
+
 def test_moving_mass_matches_json(model, lwr_json):
     masses = [b["inertial"]["mass"] for b in moving_bodies(lwr_json)]
     assert len(masses) == 7
     moving = model.body_mass[model.body("lwr_arm_1_link").id :].sum()
     assert abs(moving - sum(masses)) <= MASS_TOL_KG
     total = lwr_json["auth_mujoco_model"]["derived_totals"]["moving_mass_links1to7_kg"]
-    assert abs(moving - total) <= 1e-5  # the JSON total is printed to 1e-5 kg
+    assert abs(moving - total) <= JSON_TOTAL_TOL_KG
 
 
 def test_inertials_match_json(model, lwr_json):
@@ -182,7 +209,7 @@ def test_inertials_match_json(model, lwr_json):
         i = model.body(b["name"]).id
         ine = b["inertial"]
         assert model.body_mass[i] == ine["mass"]
-        np.testing.assert_allclose(model.body_ipos[i], ine["pos"], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(model.body_ipos[i], ine["pos"], rtol=0, atol=COM_TOL_M)
         # MuJoCo stores principal moments + the principal-frame quaternion.
         R = np.zeros(9)
         mujoco.mju_quat2Mat(R, model.body_iquat[i])
@@ -198,7 +225,7 @@ def test_inertials_match_json(model, lwr_json):
         )
         np.testing.assert_allclose(full, expected, rtol=0, atol=INERTIA_TOL, err_msg=b["name"])
         np.testing.assert_allclose(
-            np.sort(model.body_inertia[i]), np.sort(ine["diaginertia"]), rtol=1e-9
+            np.sort(model.body_inertia[i]), np.sort(ine["diaginertia"]), rtol=PRINCIPAL_RTOL
         )
 
 
@@ -261,7 +288,8 @@ def test_paper_push_q_does_not_reach_stated_target(model):
     p = site_position(model, "flange", np.deg2rad(Q_PUSH_DEG))
     print(f"FK(q_push paper) = {np.array2string(p, precision=5)} m")
     np.testing.assert_allclose(p, P_PUSH_FK_EXPECTED, rtol=0, atol=PAPER_FK_TOL_M)
-    assert np.linalg.norm(p - P_PUSH_PAPER) > 0.5
+    # (That p is far from P_PUSH_PAPER follows from the line above: the two constants are
+    # 0.69 m apart. The IK test below shows P_PUSH_PAPER is nevertheless reachable.)
 
 
 def test_ik_reaches_push_target_near_paper_q(model):
@@ -279,16 +307,19 @@ def test_ik_reaches_push_target_near_paper_q(model):
     # Stationary point of ||q - q_paper|| on {q : p(q) = p_d}: no feasible descent left.
     assert res.null_residual <= IK_NULL_TOL
     # Joint 7 does not move the flange origin, so the minimum-distance solution keeps it.
-    assert abs(res.q[6] - q_paper[6]) < 1e-9
+    assert abs(res.q[6] - q_paper[6]) < IK_J7_TOL
     # A local minimum: perturbing within the constraint manifold (re-solve from a
     # perturbed start) does not give a closer solution.
     rng = np.random.default_rng(2)
+    n_converged = 0
     for _ in range(3):
         q_start = np.clip(q_paper + rng.normal(0.0, 0.3, 7), -LIMITS_RAD, LIMITS_RAD)
         other = ik_position(model, "flange", P_PUSH_PAPER, q_init=q_start, q_rest=q_paper)
         if other.converged:
+            n_converged += 1
             dist = np.linalg.norm(other.q - q_paper)
-            assert dist >= np.linalg.norm(res.q - q_paper) - 1e-9
+            assert dist >= np.linalg.norm(res.q - q_paper) - IK_DIST_SLACK
+    assert n_converged > 0  # otherwise the comparison above checked nothing
 
 
 def test_ik_recovers_reachable_target(model):
@@ -299,7 +330,7 @@ def test_ik_recovers_reachable_target(model):
     assert res.converged
     assert np.linalg.norm(site_position(model, "flange", res.q) - p_true) <= IK_POS_TOL_M
     # q_true itself is feasible and at distance 0 from q_rest: IK must return it.
-    np.testing.assert_allclose(res.q, q_true, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(res.q, q_true, rtol=0, atol=IK_RECOVER_TOL)
 
 
 def test_paper_moving_contact_q0(model):
