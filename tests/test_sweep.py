@@ -24,6 +24,8 @@ import zarr
 
 from ppcr_jax import __version__, sim, sweep
 from ppcr_jax import experiments as ex
+from ppcr_jax.sweep import dataset as sweep_dataset
+from ppcr_jax.sweep import store as sweep_store
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 COMMON = dict(duration=0.3, pulse_t_on=0.05, pulse_t_off=0.1)
@@ -212,7 +214,7 @@ def test_sigkill_then_resume_is_identical(tmp_path):
         n_done = 0
         while time.monotonic() < deadline and child.poll() is None:
             if (out / "zarr.json").exists():
-                n_done = int(sweep._done(out).sum())
+                n_done = int(sweep_store.done_flags(out).sum())
                 if n_done:
                     break
             time.sleep(0.02)
@@ -222,7 +224,7 @@ def test_sigkill_then_resume_is_identical(tmp_path):
     finally:
         if child.poll() is None:
             child.kill()
-    done = sweep._done(out)
+    done = sweep_store.done_flags(out)
     assert 1 <= done.sum() < done.size  # killed mid-way
     # a chunk whose data landed but whose marker did not: must be recomputed
     first_todo = int(np.flatnonzero(~done)[0])
@@ -365,7 +367,7 @@ def test_plot_gain_pair_maps(tmp_path, g1):
     ds = g1[2].expand_dims(ks=[5.0]).transpose("k", "ks", "force")  # a second gain
     paths = sweep.plot(ds, tmp_path)
     assert sorted(p.name for p in paths) == ["stiffness_k_ks.png", "threshold_k_ks.png"]
-    thr = sweep._threshold(ds, ("k", "ks"))
+    thr = sweep_dataset.threshold(ds, ("k", "ks"))
     np.testing.assert_array_equal(thr.sel(ks=5.0).values, [0.0, 10.0])
 
 

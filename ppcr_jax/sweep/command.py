@@ -1,0 +1,208 @@
+"""``ppcr sweep``: the argparse parser (``add_parser``), the command (``cmd_sweep``) and
+``main`` (``python -m ppcr_jax.sweep``).
+
+The device count of a CPU is fixed when JAX starts, so ``--devices N`` sets
+``XLA_FLAGS=--xla_force_host_platform_device_count=N`` (``_set_devices``) before any JAX
+use; importing this module imports no JAX.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+from collections.abc import Sequence
+
+import numpy as np
+
+from . import dataset, runner
+from .spec import CATEGORICAL, FORCE_SCENARIOS, PRECISIONS, SweepSpec
+
+
+def add_parser(subparsers):
+    """Register ``ppcr sweep`` on an argparse subparsers object (sets ``func``)."""
+    s = subparsers.add_parser(
+        "sweep",
+        help="batched grid over impact force x gains, chunked to zarr",
+        description="Sweep a grid over impact force x gains; results in a zarr store "
+        "(open with ppcr_jax.sweep.open). Values: start:stop:step (stop "
+        "exclusive) or a comma list. Dimensions in the order: controller, "
+        "axis, k, ks, rho0, rho-inf, l, kv, force.",
+    )
+    s.add_argument("out", metavar="OUT", help="output zarr store (a folder)")
+    g = s.add_argument_group("swept parameters (default: --force 5:61:1 for a pulse)")
+    g.add_argument("--controller", default=None, help="proposed,impedance,switched")
+    g.add_argument("--axis", default=None, help="pulse axis list: x,y,z")
+    g.add_argument("--k", default=None, help="k [m/s] (paper: 0.3)")
+    g.add_argument("--ks", default=None, help="k_s [1/s] (5)")
+    g.add_argument("--rho0", default=None, help="rho_0 [m] (0.02)")
+    g.add_argument("--rho-inf", dest="rho_inf", default=None, help="rho_inf [m] (1e-3)")
+    g.add_argument("--l", default=None, help="l [1/s] (20)")
+    g.add_argument("--kv", default=None, help="K_v = kv*I [N m s/rad] (15)")
+    g.add_argument("--force", default=None, help="F_E [N], e.g. 5:61:1")
+    s.add_argument(
+        "--scenario",
+        default="pulse",
+        help="pulse, wall, partial_gravity (arm3); pulse, partial_gravity, push, "
+        "moving_contact (lwr4plus)",
+    )
+    s.add_argument("--robot", default="arm3", help="arm3 or lwr4plus")
+    s.add_argument(
+        "--feedforward",
+        default="full",
+        help="full (law (28)) or gravity (u = -K_v s_q + G, the paper's LWR4+ test)",
+    )
+    s.add_argument("--duration", type=float, default=3.0, help="simulated time [s]")
+    s.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
+    s.add_argument("--pulse-on", type=float, default=0.95, help="pulse t_on [s]")
+    s.add_argument("--pulse-off", type=float, default=1.05, help="pulse t_off [s]")
+    s.add_argument("--precision", default="float64", help="float64 or float32")
+    s.add_argument("--max-memory", default="4GiB", help="budget per chunk (4GiB)")
+    s.add_argument("--chunk", type=int, default=None, help="rollouts per chunk")
+    s.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="CPU devices to shard over (sets XLA_FLAGS before JAX starts)",
+    )
+    s.add_argument("--resume", action="store_true", help="continue a killed sweep in OUT")
+    s.add_argument(
+        "--plot",
+        nargs="?",
+        const="",
+        default=None,
+        metavar="DIR",
+        help="write threshold/stiffness maps (PNG) to DIR (default OUT_plots)",
+    )
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    s.add_argument("--no-progress", action="store_true", help="no progress bar")
+    d = s.add_argument_group("several processes (jax.distributed)")
+    d.add_argument(
+        "--coordinator", default=None, metavar="HOST:PORT", help="coordinator address of process 0"
+    )
+    d.add_argument("--num-processes", type=int, default=None)
+    d.add_argument("--process-id", type=int, default=None)
+    s.set_defaults(func=cmd_sweep)
+    return s
+
+
+_CLI_ORDER = ("controller", "axis", "k", "ks", "rho0", "rho_inf", "l", "kv", "force")
+
+
+def _set_devices(n: int) -> None:
+    """``XLA_FLAGS=--xla_force_host_platform_device_count=n`` — must run before JAX
+    initialises its backend (before any JAX computation or device query)."""
+    from jax._src import xla_bridge
+
+    if n < 1:
+        raise ValueError(f"--devices must be >= 1, got {n}")
+    flags = re.sub(
+        r"--xla_force_host_platform_device_count=\S+", "", os.environ.get("XLA_FLAGS", "")
+    ).strip()
+    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+    if xla_bridge.backends_are_initialized():
+        import jax
+
+        if len(jax.local_devices()) < n:
+            raise ValueError(
+                f"--devices {n}: JAX already started with {len(jax.local_devices())} device(s)"
+            )
+
+
+def _parse_range(text: str, flag: str) -> np.ndarray:
+    """``experiments.parse_range`` with every message naming the flag."""
+    from .. import experiments
+
+    try:
+        return experiments.parse_range(text, flag)
+    except ValueError as exc:
+        if flag in str(exc):
+            raise
+        raise ValueError(
+            f"{flag} must be start:stop:step or a comma list of numbers, got {text!r}"
+        ) from None
+
+
+def cmd_sweep(args) -> int:
+    """``ppcr sweep``. Order matters: XLA_FLAGS (``--devices``), then
+    ``jax.distributed.initialize`` (``--coordinator``), then any other JAX use."""
+    if args.devices is not None:
+        _set_devices(args.devices)
+    if args.coordinator is not None:
+        if args.num_processes is None or args.process_id is None:
+            raise ValueError("--coordinator needs --num-processes and --process-id")
+        import jax
+
+        jax.distributed.initialize(args.coordinator, int(args.num_processes), int(args.process_id))
+    elif args.num_processes not in (None, 1):
+        raise ValueError("--num-processes > 1 needs --coordinator HOST:PORT")
+    if args.precision not in PRECISIONS:
+        raise ValueError(f"--precision must be float64 or float32, got {args.precision!r}")
+    from .. import cli, experiments  # cli: its JAX setup (x64, XLA flag, compilation cache)
+
+    cli._jax_setup(args.precision)
+    axes = {}
+    for name in _CLI_ORDER:
+        text = getattr(args, name)
+        if text is None:
+            continue
+        flag = "--" + name.replace("_", "-")
+        if name in CATEGORICAL:
+            vals = [v.strip() for v in str(text).split(",") if v.strip()]
+            if not vals:
+                raise ValueError(f"{flag} is empty: {text!r}")
+            axes[name] = vals
+        else:
+            axes[name] = _parse_range(text, flag)
+    if not axes and args.scenario in FORCE_SCENARIOS:
+        axes["force"] = experiments.parse_range("5:61:1", "--force")
+    spec = SweepSpec(
+        robot=args.robot,
+        scenario=args.scenario,
+        duration=args.duration,
+        dt=args.dt,
+        precision=args.precision,
+        axes=axes,
+        pulse_t_on=args.pulse_on,
+        pulse_t_off=args.pulse_off,
+        feedforward=args.feedforward,
+    )
+    res = runner.run(
+        spec,
+        args.out,
+        max_memory=args.max_memory,
+        devices=args.devices,
+        resume=args.resume,
+        progress=not args.no_progress,
+        chunk=args.chunk,
+    )
+    import jax
+
+    summary = {k: v for k, v in res.items() if k not in ("plan", "computed_chunks")}
+    summary["computed_chunks"] = len(res["computed_chunks"])
+    summary["process"] = jax.process_index()
+    if args.plot is not None and jax.process_index() == 0:
+        out_dir = args.plot or f"{str(args.out).rstrip('/')}_plots"
+        summary["figures"] = [str(p) for p in dataset.plot(dataset.open(args.out), out_dir)]
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"wrote {res['out']}: {res['n_rollouts']:,} rollouts in {res['n_chunks']} "
+            f"chunks ({summary['computed_chunks']} computed, {res['skipped_chunks']} "
+            f"already done) in {res['seconds']:.1f} s, "
+            f"{res['env_steps_per_s']:,.0f} env-steps/s"
+            + (f"; {res['n_diverged']} diverged" if res["n_diverged"] is not None else "")
+        )
+        for p in summary.get("figures", []):
+            print(f"wrote {p}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ppcr sweep ARGS`` (``python -m ppcr_jax.sweep ARGS``): the CLI's own parser and
+    error handling (bad input → one line on stderr, exit status 2)."""
+    from .. import cli
+
+    return cli.main(["sweep", *(sys.argv[1:] if argv is None else argv)])

@@ -1,0 +1,289 @@
+"""What a sweep computes: ``SweepSpec`` and the tables of what can be swept.
+
+Swept parameters (``AXIS_NAMES``)::
+
+    force       F_E, pulse amplitude [N]            (scenario "pulse" only)
+    axis        pulse direction "x" | "y" | "z"      (scenario "pulse" only; categorical)
+    k, ks       k [m/s], k_s [1/s] of law (27)
+    rho0        ρ0 [m];  rho_inf  ρ∞ [m];  l  decay rate of ρ [1/s]
+    kv          K_v = kv·I [N·m·s/rad]
+    controller  "proposed" | "impedance" | "switched" (categorical)
+
+Scenarios: ``pulse`` — the paper's end-effector force pulse (t_on/t_off from the spec,
+0.95/1.05 s by default; 10 N along x unless swept); ``wall`` — the spring wall of
+``reproduce``: 1000 N/m, the half-space x < x_w with x_w = p_dx(1.0 s), from t = 0 to
+1.5 s; ``partial_gravity`` — the controller's gravity model is 0.6·G, no impact. On the
+LWR4+ (``robot="lwr4plus"``, section 4.2): ``push`` — the stationary push test of
+``ppcr_jax.lwr`` (hold p_d = [−0.431, 0.6, 0.5] m at ``lwr.Q_PUSH``, a push along y unless
+the axis is swept, with the spec's t_on/t_off); ``moving_contact`` — the 2 s path into
+the person's back (spring–mass, retreating after contact), no impact.
+``wall`` is arm3's and ``push``/``moving_contact`` are the LWR4+'s; ``feedforward``
+("full" = law (28), "gravity" = the paper's experimental variant) applies to all.
+The parameters of each scenario are built in ``params``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+SCENARIOS = ("pulse", "wall", "partial_gravity", "push", "moving_contact")
+# Scenarios that only one robot has (the others run on every robot).
+_SCENARIO_ROBOT = {"wall": "arm3", "push": "lwr4plus", "moving_contact": "lwr4plus"}
+FORCE_SCENARIOS = ("pulse", "push")  # where force and axis can be swept
+FEEDFORWARDS = ("full", "gravity")  # = sim.FEEDFORWARDS
+CONTROLLERS = ("proposed", "impedance", "switched")  # = sim.CONTROLLERS
+PRECISIONS = ("float64", "float32")
+AXES3 = ("x", "y", "z")
+GAIN_AXES = ("k", "ks", "rho0", "rho_inf", "l", "kv")
+AXIS_NAMES = ("force", "axis", *GAIN_AXES, "controller")
+CATEGORICAL = ("axis", "controller")
+AXIS_UNITS = {
+    "force": "N",
+    "axis": "",
+    "k": "m/s",
+    "ks": "1/s",
+    "rho0": "m",
+    "rho_inf": "m",
+    "l": "1/s",
+    "kv": "N m s/rad",
+    "controller": "",
+}
+AXIS_LABELS = {
+    "force": "impact force F_E",
+    "axis": "pulse axis",
+    "k": "k",
+    "ks": "k_s",
+    "rho0": "rho_0",
+    "rho_inf": "rho_inf",
+    "l": "l",
+    "kv": "K_v (= kv I)",
+    "controller": "controller",
+}
+# name: (dtype, fill value, units, description)
+VARIABLES = {
+    "max_abs_e": ("float64", np.nan, "m", "max |e| on the disturbance axis from its onset"),
+    "max_abs_xi": ("float64", np.nan, "1", "max |xi| on the disturbance axis from its onset"),
+    "stiffness": ("float64", np.nan, "N/m", "apparent stiffness F_E / max |e|"),
+    "mode": ("int8", -1, "1", "0 nominal (max |xi| < 1), 1 reaction; -1 not computed"),
+    "peak_force": ("float64", np.nan, "N", "peak external end-effector force"),
+    "return_time": (
+        "float64",
+        np.nan,
+        "s",
+        "last time any |xi_i| >= 1 minus the end of the disturbance (>= 0; "
+        "inf if still in reaction at the end)",
+    ),
+    "diverged": ("bool", False, "", "state diverged or a value is non-finite"),
+    "singular": ("bool", False, "", "Jacobian near-singular (sigma_min/sigma_max small)"),
+}
+
+
+def _canonical_axis(name: str, values) -> np.ndarray:
+    """Validate one axis and return its values (float64, or str for categorical)."""
+    if isinstance(values, str):
+        values = [v for v in values.split(",") if v.strip()] if name in CATEGORICAL else [values]
+    arr = np.asarray(values)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim != 1:
+        raise ValueError(f"{name} values must be 1-D, got shape {arr.shape}")
+    if arr.size == 0:
+        raise ValueError(f"{name} is empty: give at least one value")
+    if name in CATEGORICAL:
+        allowed = AXES3 if name == "axis" else CONTROLLERS
+        vals = [str(v).strip() for v in arr.tolist()]
+        bad = [v for v in vals if v not in allowed]
+        if bad:
+            raise ValueError(f"{name} must be among {', '.join(allowed)}, got {bad[0]!r}")
+        out = np.array(vals, dtype=f"<U{max(len(v) for v in vals)}")
+    else:
+        try:
+            out = np.asarray(arr, dtype=np.float64)
+        except (TypeError, ValueError):
+            raise ValueError(f"{name} values must be numbers, got {arr.tolist()!r}") from None
+        if not np.all(np.isfinite(out)):
+            raise ValueError(f"{name} values must be finite, got {out.tolist()}")
+        low_ok = {"force": (out >= 0, ">= 0 N"), "ks": (out >= 0, ">= 0")}
+        ok, what = low_ok.get(name, (out > 0, "> 0"))
+        if not np.all(ok):
+            raise ValueError(f"{name} must be {what}, got {name} = {out[~ok][0]:g}")
+    if len(set(out.tolist())) != out.size:
+        raise ValueError(f"{name} has duplicate values: {out.tolist()}")
+    return out
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SweepSpec:
+    """What a sweep computes (validated on construction; ``ValueError`` names the field).
+
+    Attributes:
+      robot: robot asset name ("arm3").
+      controller: "proposed" | "impedance" | "switched" (ignored if ``controller`` is an
+        axis).
+      scenario: "pulse" | "wall" | "partial_gravity" | "push" | "moving_contact" (see the
+        module docstring).
+      duration: simulated time [s]; dt: control period [s]; n_steps = round(duration/dt).
+      precision: "float64" | "float32".
+      axes: ordered mapping name → 1-D values over any subset of ``AXIS_NAMES``; the
+        grid is their Cartesian product, dimensions in this order. Strings are allowed
+        for the categorical axes ("x,y"). Non-swept parameters keep the paper's values.
+      pulse_t_on, pulse_t_off: pulse timing [s] (scenarios "pulse" and "push").
+      feedforward: "full" (law (28)) | "gravity" (u = −K_v s_q + G, the paper's LWR4+
+        experiment).
+    """
+
+    robot: str = "arm3"
+    controller: str = "proposed"
+    scenario: str = "pulse"
+    duration: float = 3.0
+    dt: float = 1e-3
+    precision: str = "float64"
+    axes: Mapping[str, object] = dataclasses.field(default_factory=dict)
+    pulse_t_on: float = 0.95
+    pulse_t_off: float = 1.05
+    feedforward: str = "full"
+
+    def __post_init__(self):
+        from .. import robots
+
+        if self.robot not in robots.ROBOTS:
+            raise ValueError(f"robot must be one of {', '.join(robots.ROBOTS)}, got {self.robot!r}")
+        for name, allowed in (
+            ("controller", CONTROLLERS),
+            ("scenario", SCENARIOS),
+            ("precision", PRECISIONS),
+            ("feedforward", FEEDFORWARDS),
+        ):
+            if getattr(self, name) not in allowed:
+                raise ValueError(
+                    f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}"
+                )
+        need = _SCENARIO_ROBOT.get(self.scenario)
+        if need is not None and self.robot != need:
+            raise ValueError(
+                f"scenario {self.scenario!r} is defined for robot {need!r}, got robot "
+                f"{self.robot!r}"
+            )
+        for name in ("duration", "dt", "pulse_t_on", "pulse_t_off"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float) or not math.isfinite(v):
+                raise ValueError(f"{name} must be a finite number [s], got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if self.dt <= 0:
+            raise ValueError(f"dt must be > 0 s, got dt = {self.dt:g}")
+        if self.duration <= 0:
+            raise ValueError(f"duration must be > 0 s, got duration = {self.duration:g}")
+        if round(self.duration / self.dt) < 1:
+            raise ValueError(
+                f"duration ({self.duration:g} s) must be at least one control "
+                f"period dt ({self.dt:g} s)"
+            )
+        if self.pulse_t_on < 0 or self.pulse_t_off <= self.pulse_t_on:
+            raise ValueError(
+                f"pulse_t_off must be > pulse_t_on >= 0 s, got "
+                f"{self.pulse_t_on:g}, {self.pulse_t_off:g}"
+            )
+        if not isinstance(self.axes, Mapping):
+            raise ValueError("axes must be a mapping name -> values")
+        axes = {}
+        for name, values in self.axes.items():
+            if name not in AXIS_NAMES:
+                raise ValueError(
+                    f"unknown sweep parameter {name!r}; allowed: {', '.join(AXIS_NAMES)}"
+                )
+            axes[name] = _canonical_axis(name, values)
+        if self.scenario not in FORCE_SCENARIOS:
+            for name in ("force", "axis"):
+                if name in axes:
+                    raise ValueError(
+                        f"{name} can only be swept in the pulse and push scenarios "
+                        f"(scenario = {self.scenario!r})"
+                    )
+        object.__setattr__(self, "axes", axes)
+        self._check_gains()
+
+    def _check_gains(self):
+        from .. import sim
+
+        g = sim.default_params(self.robot).gains
+        lo = {
+            n: float(np.min(self.axes[n])) if n in self.axes else float(getattr(g, f))
+            for n, f in (("rho0", "rho0"), ("rho_inf", "rho_inf"), ("k", "k"))
+        }
+        hi = {
+            n: float(np.max(self.axes[n])) if n in self.axes else float(getattr(g, f))
+            for n, f in (("rho_inf", "rho_inf"), ("k", "k"))
+        }
+        if lo["rho0"] <= hi["rho_inf"]:
+            raise ValueError(
+                f"rho0 must be > rho_inf at every grid point, got rho0 = "
+                f"{lo['rho0']:g} with rho_inf = {hi['rho_inf']:g}"
+            )
+        if "proposed" in self.controllers:
+            sim.check_discretisation(hi["k"], lo["rho_inf"], self.dt)
+
+    # -- derived
+    @property
+    def controllers(self) -> tuple[str, ...]:
+        """The controller of each group (one group unless ``controller`` is swept)."""
+        if "controller" in self.axes:
+            return tuple(self.axes["controller"].tolist())
+        return (self.controller,)
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def dims(self) -> tuple[str, ...]:
+        return tuple(self.axes)
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return tuple(int(v.size) for v in self.axes.values())
+
+    @property
+    def inner_dims(self) -> tuple[str, ...]:
+        """Dimensions inside a group (all but ``controller``), in ``axes`` order."""
+        return tuple(d for d in self.axes if d != "controller")
+
+    @property
+    def inner_shape(self) -> tuple[int, ...]:
+        return tuple(int(self.axes[d].size) for d in self.inner_dims)
+
+    @property
+    def n_rollouts(self) -> int:
+        return int(np.prod(self.shape, dtype=np.int64))
+
+    def to_dict(self) -> dict:
+        """JSON-able dict; ``axes`` as an ordered list of [name, values]."""
+        return {
+            "robot": self.robot,
+            "controller": self.controller,
+            "scenario": self.scenario,
+            "duration": self.duration,
+            "dt": self.dt,
+            "precision": self.precision,
+            "pulse_t_on": self.pulse_t_on,
+            "pulse_t_off": self.pulse_t_off,
+            "feedforward": self.feedforward,
+            "axes": [[n, v.tolist()] for n, v in self.axes.items()],
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> SweepSpec:
+        d = dict(d)
+        d["axes"] = {n: v for n, v in d["axes"]}
+        return cls(**d)
+
+    def __eq__(self, other):
+        if not isinstance(other, SweepSpec):
+            return NotImplemented
+        return json.dumps(self.to_dict()) == json.dumps(other.to_dict())
+
+    __hash__ = None
