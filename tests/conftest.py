@@ -7,6 +7,12 @@ MJX compilation dominates the suite's time, so compiled executables are cached o
 import os
 import pathlib
 
+import pytest
+
+# The environment the test process started with, before this file changes it: what a user's
+# shell would hand to a Jupyter kernel or a README command (see ``user_env`` below).
+_STARTED_WITH = dict(os.environ)
+
 # XLA's CPU fusion emitters make MJX's kinematics of the 7-link LWR4+ ~350x slower
 # (measured 508 ms vs 2.1 ms per call); must be set before JAX starts its backend.
 _FLAG = "--xla_cpu_use_fusion_emitters=false"
@@ -23,3 +29,24 @@ jax.config.update("jax_enable_x64", True)
 jax.config.update("jax_compilation_cache_dir", os.environ["PPCR_JAX_CACHE"])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+# What configures JAX/XLA, matplotlib or this package, or is pytest's own: a user's fresh
+# kernel or shell has none of these unless they set them, so ``user_env`` drops them even if
+# they were set before the tests started.
+HARNESS_PREFIXES = ("XLA_", "JAX_", "PPCR_", "PYTEST_", "MPLBACKEND")
+
+
+@pytest.fixture
+def user_env():
+    """``make(**inputs)``: a clean environment for a subprocess that must run as a user's
+    would (a notebook kernel, a README snippet): the environment the tests started with, minus
+    ``HARNESS_PREFIXES`` and everything set above (XLA_FLAGS, PPCR_JAX_CACHE), plus exactly the
+    given inputs."""
+
+    def make(**inputs: str) -> dict[str, str]:
+        env = {k: v for k, v in _STARTED_WITH.items() if not k.startswith(HARNESS_PREFIXES)}
+        env.update(inputs)
+        return env
+
+    return make

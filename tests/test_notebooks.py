@@ -1,5 +1,11 @@
 """Every notebook runs top to bottom on a fresh kernel (QUICK mode), within its budget,
-and is committed small (no embedded outputs)."""
+and is committed small (no embedded outputs).
+
+The kernel runs as a user's Jupyter starts it: its environment is the one the tests started
+with minus everything that configures JAX/XLA, matplotlib or this package (conftest's
+``user_env``: no ``XLA_FLAGS``, no ``MPLBACKEND``, so ipykernel picks its inline backend), plus
+the notebooks' own documented inputs, passed explicitly.
+"""
 
 import os
 import pathlib
@@ -13,6 +19,13 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 # Issue 7: each notebook takes <= 3 min on the 2-core CI machine in QUICK mode.
 BUDGET_S = 180.0
+# No single cell may take longer than the whole notebook's budget; a cell that does has
+# failed already, so the client gives up then instead of waiting nbclient's old 600 s (a
+# wedged kernel used to cost the full 600 s before the test could fail).
+CELL_TIMEOUT_S = int(BUDGET_S)
+# Kernel start (python, ipykernel, zmq handshake) on a loaded 2-core machine: nbclient's
+# default of 60 s, named here.
+STARTUP_TIMEOUT_S = 60
 # "Committed notebooks are small": sources only, no outputs.
 MAX_BYTES = 60_000
 
@@ -32,22 +45,45 @@ def test_notebook_is_committed_without_outputs(path):
             assert not c.get("outputs"), f"{path.name} has stored outputs"
 
 
+def notebook_inputs() -> dict[str, str]:
+    """The notebooks' documented inputs: QUICK mode; headless (no ipywidgets comms: nbclient
+    has no front end, and its stand-in for the Output widget trades comm messages with the
+    busy kernel, which headless runs of ``interact`` are known to wedge on); the tests'
+    compilation cache (JAX keys entries on XLA_FLAGS, so the harness's own entries are not
+    reused by a kernel without its flags)."""
+    return {
+        "PPCR_QUICK": "1",
+        "PPCR_HEADLESS": "1",
+        "PPCR_JAX_CACHE": os.environ["PPCR_JAX_CACHE"],
+    }
+
+
+def run(nb, folder, env) -> float:
+    """Execute ``nb`` on a fresh python3 kernel in ``folder`` with exactly ``env``; seconds."""
+    client = NotebookClient(
+        nb,
+        timeout=CELL_TIMEOUT_S,
+        startup_timeout=STARTUP_TIMEOUT_S,
+        kernel_name="python3",
+        resources={"metadata": {"path": str(folder)}},  # the kernel's working folder
+    )
+    t0 = time.time()
+    # ``env`` replaces (not extends) the kernel's environment: jupyter_client's provisioner
+    # copies it instead of os.environ.
+    client.execute(env=env)
+    return time.time() - t0
+
+
+def test_kernel_has_a_users_environment(tmp_path, user_env):
+    probe = "import os\nprint(sorted(k for k in os.environ if k.startswith(('XLA_', 'PPCR_'))))"
+    nb = nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell(probe)])
+    assert "XLA_FLAGS" in os.environ  # the harness's own flag, set by conftest
+    run(nb, tmp_path, user_env(**notebook_inputs()))
+    assert nb.cells[0].outputs[0]["text"].strip() == str(sorted(notebook_inputs()))
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_executes(path, tmp_path):
+def test_notebook_executes(path, tmp_path, user_env):
     nb = nbformat.read(path, as_version=4)
-    env = {"PPCR_QUICK": "1", "MPLBACKEND": "Agg"}
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)  # the kernel inherits the environment
-    try:
-        t0 = time.time()
-        NotebookClient(
-            nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
-        ).execute()
-        elapsed = time.time() - t0
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    elapsed = run(nb, tmp_path, user_env(**notebook_inputs()))
     assert elapsed <= BUDGET_S, f"{path.name} took {elapsed:.0f} s"
