@@ -22,8 +22,8 @@ import pytest
 import xarray as xr
 import zarr
 
-from ppcr_jax import __version__, sim, sweep
-from ppcr_jax import experiments as ex
+from ppcr_jax import __version__, analysis, cli, engine, sweep
+from ppcr_jax.core import types
 from ppcr_jax.sweep import dataset as sweep_dataset
 from ppcr_jax.sweep import store as sweep_store
 
@@ -54,17 +54,18 @@ def g1(tmp_path_factory):
 
 
 def direct(points, batch):
-    """Independent reference: sim.rollout_batch on (k, F) points, ``batch`` at a time."""
-    m, p, site = ex.setup("arm3", 1e-3)
-    p = sim.replace(p, **{"impact.t_on": 0.05, "impact.t_off": 0.1})
-    cfg = sim.Config(n_steps=300, record="summary", site=site)
+    """Independent reference: engine.rollout_batch on (k, F) points, ``batch`` at a time."""
+    su = analysis.setup("arm3", "pulse", 1e-3)
+    m, p, site = su.m, su.params, su.site
+    p = types.replace(p, **{"impact.t_on": 0.05, "impact.t_off": 0.1})
+    cfg = types.Config(n_steps=300, record="summary", site=site)
     rows = []
     for i in range(0, len(points), batch):
         pts = points[i : i + batch]
         pad = pts + [pts[-1]] * (batch - len(pts))
         k, f = np.array(pad).T
-        pb = sim.replace(sim.broadcast(p, batch), **{"gains.k": k, "impact.amplitude": f})
-        s = sim.rollout_batch(m, pb, cfg).summary
+        pb = types.replace(types.broadcast(p, batch), **{"gains.k": k, "impact.amplitude": f})
+        s = engine.rollout_batch(m, pb, cfg).summary
         rows += [{n: np.asarray(getattr(s, n))[j] for n in s._fields} for j in range(len(pts))]
     return rows
 
@@ -134,12 +135,17 @@ def test_chunking_and_padding_do_not_change_values(tmp_path, g1):
                 np.testing.assert_array_equal(x[name].values, y[name].values, err_msg=name)
 
 
+# An impact this large throws the arm past MAX_JOINT_SPEED: the rollout diverges.
+DIVERGING_FORCE_N = 1e7
+
+
 def test_diverged_rollout_flagged_rest_unchanged(tmp_path, g1):
-    out, res = run_to(tmp_path, "kv.zarr", {"kv": [15.0, 1e7], "force": [10.0, 40.0]}, chunk=4)
+    forces = [10.0, 40.0, DIVERGING_FORCE_N]
+    out, res = run_to(tmp_path, "div.zarr", {"k": [0.3], "force": forces}, chunk=4)
     ds = sweep.open(out)
-    np.testing.assert_array_equal(ds.diverged.values, [[False, False], [True, True]])
-    assert res["n_diverged"] == 2
-    ok = ds.sel(kv=15.0, drop=True)
+    np.testing.assert_array_equal(ds.diverged.values, [[False, False, True]])
+    assert res["n_diverged"] == 1
+    ok = ds.sel(k=0.3, drop=True).sel(force=[10.0, 40.0])
     ref = g1[2].sel(k=0.3, force=[10.0, 40.0], drop=True)
     for name in sweep.VARIABLES:
         np.testing.assert_array_equal(ok[name].values, ref[name].values, err_msg=name)
@@ -256,6 +262,8 @@ def test_sigkill_then_resume_is_identical(tmp_path):
         ({"axes": {"l": [0.0]}}, "l must be > 0"),
         ({"axes": {"ks": [-1.0]}}, "ks must be >= 0"),
         ({"axes": {"kv": [15.0, 0.0]}}, "kv must be > 0"),
+        ({"axes": {"kv": [15.0, 60.0]}}, "too stiff for dt = 0.001 s"),
+        ({"scenario": "moving_contact"}, "does not support robot 'arm3'"),
         ({"axes": {"force": [-5.0]}}, "force must be >= 0"),
         ({"axes": {"force": [5.0, 5.0]}}, "force has duplicate"),
         ({"axes": {"force": [np.nan]}}, "force values must be finite"),
@@ -300,7 +308,7 @@ def test_budget_and_existing_output(tmp_path):
 
 def _cli(argv) -> int:
     try:
-        return sweep.main(argv)
+        return cli.main(["sweep", *argv])
     except SystemExit as exc:  # argparse errors (cli._Parser: one line, status 2)
         return exc.code
 
@@ -337,8 +345,9 @@ def test_cli_existing_output_exit_2(tmp_path, capsys):
 
 def test_cli_run_json_and_plot(tmp_path, capsys, g1):
     out = tmp_path / "cli.zarr"
-    rc = sweep.main(
+    rc = cli.main(
         [
+            "sweep",
             str(out),
             *CLI_COMMON,
             "--k",
@@ -374,7 +383,7 @@ def test_plot_gain_pair_maps(tmp_path, g1):
 # ------------------------------------------------------------ 2 devices, 2 processes
 
 
-_SWEEP_MAIN = "import sys; from ppcr_jax import sweep; sys.exit(sweep.main())"
+_SWEEP_MAIN = "import sys; from ppcr_jax import cli; sys.exit(cli.main(['sweep', *sys.argv[1:]]))"
 
 
 def test_sharded_over_2_devices(tmp_path):

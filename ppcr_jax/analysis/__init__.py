@@ -3,7 +3,8 @@
 ``metrics``    per-rollout reductions (first peak, return time, threshold from a grid,
                batched bisection of a threshold)
 ``stiffness``  ``setup`` (robot × scenario → model, Params, defaults), ``check_gains``
-               (discretisation and inner-loop limits), ``stiffness_curve``
+               (discretisation and inner-loop limits), ``stiffness_curve``,
+               ``curve_from_summary``, ``refine_threshold``
 """
 
 from .stiffness import (
@@ -11,6 +12,8 @@ from .stiffness import (
     Setup,
     StiffnessResult,
     check_gains,
+    curve_from_summary,
+    refine_threshold,
     setup,
     stiffness_curve,
 )
@@ -20,6 +23,8 @@ __all__ = [
     "Setup",
     "StiffnessResult",
     "check_gains",
+    "curve_from_summary",
+    "refine_threshold",
     "setup",
     "stiffness_curve",
 ]

@@ -3,7 +3,15 @@
 ``stiffness_curve``: a batch of end-effector force pulses along one axis, the apparent
 stiffness F_E/max|e| and the mode of each, the nominal-mode threshold refined by batched
 bisection (``metrics.bisect_threshold``), and the median stiffness of each plateau (the
-paper's Fig. 6 on arm3; section 4.2's push test on the LWR4+). ``setup`` builds the model
+paper's Fig. 6 on arm3; section 4.2's push test on the LWR4+). ``curve_from_summary``
+turns any batch's summary fields into that ``StiffnessResult`` (grid threshold, medians)
+and ``refine_threshold`` bisects its threshold; ``stiffness_curve`` is the two on its own
+batch, ``paper.section42`` the two on its scenario batch.
+
+Diverged rollouts (``Summary.diverged``) are flagged, never summarised: the plateau
+medians are taken over the other rollouts, and the threshold (and its bracket) is NaN when
+a rollout at or below the bracket's upper end diverged — its mode is unknown, so the first
+reaction force is too — or when a bisection rollout diverged. ``setup`` builds the model
 and ``Params`` of a robot × scenario; ``check_gains`` refuses gains the sampled loop cannot
 run (the discretisation and inner-loop limits) before anything is simulated.
 """
@@ -26,6 +34,8 @@ __all__ = [
     "Setup",
     "StiffnessResult",
     "check_gains",
+    "curve_from_summary",
+    "refine_threshold",
     "setup",
     "stiffness_curve",
 ]
@@ -119,15 +129,17 @@ def check_gains(robot, params: Params, dt: float, controller: str = "proposed") 
 
 @dataclasses.dataclass
 class StiffnessResult:
-    """Result of ``stiffness_curve``.
+    """Result of ``stiffness_curve`` / ``curve_from_summary``.
 
     forces (n,) [N]; max_abs_xi, max_abs_e (n,) [–, m] on the force axis after onset;
     max_abs_xi_all (n,) [–]: max over axes and the whole run of |ξ_i|;
     stiffness (n,) [N/m]; modes (n,) "nominal"/"reaction" (from ``mode_axes``);
-    diverged (n,) bool; threshold_N (refined, ``tol`` N) and its bracket;
+    diverged (n,) bool; threshold_N (the grid's, or refined to ``tol`` N) and its bracket
+    (NaN when a diverged rollout decides it, see the module docstring);
     K_nominal_N_per_m (median over nominal forces), K_reaction_N_per_m (median over the
     forces ≥ 30 N whose force axis has left its funnel, |ξ| ≥ 1; over all of those if
-    none is that large); mode_axes ("axis" or "any"); n_rollouts.
+    none is that large), both over the rollouts that did not diverge (NaN if none is
+    left); mode_axes ("axis" or "any"); n_rollouts.
     """
 
     forces: np.ndarray
@@ -242,21 +254,49 @@ def stiffness_curve(
         return np.asarray(summary.max_abs_xi if mode_axes == "axis" else summary.max_abs_xi_all)
 
     s = run(forces)
-    xi = np.asarray(s.max_abs_xi)
-    xi_all = np.asarray(s.max_abs_xi_all)
-    xi_mode = mode_xi(s)
-    e = np.asarray(s.max_abs_e)
+    res = curve_from_summary(
+        forces, s.max_abs_xi, s.max_abs_xi_all, s.max_abs_e, s.diverged, mode_axes
+    )
+
+    def evaluate(f):
+        s = run(f)
+        return mode_xi(s), np.asarray(s.diverged)
+
+    return refine_threshold(res, evaluate, batch=n, tol=tol)
+
+
+def curve_from_summary(
+    forces, max_abs_xi, max_abs_xi_all, max_abs_e, diverged, mode_axes: str = "axis"
+) -> StiffnessResult:
+    """The stiffness curve of a batch of pulses from its summary fields (host-side).
+
+    Args:
+      forces: (n,) increasing pulse amplitudes F_E [N].
+      max_abs_xi, max_abs_e: (n,) max |ξ·n| [–] and |e·n| [m] on the force axis after
+        onset (``Summary.max_abs_xi``/``max_abs_e``).
+      max_abs_xi_all: (n,) max over axes and times of |ξ_i| (``Summary.max_abs_xi_all``).
+      diverged: (n,) bool (``Summary.diverged``).
+      mode_axes: "axis" (the mode from ``max_abs_xi``) or "any" (from ``max_abs_xi_all``).
+    Returns:
+      ``StiffnessResult`` with the grid's threshold (``metrics.threshold_from_grid``:
+      threshold_N = the bracket's lower end) and the plateau medians over the rollouts
+      that did not diverge; n_rollouts = n.
+    """
+    if mode_axes not in MODE_AXES:
+        raise ValueError(f"mode_axes must be one of {MODE_AXES}, got {mode_axes!r}")
+    forces = np.asarray(forces, dtype=float)
+    xi = np.asarray(max_abs_xi, dtype=float)
+    xi_all = np.asarray(max_abs_xi_all, dtype=float)
+    e = np.asarray(max_abs_e, dtype=float)
+    dv = np.asarray(diverged, dtype=bool)
+    xi_mode = xi if mode_axes == "axis" else xi_all
     lo, hi = metrics.threshold_from_grid(forces, xi_mode)
-    n_roll = n
-    if np.isfinite(hi) and lo > 0:
-        lo, hi, extra = metrics.bisect_threshold(
-            lambda f: mode_xi(run(f)), lo, hi, batch=n, tol=tol
-        )
-        n_roll += extra
+    if dv[forces <= hi].any():
+        lo = hi = float("nan")
     K = forces / e
-    modes = [metrics.mode_name(x) for x in xi_mode]
-    nom = xi_mode < 1.0
-    out = xi >= 1.0  # the force axis has left its funnel
+    ok = ~dv
+    nom = (xi_mode < 1.0) & ok
+    out = (xi >= 1.0) & ok  # the force axis has left its funnel
     react = out & (forces >= REACTION_MIN_FORCE_N)
     if not react.any():
         react = out
@@ -265,13 +305,48 @@ def stiffness_curve(
         max_abs_xi=xi,
         max_abs_e=e,
         stiffness=K,
-        modes=modes,
-        diverged=np.asarray(s.diverged),
+        modes=[metrics.mode_name(x) for x in xi_mode],
+        diverged=dv,
         threshold_N=lo,
         threshold_bracket=(lo, hi),
         K_nominal_N_per_m=_median(K[nom]),
         K_reaction_N_per_m=_median(K[react]),
-        n_rollouts=n_roll,
+        n_rollouts=forces.size,
         max_abs_xi_all=xi_all,
         mode_axes=mode_axes,
+    )
+
+
+def refine_threshold(result: StiffnessResult, evaluate, batch: int, tol: float):
+    """``result`` with its grid threshold refined by batched bisection to ``tol`` [N].
+
+    Args:
+      result: from ``curve_from_summary``.
+      evaluate: forces (batch,) [N] → (max |ξ| of the result's mode axes (batch,),
+        diverged (batch,) bool); one call of a compiled batch of size ``batch``.
+      batch: forces per call; tol: final bracket width [N].
+    Returns:
+      a new ``StiffnessResult`` (threshold_N = the refined bracket's lower end,
+      n_rollouts increased); ``result`` itself when the bracket is open (all nominal, all
+      reaction, or NaN). The threshold is NaN when a bisection rollout diverged.
+    """
+    lo, hi = result.threshold_bracket
+    if not (np.isfinite(hi) and lo > 0):
+        return result
+    any_diverged = False
+
+    def xi_of(f):
+        nonlocal any_diverged
+        x, dv = evaluate(f)
+        any_diverged |= bool(np.any(dv))
+        return x
+
+    lo, hi, extra = metrics.bisect_threshold(xi_of, lo, hi, batch=batch, tol=tol)
+    if any_diverged:
+        lo = hi = float("nan")
+    return dataclasses.replace(
+        result,
+        threshold_N=lo,
+        threshold_bracket=(lo, hi),
+        n_rollouts=result.n_rollouts + extra,
     )

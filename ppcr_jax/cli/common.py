@@ -43,7 +43,7 @@ def add_gain_args(p: argparse.ArgumentParser, robots_help: str) -> None:
     g.add_argument("--kv", default=None, help=KV_HELP)
 
 
-def parse_kv(text: str, robot) -> "np.ndarray":  # noqa: F821
+def parse_kv(text: str, robot):
     """``--kv``: one number = a scale on ``robot``'s K_v pattern, or one value per joint.
     Returns K_v's diagonal (nv,) [N·m·s/rad]; ``ValueError`` names the flag."""
     import numpy as np
@@ -51,7 +51,9 @@ def parse_kv(text: str, robot) -> "np.ndarray":  # noqa: F821
     try:
         vals = np.array([float(v) for v in str(text).split(",") if v.strip()])
     except ValueError:
-        raise ValueError(f"--kv must be a number or a comma list of numbers, got {text!r}") from None
+        raise ValueError(
+            f"--kv must be a number or a comma list of numbers, got {text!r}"
+        ) from None
     nv = len(robot.kv_pattern)
     if vals.size == 1:
         return robot.kv_vector(vals[0])

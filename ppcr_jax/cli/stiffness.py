@@ -130,9 +130,7 @@ def _figures(folder, su, params, res, forces, axis, duration, feedforward) -> li
     from ..core.types import AXES, Config, broadcast, replace
 
     sel = [float(np.clip(f, forces[0], forces[-1])) for f in (10.0, 40.0)]
-    cfg = Config(
-        n_steps=int(round(duration / su.dt)), site=su.site, feedforward=feedforward
-    )
+    cfg = Config(n_steps=int(round(duration / su.dt)), site=su.site, feedforward=feedforward)
     batch = replace(
         broadcast(replace(params, **{"impact.direction": AXES[axis]}), 2),
         **{"impact.amplitude": np.array(sel)},

@@ -3,7 +3,7 @@
 A sweep is a ``SweepSpec`` — robot, controller, scenario, duration, control period,
 precision — plus ``axes``: an ordered mapping of swept parameter → 1-D values. The grid
 is their Cartesian product. ``run`` cuts it into fixed-size chunks that fit a memory
-budget (``plan``), runs each chunk as one ``sim.rollout_batch`` call whose batch is
+budget (``plan``), runs each chunk as one ``engine.rollout_batch`` call whose batch is
 sharded over the local JAX devices (the last chunk padded, so nothing recompiles) and
 writes it to a zarr store, chunk by chunk, while the next chunk computes; several
 processes (``jax.distributed``) split the chunks. ``open`` returns the
@@ -21,7 +21,7 @@ Modules (each documents its part)::
     params     the Params of each grid point; the Dataset variables of a Summary
     runner     run: per-chunk compute on the devices, writes, several processes
     dataset    open → xarray.Dataset; threshold / stiffness reductions; plot
-    command    ppcr sweep: add_parser, cmd_sweep, main
+    (the command line is ``ppcr sweep``, ``ppcr_jax.cli.sweep``)
 
 The library never changes JAX's configuration: float64 sweeps need x64 enabled by the
 caller (the CLI does), and the device count of a CPU is fixed before JAX starts (the CLI's
@@ -29,23 +29,18 @@ caller (the CLI does), and the device count of a CPU is fixed before JAX starts 
 Importing this package imports no JAX.
 """
 
-from .command import add_parser, cmd_sweep, main
 from .dataset import open, plot
 from .planning import MEMORY_SAFETY, Plan, parse_bytes, plan
 from .runner import run
-from .spec import AXIS_NAMES, GAIN_AXES, SCENARIOS, VARIABLES, SweepSpec
+from .spec import AXIS_NAMES, GAIN_AXES, VARIABLES, SweepSpec
 
 __all__ = [
     "AXIS_NAMES",
     "GAIN_AXES",
     "MEMORY_SAFETY",
-    "SCENARIOS",
     "VARIABLES",
     "Plan",
     "SweepSpec",
-    "add_parser",
-    "cmd_sweep",
-    "main",
     "open",
     "parse_bytes",
     "plan",

@@ -95,12 +95,10 @@ def _label(ds, d):
 
 
 def _heatmap(da, xd, yd, ds, title, cbar, path):
-    import matplotlib.pyplot as plt
-
-    from .. import plots
+    from ..analysis import plotting
 
     da = da.transpose(yd, xd)
-    fig, ax = plt.subplots(figsize=(5.6, 4.4))
+    fig, ax = plotting.subplots(figsize=(5.6, 4.4))
     im = ax.imshow(da.values, origin="lower", aspect="auto", cmap="viridis")
     xs, ys = ds[xd].values, ds[yd].values
     step = lambda n: max(1, n // 8)  # noqa: E731
@@ -112,21 +110,19 @@ def _heatmap(da, xd, yd, ds, title, cbar, path):
     ax.set_ylabel(_label(ds, yd))
     ax.set_title(title, fontsize=10)
     fig.colorbar(im, ax=ax, label=cbar)
-    return plots.save(fig, path)
+    return plotting.save(fig, path)
 
 
 def _line(da, xd, ds, title, ylabel, path):
-    import matplotlib.pyplot as plt
+    from ..analysis import plotting
 
-    from .. import plots
-
-    fig, ax = plt.subplots(figsize=(5.6, 3.8))
+    fig, ax = plotting.subplots(figsize=(5.6, 3.8))
     ax.plot(ds[xd].values, da.values, "o-")
     ax.set_xlabel(_label(ds, xd))
     ax.set_ylabel(ylabel)
     ax.set_title(title, fontsize=10)
     ax.grid(alpha=0.3)
-    return plots.save(fig, path)
+    return plotting.save(fig, path)
 
 
 def plot(ds, out_dir) -> list[pathlib.Path]:

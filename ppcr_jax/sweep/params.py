@@ -1,25 +1,27 @@
-"""The sweep's ``sim.Params`` per grid point, and the Dataset variables of a ``Summary``.
+"""The sweep's ``Params`` per grid point, and the Dataset variables of a ``Summary``.
 
 Variables of the Dataset (one dimension per swept parameter, in ``axes`` order):
-max_abs_e [m] and max_abs_xi [–] on the disturbance axis from its onset (over all axes and
-times for partial_gravity), stiffness K = F_E/max_abs_e [N/m] (NaN without a force axis
-or for F_E = 0), mode (0 nominal, 1 reaction: max_abs_xi ≥ 1), peak_force [N],
-return_time [s] = max(0, last instant with any |ξ_i| ≥ 1 − end of the disturbance)
-(0 if never in reaction, inf if still in reaction at the last step — as
-``metrics.return_time``; the end is t_off of the pulse/wall, 0 for partial_gravity, the
-instant of the peak contact force for moving_contact),
-diverged (state non-finite or |q̇| > ``sim.MAX_JOINT_SPEED``, or any value non-finite),
-singular (σ_min/σ_max of J < ``sim.SINGULAR_INV_COND`` somewhere). A diverged rollout is
-flagged and the sweep carries on.
+max_abs_xi [–]: what the scenario reads the mode from (``Scenario.mode_axes``: |ξ| on the
+disturbance axis from its onset, or any |ξ_i| over the whole run); max_abs_e [m] on the
+disturbance axis from its onset (over all axes and times for a scenario without one,
+partial_gravity); stiffness K = F_E/max_abs_e [N/m] (NaN without a force pulse or for
+F_E = 0); mode (0 nominal, 1 reaction: max_abs_xi ≥ 1) — the same reading as
+``ppcr stiffness``; peak_force [N]; return_time [s] = max(0, last instant with any
+|ξ_i| ≥ 1 − end of the disturbance) (0 if never in reaction, inf if still in reaction at
+the last step — as ``metrics.return_time``; the end is ``Scenario.end``: t_off of the
+pulse/wall, 0 for partial_gravity, the instant of the peak contact force for
+moving_contact); diverged (state non-finite or |q̇| > ``MAX_JOINT_SPEED``, or any value
+non-finite); singular (σ_min/σ_max of J < ``SINGULAR_INV_COND`` somewhere). A diverged
+rollout is flagged and the sweep carries on.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from .spec import FORCE_SCENARIOS, SweepSpec
+from .spec import SweepSpec
 
-# Where a swept value goes in ``sim.Params`` (kv is expanded to K_v = kv·I).
+# Where a swept value goes in ``Params`` (kv is a scale on the robot's K_v pattern).
 _PATHS = {
     "force": "impact.amplitude",
     "axis": "impact.direction",
@@ -30,51 +32,32 @@ _PATHS = {
     "l": "gains.l",
     "kv": "kv",
 }
-# Scenario partial_gravity: the controller's gravity model is this times G.
-PARTIAL_GRAVITY_SCALE = 0.6
 
 
 def base_params(spec: SweepSpec, dtype):
-    """The scenario's ``sim.Params`` (unbatched, ``dtype``) before the swept values."""
-    from .. import sim
+    """The scenario's ``Params`` (unbatched, ``dtype``) before the swept values."""
+    from .. import scenarios
 
-    p = sim.default_params(spec.robot, dtype)
-    if spec.scenario in ("push", "moving_contact"):
-        from .. import lwr
-
-        if spec.scenario == "moving_contact":
-            return lwr.moving_params(dtype)
-        p = lwr.push_params(float(p.impact.amplitude), dtype=dtype)
-    if spec.scenario in FORCE_SCENARIOS:
-        return sim.replace(p, **{"impact.t_on": spec.pulse_t_on, "impact.t_off": spec.pulse_t_off})
-    if spec.scenario == "wall":
-        from .. import experiments
-
-        return experiments.wall_params(p)
-    return sim.replace(p, **{"impact.amplitude": 0.0, "g_scale": PARTIAL_GRAVITY_SCALE})
+    sc = scenarios.get(spec.scenario)
+    timing = {"t_on": spec.pulse_t_on, "t_off": spec.pulse_t_off} if sc.force else {}
+    return scenarios.params(sc, spec.robot, dtype, **timing)
 
 
-def disturbance_end(spec: SweepSpec, s=None):
-    """End of the disturbance [s] that return_time counts from; for moving_contact the
-    instant of each rollout's peak contact force (needs the summary fields ``s``)."""
-    if spec.scenario == "moving_contact":
-        return s["t_peak_force"]
-    from ..experiments import WALL_CONTACT_T, WALL_DURATION
+def disturbance_end(spec: SweepSpec, base, s=None):
+    """End of the disturbance [s] that return_time counts from (``Scenario.end``; for
+    moving_contact each rollout's instant of peak contact force, from the summary ``s``)."""
+    from .. import scenarios
 
-    return {
-        "pulse": spec.pulse_t_off,
-        "push": spec.pulse_t_off,
-        "wall": WALL_CONTACT_T + WALL_DURATION,
-        "partial_gravity": 0.0,
-    }[spec.scenario]
+    return scenarios.get(spec.scenario).end(base, s)
 
 
 def chunk_params(spec: SweepSpec, base, idx: np.ndarray):
     """Batched ``sim.Params`` for the flat inner-grid indices ``idx``."""
-    from .. import experiments, sim
+    from .. import robots
+    from ..core.types import AXES, broadcast, replace
 
     B = idx.size
-    batch = sim.broadcast(base, B)
+    batch = broadcast(base, B)
     if not spec.inner_dims:
         return batch
     sub = np.unravel_index(idx, spec.inner_shape)
@@ -82,25 +65,29 @@ def chunk_params(spec: SweepSpec, base, idx: np.ndarray):
     for d, ix in zip(spec.inner_dims, sub, strict=True):
         vals = spec.axes[d][ix]
         if d == "axis":
-            upd[_PATHS[d]] = np.array([experiments.AXES[v] for v in vals])
+            upd[_PATHS[d]] = np.array([AXES[v] for v in vals])
         elif d == "kv":
-            upd[_PATHS[d]] = vals[:, None] * np.ones(np.shape(base.kv))
+            upd[_PATHS[d]] = vals[:, None] * np.asarray(robots.get(spec.robot).kv_pattern)
         else:
             upd[_PATHS[d]] = vals
-    return sim.replace(batch, **upd)
+    return replace(batch, **upd)
 
 
-def variables(spec: SweepSpec, s, n: int, forces) -> dict:
-    """Dataset variables (numpy, length n) from a batch ``sim.Summary``."""
+def variables(spec: SweepSpec, base, s, n: int, forces) -> dict:
+    """Dataset variables (numpy, length n) from a batch ``Summary`` (``base``: the
+    scenario's unbatched ``Params``)."""
+    from .. import robots, scenarios
+
     f = {
         k: np.asarray(getattr(s, k))[:n].astype(np.float64)
         for k in s._fields
         if k not in ("singular", "diverged")
     }
-    if spec.scenario == "partial_gravity":
-        e, xi = f["max_abs_e_all"], f["max_abs_xi_all"]
-    else:
-        e, xi = f["max_abs_e"], f["max_abs_xi"]
+    sc = scenarios.get(spec.scenario)
+    any_axis = sc.mode_axes(robots.get(spec.robot)) == "any"
+    xi = f["max_abs_xi_all"] if any_axis else f["max_abs_xi"]
+    has_axis = sc.force or float(np.asarray(base.wall.stiffness)) > 0
+    e = f["max_abs_e"] if has_axis else f["max_abs_e_all"]
     finite = np.all([np.isfinite(v) for v in f.values()], axis=0)
     diverged = np.asarray(s.diverged)[:n].astype(bool) | ~finite
     if forces is None:
@@ -109,7 +96,7 @@ def variables(spec: SweepSpec, s, n: int, forces) -> dict:
         with np.errstate(divide="ignore", invalid="ignore"):
             K = np.where(forces > 0, forces / e, np.nan)
     last = f["last_reaction_t"]
-    ret = np.where(last >= 0, np.maximum(last - disturbance_end(spec, f), 0.0), 0.0)
+    ret = np.where(last >= 0, np.maximum(last - disturbance_end(spec, base, f), 0.0), 0.0)
     t_final = (spec.n_steps - 1) * spec.dt
     ret = np.where(last >= t_final - 0.5 * spec.dt, np.inf, ret)  # never back inside
     return {

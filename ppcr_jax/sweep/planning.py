@@ -1,7 +1,7 @@
 """How a sweep is cut: ``plan`` → ``Plan`` (chunk size, memory and time estimates).
 
 The grid is cut into fixed-size chunks that fit a memory budget; each chunk is one
-``sim.rollout_batch`` call whose batch (the chunk rounded up to a multiple of the local
+``engine.rollout_batch`` call whose batch (the chunk rounded up to a multiple of the local
 device count) is sharded over the devices (``runner``).
 
 Memory estimate: per rollout, the bytes of one MJX ``Data`` (from
@@ -126,8 +126,9 @@ def _rollout_bytes(m, robot: str, dtype) -> int:
     """Bytes of one rollout's scan carry and inputs: MJX Data + Params + Summary."""
     import jax
 
-    from .. import sim
-    from .._mjx import mjx
+    from .. import robots
+    from ..core.types import Summary
+    from ..engine._mjx import mjx
 
     def nbytes(tree):
         return sum(
@@ -144,8 +145,8 @@ def _rollout_bytes(m, robot: str, dtype) -> int:
         * (itemsize if np.issubdtype(x.dtype, np.floating) else np.dtype(x.dtype).itemsize)
         for x in jax.tree_util.tree_leaves(data)
     )
-    params_b = nbytes(jax.eval_shape(lambda: sim.default_params(robot, dtype)))
-    summary_b = len(sim.Summary._fields) * itemsize
+    params_b = nbytes(jax.eval_shape(lambda: robots.get(robot).params(dtype)))
+    summary_b = len(Summary._fields) * itemsize
     return data_b + params_b + summary_b
 
 
@@ -194,13 +195,18 @@ def plan(
     """
     import jax
 
-    from .. import experiments
+    from .. import robots
+    from ..engine import make_model
 
     budget = parse_bytes(max_memory_bytes)
     devs = local_devices(devices)
     nd = len(devs)
     dtype = np.float64 if spec.precision == "float64" else np.float32
-    m = _model if _model is not None else experiments.setup(spec.robot, spec.dt, dtype)[0]
+    m = (
+        _model
+        if _model is not None
+        else make_model(robots.get(spec.robot).load(), dtype, dt=spec.dt)
+    )
     bpr = int(math.ceil(MEMORY_SAFETY * _rollout_bytes(m, spec.robot, dtype)))
     fit = budget // bpr
     if fit < nd:

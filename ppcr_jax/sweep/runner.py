@@ -1,6 +1,6 @@
 """Running a sweep: ``run`` computes the chunks of a ``Plan`` and writes them to the store.
 
-Each chunk runs as one ``sim.rollout_batch`` call whose batch is sharded over the local
+Each chunk runs as one ``engine.rollout_batch`` call whose batch is sharded over the local
 JAX devices (``jax.sharding.NamedSharding`` on a 1-D ``Mesh``, ``PartitionSpec`` on the
 batch axis, the model replicated; on a single device the batch is simply placed there;
 the last chunk is padded by repeating its last point, so nothing recompiles, and the
@@ -36,11 +36,12 @@ from .spec import SweepSpec
 
 
 def _make_model(spec: SweepSpec, dtype, device):
-    """``sim.make_model`` for ``spec`` with its arrays on ``device`` (a local device: in
+    """``engine.make_model`` for ``spec`` with its arrays on ``device`` (a local device: in
     a distributed run ``jax.devices()[0]`` belongs to process 0)."""
-    from .. import robots, sim
+    from .. import robots
+    from ..engine import make_model
 
-    return sim.make_model(robots.load(spec.robot), dtype, dt=spec.dt, device=device)
+    return make_model(robots.get(spec.robot).load(), dtype, dt=spec.dt, device=device)
 
 
 def _allgather_ok(ok: bool) -> np.ndarray:
@@ -130,7 +131,7 @@ def _placement(m, devs):
     Several devices: the batch axis sharded over a 1-D mesh, the model replicated. One
     device: no explicit placement when it is the device ``mjx.put_model`` put the model
     on (jax.devices()[0]; the program is then the very one a plain
-    ``sim.rollout_batch`` call compiles, so compiled executables are shared with other
+    ``engine.rollout_batch`` call compiles, so compiled executables are shared with other
     callers and the persistent cache — a 1-device mesh would compile an equivalent but
     separate program). Otherwise (e.g. process > 0 of a distributed run, whose model
     ``mjx.put_model`` placed on process 0's device) model and batch go to the device.
@@ -149,7 +150,7 @@ def _placement(m, devs):
     place = (lambda x, s: x) if shard is None else jax.device_put
     m_rep = (
         m
-        if shard is None  # the same model object: sim._compiled's entry is shared
+        if shard is None  # the same model object: the engine's compiled entry is shared
         else jax.tree_util.tree_map(lambda x: place(x, repl) if isinstance(x, jax.Array) else x, m)
     )
     return shard, place, m_rep
@@ -157,7 +158,7 @@ def _placement(m, devs):
 
 class _Job(NamedTuple):
     """A dispatched chunk: index, group, start and valid size in the group, the flat
-    inner indices (padded, shape (batch,)) and the batch ``sim.Summary`` (in flight)."""
+    inner indices (padded, shape (batch,)) and the batch ``Summary`` (in flight)."""
 
     i: int
     group: int
@@ -169,17 +170,18 @@ class _Job(NamedTuple):
 
 class _Chunks:
     """Per-chunk compute: a chunk's batched ``Params`` on the devices, one
-    ``sim.rollout_batch`` call (dispatched asynchronously), and its Dataset values."""
+    ``engine.rollout_batch`` call (dispatched asynchronously), and its Dataset values."""
 
     def __init__(self, spec: SweepSpec, pl: Plan, m, devs, dtype):
-        from .. import robots, sim
+        from .. import robots
+        from ..core.types import Config
 
         self.spec, self.pl = spec, pl
         self.shard, self.place, self.model = _placement(m, devs)
         self.base = params.base_params(spec, dtype)
-        site = robots.spec(spec.robot).site
+        site = robots.get(spec.robot).site
         self.cfgs = [
-            sim.Config(
+            Config(
                 n_steps=spec.n_steps,
                 controller=c,
                 feedforward=spec.feedforward,
@@ -190,11 +192,11 @@ class _Chunks:
         ]
 
     def dispatch(self, i: int) -> _Job:
-        from .. import sim
+        from ..engine import rollout_batch
 
         g, start, n, idx = planning.chunk_indices(self.pl, i)
         p = self.place(params.chunk_params(self.spec, self.base, idx), self.shard)
-        return _Job(i, g, start, n, idx, sim.rollout_batch(self.model, p, self.cfgs[g]).summary)
+        return _Job(i, g, start, n, idx, rollout_batch(self.model, p, self.cfgs[g]).summary)
 
     def values(self, job: _Job) -> dict:
         """The chunk's Dataset variables (numpy, length ``job.n``; waits for the rollout)."""
@@ -202,7 +204,7 @@ class _Chunks:
         if "force" in spec.axes:
             sub = np.unravel_index(job.idx[: job.n], spec.inner_shape)
             forces = spec.axes["force"][sub[spec.inner_dims.index("force")]]
-        return params.variables(spec, job.summary, job.n, forces)
+        return params.variables(spec, self.base, job.summary, job.n, forces)
 
 
 class _Tally:

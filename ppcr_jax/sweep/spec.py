@@ -2,24 +2,19 @@
 
 Swept parameters (``AXIS_NAMES``)::
 
-    force       F_E, pulse amplitude [N]            (scenario "pulse" only)
-    axis        pulse direction "x" | "y" | "z"      (scenario "pulse" only; categorical)
+    force       F_E, pulse amplitude [N]            (scenarios with a force pulse only)
+    axis        pulse direction "x" | "y" | "z"      (ditto; categorical)
     k, ks       k [m/s], k_s [1/s] of law (27)
     rho0        ρ0 [m];  rho_inf  ρ∞ [m];  l  decay rate of ρ [1/s]
-    kv          K_v = kv·I [N·m·s/rad]
+    kv          a scale on the robot's K_v pattern: K_v = kv·pattern [N·m·s/rad]
+                (arm3's pattern is I, so kv = 15 is the paper's 15·I; the LWR4+'s is
+                diag(25, 50, 25, 25, 2.5, 0.25, 0.025), so kv = 1 is the paper's)
     controller  "proposed" | "impedance" | "switched" (categorical)
 
-Scenarios: ``pulse`` — the paper's end-effector force pulse (t_on/t_off from the spec,
-0.95/1.05 s by default; 10 N along x unless swept); ``wall`` — the spring wall of
-``reproduce``: 1000 N/m, the half-space x < x_w with x_w = p_dx(1.0 s), from t = 0 to
-1.5 s; ``partial_gravity`` — the controller's gravity model is 0.6·G, no impact. On the
-LWR4+ (``robot="lwr4plus"``, section 4.2): ``push`` — the stationary push test of
-``ppcr_jax.lwr`` (hold p_d = [−0.431, 0.6, 0.5] m at ``lwr.Q_PUSH``, a push along y unless
-the axis is swept, with the spec's t_on/t_off); ``moving_contact`` — the 2 s path into
-the person's back (spring–mass, retreating after contact), no impact.
-``wall`` is arm3's and ``push``/``moving_contact`` are the LWR4+'s; ``feedforward``
-("full" = law (28), "gravity" = the paper's experimental variant) applies to all.
-The parameters of each scenario are built in ``params``.
+Any registered robot × any registered scenario that supports it (``ppcr_jax.scenarios``:
+pulse, push, wall, partial_gravity, moving_contact). The scenario and robot bring their
+own defaults — the pulse timing, the horizon, the feed-forward variant, how the mode is
+read — and the spec records them resolved, so a store says exactly what ran.
 """
 
 from __future__ import annotations
@@ -31,12 +26,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-SCENARIOS = ("pulse", "wall", "partial_gravity", "push", "moving_contact")
-# Scenarios that only one robot has (the others run on every robot).
-_SCENARIO_ROBOT = {"wall": "arm3", "push": "lwr4plus", "moving_contact": "lwr4plus"}
-FORCE_SCENARIOS = ("pulse", "push")  # where force and axis can be swept
-FEEDFORWARDS = ("full", "gravity")  # = sim.FEEDFORWARDS
-CONTROLLERS = ("proposed", "impedance", "switched")  # = sim.CONTROLLERS
+FEEDFORWARDS = ("full", "gravity")  # = core.types.FEEDFORWARDS (no JAX import here)
+CONTROLLERS = ("proposed", "impedance", "switched")  # = core.types.CONTROLLERS
 PRECISIONS = ("float64", "float32")
 AXES3 = ("x", "y", "z")
 GAIN_AXES = ("k", "ks", "rho0", "rho_inf", "l", "kv")
@@ -61,7 +52,7 @@ AXIS_LABELS = {
     "rho0": "rho_0",
     "rho_inf": "rho_inf",
     "l": "l",
-    "kv": "K_v (= kv I)",
+    "kv": "K_v scale (K_v = kv * pattern)",
     "controller": "controller",
 }
 # name: (dtype, fill value, units, description)
@@ -122,40 +113,52 @@ class SweepSpec:
     """What a sweep computes (validated on construction; ``ValueError`` names the field).
 
     Attributes:
-      robot: robot asset name ("arm3").
+      robot: a registered robot's name (``ppcr_jax.robots.names()``).
       controller: "proposed" | "impedance" | "switched" (ignored if ``controller`` is an
         axis).
-      scenario: "pulse" | "wall" | "partial_gravity" | "push" | "moving_contact" (see the
-        module docstring).
-      duration: simulated time [s]; dt: control period [s]; n_steps = round(duration/dt).
+      scenario: a registered scenario's name (``ppcr_jax.scenarios.names()``) that
+        supports the robot.
+      duration: simulated time [s] (None: the scenario's horizon for the robot); dt:
+        control period [s]; n_steps = round(duration/dt).
       precision: "float64" | "float32".
       axes: ordered mapping name → 1-D values over any subset of ``AXIS_NAMES``; the
         grid is their Cartesian product, dimensions in this order. Strings are allowed
         for the categorical axes ("x,y"). Non-swept parameters keep the paper's values.
-      pulse_t_on, pulse_t_off: pulse timing [s] (scenarios "pulse" and "push").
+      pulse_t_on, pulse_t_off: pulse timing [s] of scenarios with a force (None: the
+        robot's stiffness test, arm3 0.95/1.05 s, lwr4plus 0.5/0.8 s).
       feedforward: "full" (law (28)) | "gravity" (u = −K_v s_q + G, the paper's LWR4+
-        experiment).
+        experiment); None: the scenario's default for the robot.
     """
 
     robot: str = "arm3"
     controller: str = "proposed"
     scenario: str = "pulse"
-    duration: float = 3.0
+    duration: float | None = None
     dt: float = 1e-3
     precision: str = "float64"
     axes: Mapping[str, object] = dataclasses.field(default_factory=dict)
-    pulse_t_on: float = 0.95
-    pulse_t_off: float = 1.05
-    feedforward: str = "full"
+    pulse_t_on: float | None = None
+    pulse_t_off: float | None = None
+    feedforward: str | None = None
 
     def __post_init__(self):
-        from .. import robots
+        from .. import robots, scenarios
 
-        if self.robot not in robots.ROBOTS:
-            raise ValueError(f"robot must be one of {', '.join(robots.ROBOTS)}, got {self.robot!r}")
+        rb = robots.get(self.robot)
+        sc = scenarios.get(self.scenario)
+        sc.check(rb)
+        # Resolve the scenario's and robot's defaults (the spec records what runs).
+        st = rb.stiffness
+        for name, default in (
+            ("duration", sc.duration(rb)),
+            ("feedforward", sc.feedforward(rb)),
+            ("pulse_t_on", st.t_on),
+            ("pulse_t_off", st.t_off),
+        ):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, default)
         for name, allowed in (
             ("controller", CONTROLLERS),
-            ("scenario", SCENARIOS),
             ("precision", PRECISIONS),
             ("feedforward", FEEDFORWARDS),
         ):
@@ -163,12 +166,6 @@ class SweepSpec:
                 raise ValueError(
                     f"{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}"
                 )
-        need = _SCENARIO_ROBOT.get(self.scenario)
-        if need is not None and self.robot != need:
-            raise ValueError(
-                f"scenario {self.scenario!r} is defined for robot {need!r}, got robot "
-                f"{self.robot!r}"
-            )
         for name in ("duration", "dt", "pulse_t_on", "pulse_t_off"):
             v = getattr(self, name)
             if not isinstance(v, int | float) or not math.isfinite(v):
@@ -197,20 +194,22 @@ class SweepSpec:
                     f"unknown sweep parameter {name!r}; allowed: {', '.join(AXIS_NAMES)}"
                 )
             axes[name] = _canonical_axis(name, values)
-        if self.scenario not in FORCE_SCENARIOS:
+        if not sc.force:
             for name in ("force", "axis"):
                 if name in axes:
                     raise ValueError(
-                        f"{name} can only be swept in the pulse and push scenarios "
-                        f"(scenario = {self.scenario!r})"
+                        f"{name} can only be swept in scenarios with a force pulse "
+                        f"(scenario = {self.scenario!r} has none)"
                     )
         object.__setattr__(self, "axes", axes)
         self._check_gains()
 
     def _check_gains(self):
-        from .. import sim
+        from .. import robots
+        from ..core import theorem1
 
-        g = sim.default_params(self.robot).gains
+        rb = robots.get(self.robot)
+        g = rb.params().gains
         lo = {
             n: float(np.min(self.axes[n])) if n in self.axes else float(getattr(g, f))
             for n, f in (("rho0", "rho0"), ("rho_inf", "rho_inf"), ("k", "k"))
@@ -225,7 +224,9 @@ class SweepSpec:
                 f"{lo['rho0']:g} with rho_inf = {hi['rho_inf']:g}"
             )
         if "proposed" in self.controllers:
-            sim.check_discretisation(hi["k"], lo["rho_inf"], self.dt)
+            theorem1.check_discretisation(hi["k"], lo["rho_inf"], self.dt)
+        kv_max = float(np.max(self.axes["kv"])) if "kv" in self.axes else rb.kv
+        theorem1.check_inner_loop(rb.kv_vector(kv_max), rb.inertia(rb.q0), self.dt)
 
     # -- derived
     @property

@@ -1,23 +1,16 @@
-"""``ppcr sweep``: the argparse parser (``add_parser``), the command (``cmd_sweep``) and
-``main`` (``python -m ppcr_jax.sweep``).
+"""``ppcr sweep``: a grid over impact force × gains for any robot × scenario, chunked to
+a zarr store (``ppcr_jax.sweep``).
 
-The device count of a CPU is fixed when JAX starts, so ``--devices N`` sets
-``XLA_FLAGS=--xla_force_host_platform_device_count=N`` (``_set_devices``) before any JAX
-use; importing this module imports no JAX.
+The device count of a CPU is fixed when JAX starts, so ``--devices N`` acts first
+(``runtime.set_host_devices``), then ``jax.distributed.initialize`` (``--coordinator``),
+then any other JAX use.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import re
-import sys
-from collections.abc import Sequence
 
 import numpy as np
-
-from . import dataset, runner
-from .spec import CATEGORICAL, FORCE_SCENARIOS, PRECISIONS, SweepSpec
 
 
 def add_parser(subparsers):
@@ -34,29 +27,43 @@ def add_parser(subparsers):
     g = s.add_argument_group("swept parameters (default: --force 5:61:1 for a pulse)")
     g.add_argument("--controller", default=None, help="proposed,impedance,switched")
     g.add_argument("--axis", default=None, help="pulse axis list: x,y,z")
-    g.add_argument("--k", default=None, help="k [m/s] (paper: 0.3)")
-    g.add_argument("--ks", default=None, help="k_s [1/s] (5)")
-    g.add_argument("--rho0", default=None, help="rho_0 [m] (0.02)")
-    g.add_argument("--rho-inf", dest="rho_inf", default=None, help="rho_inf [m] (1e-3)")
+    g.add_argument("--k", default=None, help="k [m/s] (arm3 0.3, lwr4plus 0.4)")
+    g.add_argument("--ks", default=None, help="k_s [1/s] (arm3 5, lwr4plus 3)")
+    g.add_argument("--rho0", default=None, help="rho_0 [m] (arm3 0.02, lwr4plus 0.01)")
+    g.add_argument("--rho-inf", dest="rho_inf", default=None, help="rho_inf [m] (1e-3, 5e-3)")
     g.add_argument("--l", default=None, help="l [1/s] (20)")
-    g.add_argument("--kv", default=None, help="K_v = kv*I [N m s/rad] (15)")
+    g.add_argument(
+        "--kv",
+        default=None,
+        help="a scale on the robot's K_v pattern, K_v = kv*pattern (arm3: pattern I, 15 = "
+        "the paper's 15*I; lwr4plus: pattern diag(25,50,25,25,2.5,0.25,0.025), 1 = the "
+        "paper's)",
+    )
     g.add_argument("--force", default=None, help="F_E [N], e.g. 5:61:1")
+    from .. import robots, scenarios
+
     s.add_argument(
         "--scenario",
         default="pulse",
-        help="pulse, wall, partial_gravity (arm3); pulse, partial_gravity, push, "
-        "moving_contact (lwr4plus)",
+        help=f"{', '.join(scenarios.names())} (each brings its own defaults)",
     )
-    s.add_argument("--robot", default="arm3", help="arm3 or lwr4plus")
+    s.add_argument("--robot", default="arm3", help=f"{', '.join(robots.names())}")
     s.add_argument(
         "--feedforward",
-        default="full",
-        help="full (law (28)) or gravity (u = -K_v s_q + G, the paper's LWR4+ test)",
+        default=None,
+        help="full (law (28)) or gravity (u = -K_v s_q + G, the paper's LWR4+ test); "
+        "default: the scenario's for the robot",
     )
-    s.add_argument("--duration", type=float, default=3.0, help="simulated time [s]")
+    s.add_argument(
+        "--duration", type=float, default=None, help="simulated time [s] (scenario's default)"
+    )
     s.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
-    s.add_argument("--pulse-on", type=float, default=0.95, help="pulse t_on [s]")
-    s.add_argument("--pulse-off", type=float, default=1.05, help="pulse t_off [s]")
+    s.add_argument(
+        "--pulse-on", type=float, default=None, help="pulse t_on [s] (robot's stiffness test)"
+    )
+    s.add_argument(
+        "--pulse-off", type=float, default=None, help="pulse t_off [s] (robot's stiffness test)"
+    )
     s.add_argument("--precision", default="float64", help="float64 or float32")
     s.add_argument("--max-memory", default="4GiB", help="budget per chunk (4GiB)")
     s.add_argument("--chunk", type=int, default=None, help="rollouts per chunk")
@@ -87,35 +94,17 @@ def add_parser(subparsers):
     return s
 
 
+# The default grid when nothing is swept in a scenario with a force pulse [N].
+DEFAULT_FORCES = "5:61:1"
 _CLI_ORDER = ("controller", "axis", "k", "ks", "rho0", "rho_inf", "l", "kv", "force")
 
 
-def _set_devices(n: int) -> None:
-    """``XLA_FLAGS=--xla_force_host_platform_device_count=n`` — must run before JAX
-    initialises its backend (before any JAX computation or device query)."""
-    from jax._src import xla_bridge
-
-    if n < 1:
-        raise ValueError(f"--devices must be >= 1, got {n}")
-    flags = re.sub(
-        r"--xla_force_host_platform_device_count=\S+", "", os.environ.get("XLA_FLAGS", "")
-    ).strip()
-    os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
-    if xla_bridge.backends_are_initialized():
-        import jax
-
-        if len(jax.local_devices()) < n:
-            raise ValueError(
-                f"--devices {n}: JAX already started with {len(jax.local_devices())} device(s)"
-            )
-
-
 def _parse_range(text: str, flag: str) -> np.ndarray:
-    """``experiments.parse_range`` with every message naming the flag."""
-    from .. import experiments
+    """``checks.parse_range`` with every message naming the flag."""
+    from ..core import checks
 
     try:
-        return experiments.parse_range(text, flag)
+        return checks.parse_range(text, flag)
     except ValueError as exc:
         if flag in str(exc):
             raise
@@ -127,8 +116,12 @@ def _parse_range(text: str, flag: str) -> np.ndarray:
 def cmd_sweep(args) -> int:
     """``ppcr sweep``. Order matters: XLA_FLAGS (``--devices``), then
     ``jax.distributed.initialize`` (``--coordinator``), then any other JAX use."""
+    from .. import runtime
+    from ..sweep import SweepSpec, dataset, runner
+    from ..sweep.spec import CATEGORICAL, PRECISIONS
+
     if args.devices is not None:
-        _set_devices(args.devices)
+        runtime.set_host_devices(args.devices)
     if args.coordinator is not None:
         if args.num_processes is None or args.process_id is None:
             raise ValueError("--coordinator needs --num-processes and --process-id")
@@ -139,9 +132,9 @@ def cmd_sweep(args) -> int:
         raise ValueError("--num-processes > 1 needs --coordinator HOST:PORT")
     if args.precision not in PRECISIONS:
         raise ValueError(f"--precision must be float64 or float32, got {args.precision!r}")
-    from .. import cli, experiments  # cli: its JAX setup (x64, XLA flag, compilation cache)
+    runtime.configure(args.precision)
+    from .. import scenarios
 
-    cli._jax_setup(args.precision)
     axes = {}
     for name in _CLI_ORDER:
         text = getattr(args, name)
@@ -155,8 +148,8 @@ def cmd_sweep(args) -> int:
             axes[name] = vals
         else:
             axes[name] = _parse_range(text, flag)
-    if not axes and args.scenario in FORCE_SCENARIOS:
-        axes["force"] = experiments.parse_range("5:61:1", "--force")
+    if not axes and scenarios.get(args.scenario).force:
+        axes["force"] = _parse_range(DEFAULT_FORCES, "--force")
     spec = SweepSpec(
         robot=args.robot,
         scenario=args.scenario,
@@ -198,11 +191,3 @@ def cmd_sweep(args) -> int:
         for p in summary.get("figures", []):
             print(f"wrote {p}")
     return 0
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """``ppcr sweep ARGS`` (``python -m ppcr_jax.sweep ARGS``): the CLI's own parser and
-    error handling (bad input → one line on stderr, exit status 2)."""
-    from .. import cli
-
-    return cli.main(["sweep", *(sys.argv[1:] if argv is None else argv)])

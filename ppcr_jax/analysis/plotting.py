@@ -1,0 +1,28 @@
+"""Figures without a global backend: ``subplots`` builds a ``matplotlib.figure.Figure``
+directly (no pyplot state, no backend chosen at import), ``save`` writes it as PNG. Works
+headless and inside Jupyter alike (display a returned figure with ``IPython.display``)."""
+
+from __future__ import annotations
+
+import pathlib
+
+__all__ = ["save", "subplots"]
+
+DPI = 130  # PNG resolution of every figure the package writes
+
+
+def subplots(nrows: int = 1, ncols: int = 1, **kwargs):
+    """``(fig, axes)`` like ``pyplot.subplots``, on a standalone ``Figure``."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=kwargs.pop("figsize", None), layout=kwargs.pop("layout", None))
+    axes = fig.subplots(nrows, ncols, **kwargs)
+    return fig, axes
+
+
+def save(fig, path) -> pathlib.Path:
+    """Write ``fig`` as a PNG at ``path`` (folders created); returns the path."""
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=DPI)
+    return path
