@@ -1,7 +1,7 @@
 """Tests of ``ppcr_jax.tuning`` (float64, conftest): gradients vs finite differences,
 the reparametrisation's feasibility, infeasible targets and bad input.
 
-Cost: one compiled primal batch program (``tuning.BATCH`` rollouts of the tuner's short
+Cost: one compiled primal batch program (``tuning.evaluate.BATCH`` rollouts of the tuner's short
 horizon) and one compiled forward-mode program (6 tangents) are shared by every test;
 module-scoped fixtures compute the finite differences once. The full acceptance runs
 (both methods, both targets, a fresh 3-s re-simulation) are ``@pytest.mark.slow``.
@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 from ppcr_jax import cli, sim, tuning
+from ppcr_jax.tuning import evaluate, reparam
 
 # The point where every gain measurably moves both metrics: the paper's gains with
 # l = 4 (at the paper's l = 20, ρ(t_on) − ρ∞ = 1e-10 m and dF*/dl ≈ 0 — nothing to test).
@@ -33,7 +34,7 @@ FD_TOL_N = 1e-6
 RTOL = 0.02
 # K is differentiated exactly by jax.jvp, but K(θ) is a sawtooth (jumps of ~0.65 % every
 # ~0.5 % of k when the discrete escape moves by one control period; see
-# tuning.K_FD_REL), so its finite differences must stay inside one tooth: 1e-6 relative
+# tuning.grad.K_FD_REL), so its finite differences must stay inside one tooth: 1e-6 relative
 # steps (a jump is crossed with probability ~2e-4) leave rounding at ~1e-7 relative.
 REL_STEP_K = 1e-6
 RTOL_K = 1e-3
@@ -64,10 +65,10 @@ def finite_differences(m, problem, sens):
         for s in (+1.0, -1.0):
             g = dict(BASE)
             g[name] = BASE[name] + s * h
-            rows.append(tuning._full_gains(problem, g))
+            rows.append(evaluate._full_gains(problem, g))
     g5 = np.array(rows)
-    c = tuning._Counter()
-    lo, hi = tuning._thresholds(
+    c = evaluate._Counter()
+    lo, hi = evaluate._thresholds(
         m,
         problem,
         g5,
@@ -84,8 +85,8 @@ def finite_differences(m, problem, sens):
         for s in (+1.0, -1.0):
             g = dict(BASE)
             g[name] = BASE[name] + s * steps_k[name]
-            rows_k.append(tuning._full_gains(problem, g))
-    r = tuning._simulate(m, problem, np.array(rows_k), np.full(len(rows_k), problem.f_ref_N), c)
+            rows_k.append(evaluate._full_gains(problem, g))
+    r = evaluate._simulate(m, problem, np.array(rows_k), np.full(len(rows_k), problem.f_ref_N), c)
     K = problem.f_ref_N / r["e"]
     out = {}
     for i, name in enumerate(tuning.GAINS):
@@ -124,13 +125,15 @@ def test_reparametrisation_maps_any_theta_into_the_feasible_set(theorem1):
     rng = np.random.default_rng(0)
     thetas = np.concatenate([rng.normal(0.0, 4.0, (200, 5)), [[-40.0] * 5, [40.0] * 5]])
     g5 = np.array(
-        jax.vmap(lambda t: tuning._gains5(t, sp, prob.tune, theorem1))(jnp.asarray(thetas))
+        jax.vmap(lambda t: reparam._gains5(t, sp, prob.tune, theorem1))(jnp.asarray(thetas))
     )
     k, ks, rho_inf, kv, l = g5.T
     kv_vec = kv[:, None] * np.asarray(sp.kv_shape)[None]
-    delta = np.array(jax.vmap(lambda v: tuning._delta_unit(v, sp, theorem1))(jnp.asarray(kv_vec)))
+    delta = np.array(
+        jax.vmap(lambda v: tuning.theorem1._delta_unit(v, sp, theorem1))(jnp.asarray(kv_vec))
+    )
     # Theorem 1 at the target force: (17), or with the k_s term kept, checked here by brute
-    # force over ζ (independent of the closed-form maximiser in tuning._b_ks)
+    # force over ζ (independent of the closed-form maximiser in tuning.theorem1._b_ks)
     if theorem1.endswith("-ks"):
         z = np.linspace(0.0, 1.0, 20001)[None, :]
         bound = np.max(
@@ -163,16 +166,16 @@ def test_reparametrisation_jacobian_matches_central_differences(theorem1):
     # "-ks" k's lower bound depends on k_s, so dk/dθ_ks ≠ 0 is part of what is checked.
     prob = tuning.make_problem(25.0, 900.0, tune=tuning.GAINS, theorem1=theorem1)
     theta = np.array([0.3, 1.5, -0.4, 0.7, 2.5])
-    _, jac = tuning._gains5_jac(jnp.asarray(theta), prob.spec, prob.tune, theorem1)
+    _, jac = reparam._gains5_jac(jnp.asarray(theta), prob.spec, prob.tune, theorem1)
     h = 1e-6  # relative rounding ~1e-10, truncation ~1e-12 for these smooth maps
     fd = np.stack(
         [
             (
                 np.asarray(
-                    tuning._gains5_jit(jnp.asarray(theta + h * e), prob.spec, prob.tune, theorem1)
+                    reparam._gains5_jit(jnp.asarray(theta + h * e), prob.spec, prob.tune, theorem1)
                 )
                 - np.asarray(
-                    tuning._gains5_jit(jnp.asarray(theta - h * e), prob.spec, prob.tune, theorem1)
+                    reparam._gains5_jit(jnp.asarray(theta - h * e), prob.spec, prob.tune, theorem1)
                 )
             )
             / (2 * h)

@@ -35,6 +35,7 @@ jax.config.update("jax_compilation_cache_dir", _CACHE)
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 from ppcr_jax import tuning  # noqa: E402
+from ppcr_jax.tuning.result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N  # noqa: E402
 
 KEYS = ("f_ref", "scenario", "robot", "dt", "theorem1", "duration")
 
@@ -82,8 +83,8 @@ def run_case(
                 "threshold_error_N": thr - problem.threshold_N,
                 "stiffness_error_rel": K / problem.stiffness_N_per_m - 1.0,
                 "within_acceptance": bool(
-                    abs(thr - problem.threshold_N) <= tuning.ACCEPT_THRESHOLD_N
-                    and abs(K / problem.stiffness_N_per_m - 1.0) <= tuning.ACCEPT_STIFFNESS_REL
+                    abs(thr - problem.threshold_N) <= ACCEPT_THRESHOLD_N
+                    and abs(K / problem.stiffness_N_per_m - 1.0) <= ACCEPT_STIFFNESS_REL
                 ),
                 "seconds": time.perf_counter() - t0,
             }

@@ -1,0 +1,389 @@
+"""The tuning problem: targets, tuned set, path data and a-priori (outcome) constraints.
+
+Targets (scenario "pulse", the paper's Fig. 6 experiment, section 4.1)
+  F*  the largest pulse amplitude F_E with max_t |ξ(t)·n| < 1 (``metrics``' threshold).
+  K   F_ref / max_t |e(t)·n| at F_E = F_ref, which must be a reaction-mode impact.
+
+Outcome constraints checked before any simulation (``Problem.prior``):
+  reaction_mode_at_f_ref   K is measured in reaction mode, so F_target must stay below
+                           F_ref by ``REACTION_MARGIN``.
+  stiffness_floor          in reaction mode ė ≤ d, so max|e| ≤ ρ(t_on) + F_ref∫δ_t dt and
+                           K ≥ K_floor for every admissible gain (K_v fixed ⇒ a floor).
+  theorem1_discretisation  k_min(kv) ≥ k_max: Theorem 1 and the discretisation limit
+                           cannot both hold for F_target.
+
+Units: N, m, s; k [m/s], k_s, l [1/s], ρ∞ [m], kv [N·m·s/rad].
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from ._lazy import experiments, ik, jax, jnp, law, robots, sim
+from .theorem1 import (
+    BOUND_EPS,
+    DEFAULT_THEOREM1,
+    K_OFF_FRACTION,
+    THEOREM1_MODELS,
+    _delta_jit,
+    _kv_for_theorem1,
+    discretisation_ratio,
+)
+
+GAINS = ("k", "ks", "rho_inf", "kv", "l")
+DEFAULT_TUNE = ("k", "ks", "rho_inf")
+SCENARIOS = ("pulse",)
+F_REF_DEFAULT = 40.0
+# K is measured at F_ref in reaction mode; with F* close to F_ref the escape comes late in
+# the pulse and max|e| is a few ρ∞ (K at 11 N for F* = 10.8 N is 1577 N/m vs 654 at 40 N),
+# so the target threshold must stay 10 % below F_ref.
+REACTION_MARGIN = 0.1
+RHO_INF_MAX_FRACTION = 0.5  # ρ∞ ≤ ρ0/2 keeps ρ0 > ρ∞ with room for the funnel to shrink
+KV_MIN = 1.0  # [N·m·s/rad]
+HORIZON_AFTER_PULSE_S = 0.3  # max|e| and max|ξ| peak by t_off + 0.1 s in every case seen
+
+
+class _Spec(NamedTuple):
+    """Dynamic data of the reparametrisation (float array leaves)."""
+
+    f_guard: jax.Array  # force that Theorem 1 must cover (= target threshold) [N]
+    dt: jax.Array
+    limit: jax.Array
+    rho0: jax.Array
+    rho_inf_hi: jax.Array
+    k_hi: jax.Array
+    kv_lo: jax.Array
+    kv_hi: jax.Array
+    fixed: jax.Array  # (5,) values of GAINS used when not tuned (kv: scale)
+    kv_shape: jax.Array  # (nv,) K_v = kv·kv_shape
+    jtn: jax.Array  # (W, nv) J(q_t)ᵀ n over the pulse window
+    minv: jax.Array  # (W, nv, nv) M(q_t)⁻¹
+    pulse: jax.Array  # (W,) |F(t)| / F_E
+    h_m: jax.Array
+
+
+@dataclasses.dataclass(frozen=True)
+class Constraint:
+    """A violated or binding constraint: ``name`` (see module doc), a one-line
+    ``message`` with the numbers, and the numbers in ``detail``."""
+
+    name: str
+    message: str
+    detail: dict
+
+
+@dataclasses.dataclass(frozen=True)
+class Problem:
+    """A tuning problem (host data; the ``mjx.Model`` is passed separately).
+
+    Attributes:
+      threshold_N, stiffness_N_per_m, f_ref_N: targets F*, K and the reference impact.
+      tune: tuned gains (subset of ``GAINS``, in ``GAINS`` order).
+      scenario, robot, dt, theorem1: as given to ``make_problem``.
+      params: the scenario's ``sim.Params`` (paper gains for the fixed ones).
+      cfg: ``sim.Config`` of the tuner's rollouts (summary, short horizon).
+      spec: ``_Spec`` of the reparametrisation.
+      e0: e(0) = p_e(q0) − p_d(0) [m]; lam_min_M: min eigenvalue of M along the path.
+      prior: constraints violated before any simulation (empty: none).
+    """
+
+    threshold_N: float
+    stiffness_N_per_m: float
+    f_ref_N: float
+    tune: tuple
+    scenario: str
+    robot: str
+    dt: float
+    theorem1: str
+    params: sim.Params
+    cfg: sim.Config
+    spec: _Spec
+    e0: np.ndarray
+    lam_min_M: float
+    prior: tuple
+
+    @property
+    def targets(self) -> dict:
+        return {
+            "threshold_N": self.threshold_N,
+            "K_reaction_N_per_m": self.stiffness_N_per_m,
+            "f_ref_N": self.f_ref_N,
+        }
+
+
+def setup(robot: str = "arm3", dt: float = 1e-3):
+    """The float64 ``mjx.Model`` the tuners run on (``experiments.setup``)."""
+    _require_x64()
+    return experiments.setup(robot, dt=dt, dtype=jnp.float64)[0]
+
+
+def _require_x64():
+    if not jax.config.jax_enable_x64:
+        raise ValueError(
+            "tuning needs float64: call jax.config.update('jax_enable_x64', True) first"
+        )
+
+
+def _parse_tune(tune) -> tuple:
+    if isinstance(tune, str):
+        names = [t.strip() for t in tune.split(",") if t.strip()]
+    else:
+        names = [str(t) for t in tune]
+    if not names:
+        raise ValueError(f"--tune must name at least one of {', '.join(GAINS)}")
+    bad = [n for n in names if n not in GAINS]
+    if bad:
+        raise ValueError(f"--tune: unknown gain {bad[0]!r}; choose from {', '.join(GAINS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--tune lists a gain twice: {','.join(names)}")
+    return tuple(g for g in GAINS if g in names)
+
+
+def _positive_target(name, value):
+    v = float(value)
+    if not math.isfinite(v) or v <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value}")
+    return v
+
+
+def _pulse_profile(t, imp) -> np.ndarray:
+    s = float(imp.steepness)
+    return 0.5 * (np.tanh(s * (t - float(imp.t_on))) - np.tanh(s * (t - float(imp.t_off))))
+
+
+def _path(robot, site, params, dt, duration):
+    """Nominal path (IK of p_d(t)): J(q)ᵀn, M⁻¹ over the pulse window, min eig(M)."""
+    import mujoco
+
+    model = robots.load(robot)
+    data = mujoco.MjData(model)
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+    task = jax.tree_util.tree_map(np.asarray, params.task)
+    imp = jax.tree_util.tree_map(np.asarray, params.impact)
+    n = np.asarray(imp.direction, dtype=float)
+    t_all = np.arange(int(round(duration / dt))) * dt
+    t0w, t1w = float(imp.t_on) - 0.1, float(imp.t_off) + 0.3
+    q = np.asarray(params.q0, dtype=float)
+    jtn, minv, pulse, lam = [], [], [], []
+    nv = model.nv
+    for i, t in enumerate(t_all):
+        in_win = t0w <= t <= t1w
+        if not (in_win or i % 10 == 0):
+            continue
+        pd = np.asarray(sim.quintic(t, task)[0])
+        q = ik.ik_position(model, site, pd, q).q
+        data.qpos[:] = q
+        data.qvel[:] = 0.0
+        mujoco.mj_forward(model, data)
+        M = np.zeros((nv, nv))
+        mujoco.mj_fullM(model, data, M)  # signature (m, d, dst) in 3.17
+        lam.append(np.linalg.eigvalsh(M)[0])
+        if in_win:
+            jacp = np.zeros((3, nv))
+            mujoco.mj_jacSite(model, data, jacp, None, sid)
+            jtn.append(jacp.T @ n)
+            minv.append(np.linalg.inv(M))
+            pulse.append(abs(_pulse_profile(t, imp)))
+    data.qpos[:] = np.asarray(params.q0)
+    mujoco.mj_kinematics(model, data)
+    e0 = data.site_xpos[sid] - np.asarray(sim.quintic(0.0, task)[0])
+    return (np.array(jtn), np.array(minv), np.array(pulse), float(min(lam)), e0)
+
+
+def make_problem(
+    threshold,
+    stiffness,
+    *,
+    tune=DEFAULT_TUNE,
+    f_ref=F_REF_DEFAULT,
+    scenario: str = "pulse",
+    robot: str = "arm3",
+    dt: float = 1e-3,
+    theorem1: str = DEFAULT_THEOREM1,
+    duration: float = 3.0,
+) -> Problem:
+    """Validate the request and build the ``Problem`` (no rollout; ~1 s of IK on host).
+
+    Args:
+      threshold: target nominal-mode threshold F* [N] > 0.
+      stiffness: target reaction stiffness K at ``f_ref`` [N/m] > 0.
+      tune: gains to tune, a subset of ``GAINS`` (list or "k,ks,rho_inf").
+      f_ref: reference impact of the stiffness [N] > 0.
+      scenario: "pulse" (the paper's x-pulse at 0.95-1.05 s).
+      theorem1: Theorem-1 disturbance model, one of ``THEOREM1_MODELS``.
+      duration: the trajectory's simulated span used for path checks [s].
+    Raises:
+      ValueError: non-positive targets, unknown gain/scenario/model, or fixed gains that
+        violate the discretisation limits (naming the parameter).
+    """
+    _require_x64()
+    F_t = _positive_target("--threshold", threshold)
+    K_t = _positive_target("--stiffness", stiffness)
+    f_ref = _positive_target("--f-ref", f_ref)
+    names = _parse_tune(tune)
+    if scenario not in SCENARIOS:
+        raise ValueError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+    if theorem1 not in THEOREM1_MODELS:
+        raise ValueError(
+            f"--theorem1 must be one of {', '.join(THEOREM1_MODELS)}, got {theorem1!r}"
+        )
+    _positive_target("dt", dt)
+    rspec = robots.spec(robot)
+    params = sim.default_params(robot, jnp.float64)
+    params = sim.replace(params, **{"impact.direction": np.array(experiments.AXES["x"])})
+    imp = params.impact
+    n_steps = int(round((float(imp.t_off) + HORIZON_AFTER_PULSE_S) / dt))
+    cfg = sim.Config(n_steps=n_steps, record="summary", site=rspec.site)
+    jtn, minv, pulse, lam_min, e0 = _path(robot, rspec.site, params, dt, duration)
+
+    g = params.gains
+    kv_def = np.asarray(params.kv, dtype=float)
+    kv_scale = float(kv_def.max())
+    kv_shape = kv_def / kv_scale
+    limit = float(sim.DISCRETISATION_LIMIT)
+    rho0 = float(g.rho0)
+    fixed = np.array([float(g.k), float(g.k_s), float(g.rho_inf), kv_scale, float(g.l)])
+    rho_inf_hi = RHO_INF_MAX_FRACTION * rho0 if "rho_inf" in names else fixed[2]
+    k_hi = limit * rho_inf_hi / discretisation_ratio(1.0, 1.0, dt) / (1.0 + BOUND_EPS)
+    # inner loop: dt·kv·λ_max(S^½ M⁻¹ S^½) ≤ L along the path
+    sq = np.sqrt(kv_shape)
+    lam_inv = max(np.linalg.eigvalsh(sq[:, None] * mi * sq[None, :])[-1] for mi in minv)
+    lam_inv = max(lam_inv, 1.0 / lam_min)  # the whole path, not only the pulse window
+    kv_hi = limit / (dt * lam_inv) / (1.0 + BOUND_EPS)
+    spec = _Spec(
+        f_guard=F_t,
+        dt=dt,
+        limit=limit,
+        rho0=rho0,
+        rho_inf_hi=rho_inf_hi,
+        k_hi=k_hi,
+        kv_lo=KV_MIN,
+        kv_hi=kv_hi,
+        fixed=fixed,
+        kv_shape=kv_shape,
+        jtn=jtn,
+        minv=minv,
+        pulse=pulse,
+        h_m=law.h_max("sine"),
+    )
+    spec = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), spec)
+    prob = Problem(
+        threshold_N=F_t,
+        stiffness_N_per_m=K_t,
+        f_ref_N=f_ref,
+        tune=names,
+        scenario=scenario,
+        robot=robot,
+        dt=float(dt),
+        theorem1=theorem1,
+        params=params,
+        cfg=cfg,
+        spec=spec,
+        e0=np.asarray(e0),
+        lam_min_M=lam_min,
+        prior=(),
+    )
+    _check_fixed(prob)
+    if "kv" in names and ("k" in names or theorem1 != "off"):
+        # k_min(kv) grows as kv shrinks: bound kv from below so that k's box
+        # [k_min(kv), k_cap] is never empty (k fixed: Theorem 1 bounds kv instead of k)
+        k_cap = 0.999 * k_hi if "k" in names else fixed[0]
+        model, factor = ("static", K_OFF_FRACTION) if theorem1 == "off" else (theorem1, 1.0)
+        kv_lo = _kv_for_theorem1(prob, k_cap, model, factor)
+        prob = dataclasses.replace(prob, spec=prob.spec._replace(kv_lo=jnp.float64(kv_lo)))
+    return dataclasses.replace(prob, prior=tuple(_prior_constraints(prob)))
+
+
+def _check_fixed(prob: Problem):
+    """Fixed gains must themselves respect the discretisation limits (bad input)."""
+    fx = np.asarray(prob.spec.fixed)
+    L, dt = float(prob.spec.limit), prob.dt
+    if "kv" not in prob.tune and fx[3] > float(prob.spec.kv_hi) * (1 + 2 * BOUND_EPS):
+        raise ValueError(
+            f"fixed kv = {fx[3]:g} breaks the inner-loop limit dt*kv/lambda_min(M) <= {L:g} "
+            f"(kv <= {float(prob.spec.kv_hi):.3g}); tune kv or lower it"
+        )
+    if "k" not in prob.tune and "rho_inf" not in prob.tune:
+        sim.check_discretisation(fx[0], fx[2], dt, L)
+
+
+# ------------------------------------------------------------ a-priori feasibility
+
+
+def _prior_constraints(prob: Problem) -> list:
+    out = []
+    sp = prob.spec
+    F_t, K_t, f_ref = prob.threshold_N, prob.stiffness_N_per_m, prob.f_ref_N
+    f_cap = (1.0 - REACTION_MARGIN) * f_ref
+    if F_t > f_cap:
+        out.append(
+            Constraint(
+                "reaction_mode_at_f_ref",
+                f"target threshold {F_t:g} N is not below F_ref = {f_ref:g} N by "
+                f"{REACTION_MARGIN:.0%} (<= {f_cap:g} N): the stiffness at F_ref would not be "
+                "measured in reaction mode",
+                {"threshold_N": F_t, "f_ref_N": f_ref, "max_threshold_N": f_cap},
+            )
+        )
+    fx = np.asarray(sp.fixed)
+    tuned = prob.tune
+    kv_best = float(sp.kv_hi) if "kv" in tuned else fx[3]
+    if prob.theorem1 != "off":
+        d = float(_delta_jit(jnp.asarray(kv_best * np.asarray(sp.kv_shape)), sp, prob.theorem1))
+        k_min = F_t * d / float(sp.h_m)
+        k_cap = float(sp.k_hi) if "k" in tuned else fx[0]
+        if k_min >= k_cap:
+            f_max = float(sp.h_m) * k_cap / d
+            what = (
+                f"the discretisation limit with rho_inf <= {float(sp.rho_inf_hi):g} m needs "
+                f"k <= {float(sp.k_hi):.4g}"
+                if "k" in tuned
+                else f"k is fixed at {fx[0]:g}"
+            )
+            out.append(
+                Constraint(
+                    "theorem1_discretisation" if "k" in tuned else "theorem1",
+                    f"Theorem 1 needs k > F*delta/h_M = {k_min:.4g} m/s for {F_t:g} N "
+                    f"(delta = {d:.4g} m/s/N at kv = {kv_best:.3g}), but {what}: "
+                    f"at most {f_max:.3g} N is reachable",
+                    {"k_min": k_min, "k_max": k_cap, "max_threshold_N": f_max},
+                )
+            )
+    # stiffness floor: in reaction mode ė <= d, so max e <= rho(t_on) + F_ref ∫ δ_t dt
+    kv_low = float(sp.kv_lo) if "kv" in tuned else fx[3]
+    kvv = kv_low * np.asarray(sp.kv_shape)
+    impulse = prob.dt * float(
+        np.sum(np.asarray(sp.pulse) * np.sum(np.asarray(sp.jtn) ** 2 / kvv, axis=-1))
+    )
+    rho_hi = float(sp.rho_inf_hi) if "rho_inf" in tuned else fx[2]
+    t_on = float(prob.params.impact.t_on)
+    decay = 1.0 if "l" in tuned else math.exp(-fx[4] * t_on)  # l → 0 keeps ρ at ρ0
+    rho_on = rho_hi + (float(sp.rho0) - rho_hi) * decay
+    K_floor = f_ref / (rho_on + f_ref * impulse)
+    if K_t < K_floor:
+        out.append(
+            Constraint(
+                "stiffness_floor",
+                f"target stiffness {K_t:g} N/m is below the floor {K_floor:.4g} N/m: in "
+                f"reaction mode max|e| <= rho(t_on) + F_ref*int(delta dt) = {rho_on:.3g} + "
+                f"{f_ref * impulse:.4g} m for every admissible gain with kv >= {kv_low:.3g}",
+                {"K_floor_N_per_m": K_floor, "rho_on_m": rho_on, "impulse_m_per_N": impulse},
+            )
+        )
+    return out
+
+
+def _closest_problem(prob: Problem) -> Problem:
+    """The same problem with targets moved onto what the prior constraints allow."""
+    F_t, K_t = prob.threshold_N, prob.stiffness_N_per_m
+    for c in prob.prior:
+        if "max_threshold_N" in c.detail:
+            F_t = min(F_t, 0.95 * c.detail["max_threshold_N"])  # room for conservatism
+        if c.name == "stiffness_floor":
+            K_t = max(K_t, 1.02 * c.detail["K_floor_N_per_m"])
+    spec = prob.spec._replace(f_guard=jnp.float64(F_t))
+    return dataclasses.replace(prob, threshold_N=F_t, stiffness_N_per_m=K_t, spec=spec, prior=())
