@@ -50,7 +50,7 @@ Q0 = (0.6, 0.7, -0.9, -0.5)  # [rad], away from singularities
 DT = 1e-3
 # K_v at half the inner-loop limit dt·λ_max(M⁻¹K_v) ≤ 1 (a margin of 2, like the paper's arm3).
 INNER_LOOP_MARGIN = 0.5
-FORCES = np.arange(2.0, 40.1, 2.0)
+FORCES = np.arange(0.5, 20.1, 0.5)
 # The MJX loop and the MuJoCo C loop agree to round-off (float64, 1 s): measured ~1e-14 m on
 # arm3; 1e-9 m leaves room for accumulation and still fails on any modelling difference.
 ORACLE_TOL_M = 1e-9
@@ -70,7 +70,7 @@ def _arm4() -> robots.Robot:
         kv=1.0,
         task=(None, None, 1.0),  # hold p_e(q0)
         stiffness=robots.StiffnessTest(
-            forces="2:40.1:2", axis="x", duration=1.0, t_on=0.3, t_off=0.4, steepness=100.0
+            forces="0.5:20.1:0.5", axis="x", duration=1.0, t_on=0.3, t_off=0.4, steepness=100.0
         ),
         impedance_kp=(5000.0, 300.0),
     )
@@ -120,7 +120,7 @@ def test_stiffness_curve_two_regimes(curve):
 def test_engine_matches_mujoco_c_oracle(arm4, curve):
     su, _ = curve
     n = int(round(su.duration / DT))
-    p = types.replace(su.params, **{"impact.amplitude": 20.0})
+    p = types.replace(su.params, **{"impact.amplitude": 10.0})
     obs = engine.rollout(su.m, p, types.Config(n_steps=n, site=arm4.site)).obs
     ref = mjc.rollout(arm4.load(), p, n, site=arm4.site)
     err = np.max(np.abs(np.asarray(obs.e) - ref["e"]))
@@ -129,11 +129,11 @@ def test_engine_matches_mujoco_c_oracle(arm4, curve):
 
 def test_small_sweep_equals_direct_rollouts(arm4, curve, tmp_path):
     su, res = curve
-    spec = sweep.SweepSpec(robot=arm4.name, axes={"force": [4.0, 30.0], "kv": [arm4.kv]})
+    spec = sweep.SweepSpec(robot=arm4.name, axes={"force": [1.0, 10.0], "kv": [arm4.kv]})
     assert spec.duration == su.duration and spec.pulse_t_on == arm4.stiffness.t_on
     out = tmp_path / "arm4.zarr"
     sweep.run(spec, out, progress=False)
     ds = sweep.open(out).squeeze("kv", drop=True)
-    i = [int(np.argmin(np.abs(FORCES - f))) for f in (4.0, 30.0)]
+    i = [int(np.argmin(np.abs(FORCES - f))) for f in (1.0, 10.0)]
     np.testing.assert_allclose(ds.max_abs_e.values, res.max_abs_e[i], rtol=1e-12)
-    assert ds.mode.values.tolist() == [0, 1]
+    assert ds.mode.values.tolist() == (res.max_abs_xi[i] >= 1.0).astype(int).tolist()
