@@ -1,4 +1,4 @@
-"""The paper's section 4.2 scenarios on the simulated KUKA LWR4+ (``ppcr_jax.lwr``).
+"""The paper's section 4.2 scenarios on the simulated KUKA LWR4+ (``ppcr_jax.paper.section42``).
 
 * the stationary push test's configuration, defaults, Remark 2 and the discretisation;
 * the moving contact's start, speed and the person's back;
@@ -15,7 +15,7 @@ One module-scoped fixture runs all closed-loop cases: the two 0.3 s pushes and t
 contact in one vmapped call (3 rollouts × 3 s), plus the impedance baseline (1 rollout).
 The CLI adds one program (summary record, 2 pushes × 1.5 s); the threshold check re-uses
 the fixture's program (same model, shapes and config). The full feed-forward variant is
-exercised by ``lwr.reproduce_section`` (``ppcr reproduce``), not here.
+exercised by ``paper.section42.reproduce_section`` (``ppcr reproduce``), not here.
 """
 
 from __future__ import annotations
@@ -26,19 +26,30 @@ import jax
 import numpy as np
 import pytest
 
-from ppcr_jax import cli, law, lwr, robots, sim
-from ppcr_jax.robots.ik import site_position
+from ppcr_jax import cli, robots
+from ppcr_jax.core import theorem1
+from ppcr_jax.core.signals import quintic
+from ppcr_jax.paper import numbers
+from ppcr_jax.paper import section42 as s42
+from ppcr_jax.robots.ik import ik_position, site_position
+from ppcr_jax.robots.lwr4plus import P_PUSH, Q_PUSH, Q_PUSH_PAPER_DEG
+from ppcr_jax.scenarios import moving_contact as mc
 
 # Q_PUSH must put the flange on p_d (the brief's tolerance) [m].
 IK_POS_TOL_M = 1e-9
 # Re-solving the IK from the paper's q reproduces the stored constant (Gauss-Newton to
 # machine precision, null-space residual < 1e-9 rad) [rad].
 IK_REPRO_TOL_RAD = 1e-7
+# The paper states 0.66 m/s (two digits): ours must round to it (1%) [–].
+PEAK_SPEED_RTOL = 0.01
+# The quasi-static reaction stiffness at the paper's stated q vs its 204.37 N/m (202 N/m
+# computed; 5% leaves room for the AUTh inertia estimates, not for a wrong gain) [–].
+PAPERQ_QS_REACTION_RTOL = 0.05
 # Our FK of the moving contact's q(0) (regression, 0.01 mm) [m].
 P0_MOVING_FK = np.array([-0.65886, -0.05787, 0.63056])
 P0_TOL_M = 1e-5
 # Nominal/reaction apparent stiffness of the 10 N / 40 N, 0.3 s y-pushes. Quasi-statically
-# the ratio is c_nom/c_react = (k_s + kπ²/(4ρ∞))/k_s = 66.8 (lwr.quasi_static_stiffness);
+# the ratio is c_nom/c_react = (k_s + kπ²/(4ρ∞))/k_s = 66.8 (section42.quasi_static_stiffness);
 # a 0.3 s push builds up at most 1 − exp(−k_s·0.3 s) ≈ 59% of the reaction-mode static
 # error, and less because e_y stays inside its funnel for the first part of the push, so
 # the measured ratio is ≈ 12. Require 5: a loop whose reaction mode were not much softer
@@ -48,12 +59,12 @@ MIN_STIFFNESS_RATIO = 5.0
 # at Q_PUSH; 16,753 N/m measured with the gravity-only feed-forward).
 K_NOMINAL_RANGE = (5e3, 4e4)
 # ``ppcr stiffness --robot lwr4plus`` vs the fixture's rollouts of the same pushes: same
-# params (sim.default_params("lwr4plus") = lwr.push_params' timing), feed-forward and
+# params (the robot's default stiffness-test timing), feed-forward and
 # step, but a "summary" program over 1.5 s vs a "full" one over 3 s; max|e_y| is reached
 # during the push (t < 1 s), so the two differ only by the rounding of differently fused
 # XLA programs.
 CLI_VS_ROLLOUT_RTOL = 1e-9
-# The CLI's threshold bisection stops at 0.1 N (experiments.stiffness_curve's tol); pushes
+# The CLI's threshold bisection stops at 0.1 N (analysis.stiffness_curve's tol); pushes
 # this far outside its bracket must be nominal below and reaction above [N].
 THRESHOLD_MARGIN_N = 0.25
 # arm3's ``ppcr stiffness --json`` keys (tests/test_sim.py), which the LWR4+ must also have.
@@ -69,90 +80,97 @@ STIFFNESS_JSON_KEYS = {
 
 @pytest.fixture(scope="module")
 def model():
-    return lwr.make_model()
+    return s42.make_model()
 
 
 @pytest.fixture(scope="module")
 def runs(model):
     """(Scenarios, proposed-law Rollout [gravity ff], impedance Rollout), numpy leaves."""
     m = model
-    scen = lwr.Scenarios((lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N), extra=False)
-    assert scen.names == [f"push_{lwr.PUSH_SMALL_N:g}", f"push_{lwr.PUSH_LARGE_N:g}", "moving"]
-    return scen, lwr.run_scenarios(m, scen, "gravity"), lwr.run_impedance(m)
+    scen = s42.Scenarios((s42.PUSH_SMALL_N, s42.PUSH_LARGE_N), extra=False)
+    assert scen.names == [f"push_{s42.PUSH_SMALL_N:g}", f"push_{s42.PUSH_LARGE_N:g}", "moving"]
+    return scen, s42.run_scenarios(m, scen, "gravity"), s42.run_impedance(m)
 
 
 def _push(runs, F):
     scen, r, _ = runs
     i = scen.index(f"push_{F:g}")
-    o = lwr.take(r.obs, i)
-    return lwr.push_metrics(o, F, lwr.PUSH_T_ON, lwr.PUSH_T_ON + lwr.PUSH_DURATION), r, i
+    o = s42.take(r.obs, i)
+    return s42.push_metrics(o, F, s42.PUSH_T_ON, s42.PUSH_T_ON + s42.PUSH_DURATION), r, i
 
 
 # ---------------------------------------------------------------------- set-up (no JAX)
 
 
 def test_q_push_is_an_ik_solution_at_p_d():
-    mj = robots.load("lwr4plus")
-    assert np.linalg.norm(site_position(mj, lwr.SITE, lwr.Q_PUSH) - lwr.P_PUSH) <= IK_POS_TOL_M
-    np.testing.assert_allclose(lwr.push_q0(), lwr.Q_PUSH, rtol=0, atol=IK_REPRO_TOL_RAD)
-    # The stored configuration is the default of sim (one source of truth for both).
-    np.testing.assert_array_equal(np.asarray(sim.default_params("lwr4plus").q0), lwr.Q_PUSH)
+    rb = robots.get("lwr4plus")
+    mj = rb.load()
+    assert np.linalg.norm(site_position(mj, rb.site, Q_PUSH) - P_PUSH) <= IK_POS_TOL_M
+    q_paper = np.deg2rad(Q_PUSH_PAPER_DEG)
+    res = ik_position(mj, rb.site, np.asarray(P_PUSH), q_init=q_paper, q_rest=q_paper)
+    assert res.converged
+    np.testing.assert_allclose(res.q, Q_PUSH, rtol=0, atol=IK_REPRO_TOL_RAD)
+    # The stored configuration is the robot's default (one source of truth).
+    np.testing.assert_array_equal(np.asarray(rb.params().q0), Q_PUSH)
     # q7 is the paper's; the configuration is far from the paper's stated one (74 deg).
-    q_deg = np.rad2deg(lwr.Q_PUSH)
-    assert abs(q_deg[6] - lwr.Q_PUSH_PAPER_DEG[6]) < 1e-6
-    assert 70 < np.linalg.norm(q_deg - lwr.Q_PUSH_PAPER_DEG) < 80
+    q_deg = np.rad2deg(Q_PUSH)
+    assert abs(q_deg[6] - np.asarray(Q_PUSH_PAPER_DEG)[6]) < 1e-6
+    assert 70 < np.linalg.norm(q_deg - np.asarray(Q_PUSH_PAPER_DEG)) < 80
 
 
 def test_defaults_are_the_paper_push_test():
-    p = sim.default_params("lwr4plus")
+    p = robots.get("lwr4plus").params()
     g = p.gains
     assert [float(x) for x in (g.rho0, g.rho_inf, g.l, g.k_s, g.k)] == [0.01, 0.005, 20, 3, 0.4]
     np.testing.assert_array_equal(np.asarray(p.kv), [25, 50, 25, 25, 2.5, 0.25, 0.025])
-    np.testing.assert_array_equal(np.asarray(p.task.p0), lwr.P_PUSH)
-    np.testing.assert_array_equal(np.asarray(p.task.pf), lwr.P_PUSH)
+    np.testing.assert_array_equal(np.asarray(p.task.p0), P_PUSH)
+    np.testing.assert_array_equal(np.asarray(p.task.pf), P_PUSH)
     np.testing.assert_array_equal(np.asarray(p.impact.direction), [0.0, 1.0, 0.0])
     assert float(p.wall.stiffness) == 0.0 and float(p.damping) == 0.0
     # Remark 2 with e(0) = 0: any ρ0 > 0 is admissible, for any Δ < πk/4.
-    e0 = site_position(robots.load("lwr4plus"), lwr.SITE, np.asarray(p.q0)) - lwr.P_PUSH
+    rb = robots.get("lwr4plus")
+    e0 = site_position(rb.load(), rb.site, np.asarray(p.q0)) - np.asarray(P_PUSH)
     assert np.max(np.abs(e0)) < IK_POS_TOL_M
-    delta = 0.9 * float(law.bound(g.k))
-    assert np.all(law.remark2_rho0_min(e0, delta, float(g.k)) <= float(g.rho0))
+    delta = 0.9 * float(theorem1.bound(g.k))
+    assert np.all(theorem1.remark2_rho0_min(e0, delta, float(g.k)) <= float(g.rho0))
     # Discretisation at 1 ms: k π² dt / (4 ρ∞) = 0.197 < 1.
-    sim.check_discretisation(g.k, g.rho_inf, lwr.DT)
-    r = float(g.k) * np.pi**2 * lwr.DT / (4 * float(g.rho_inf))
+    theorem1.check_discretisation(g.k, g.rho_inf, s42.DT)
+    r = float(g.k) * np.pi**2 * s42.DT / (4 * float(g.rho_inf))
     assert abs(r - 0.197) < 1e-3
 
 
 def test_moving_contact_set_up():
-    p0 = lwr.moving_start()
+    p0 = mc.start()
     np.testing.assert_allclose(p0, P0_MOVING_FK, rtol=0, atol=P0_TOL_M)
-    assert 9e-3 < np.linalg.norm(p0 - lwr.P0_MOVING_PAPER) < 11e-3  # 10.2 mm
-    p = lwr.moving_params()
-    t = np.linspace(0.0, lwr.MOVING_DURATION, 4001)
-    _, v, _ = jax.vmap(lambda s: sim.quintic(s, p.task))(t)
+    assert 9e-3 < np.linalg.norm(p0 - np.asarray(mc.P0_PAPER)) < 11e-3  # 10.2 mm
+    p = mc.build(robots.get("lwr4plus"), None)
+    t = np.linspace(0.0, mc.DURATION, 4001)
+    _, v, _ = jax.vmap(lambda s: quintic(s, p.task))(t)
     speed = np.linalg.norm(np.asarray(v), axis=1).max()
-    assert abs(speed - lwr.peak_speed()) < 1e-6
-    assert abs(speed - 0.66) / 0.66 < 0.01  # the paper's 0.66 m/s
+    assert abs(speed - mc.peak_speed()) < 1e-6
+    v_paper = numbers.LWR_PEAK_SPEED_M_PER_S
+    assert abs(speed - v_paper) / v_paper < PEAK_SPEED_RTOL
     # The back's plane is normal to the path, 45% along it, facing the arm, and p_d
     # reaches it at the computed time.
-    point, normal, t_wall = lwr.wall_geometry()
-    d = lwr.P_F_MOVING - p0
+    point, normal, t_wall = mc.wall_geometry()
+    d = np.asarray(mc.P_F) - p0
     np.testing.assert_allclose(normal, -d / np.linalg.norm(d), atol=1e-15)
-    np.testing.assert_allclose(point, p0 + lwr.WALL_FRACTION * d, atol=1e-15)
-    pd_wall = np.asarray(sim.quintic(t_wall, p.task)[0])
+    np.testing.assert_allclose(point, p0 + mc.WALL_FRACTION * d, atol=1e-15)
+    pd_wall = np.asarray(quintic(t_wall, p.task)[0])
     assert abs(np.dot(pd_wall - point, normal)) < 1e-9
     assert float(p.wall.stiffness) == 35_000.0 and float(p.wall.mass) == 40.0
-    assert float(p.impedance.kp_high) == lwr.IMPEDANCE_KP
+    assert float(p.impedance.kp_high) == mc.IMPEDANCE_KP
 
 
 def test_quasi_static_stiffness():
     """K = c/(J K_v⁻¹ Jᵀ)_yy: the nominal/reaction ratio is the gains' (k_s + kπ²/4ρ∞)/k_s,
     and at the paper's stated q the reaction figure is close to the paper's 204 N/m."""
-    a = lwr.quasi_static_stiffness(lwr.Q_PUSH)
+    a = s42.quasi_static_stiffness(Q_PUSH)
     ratio = (3.0 + 0.4 * np.pi**2 / (4 * 0.005)) / 3.0
     assert abs(a["K_nominal_N_per_m"] / a["K_reaction_N_per_m"] - ratio) < 1e-9
-    b = lwr.quasi_static_stiffness(np.deg2rad(lwr.Q_PUSH_PAPER_DEG))
-    assert abs(b["K_reaction_N_per_m"] - 204.37) / 204.37 < 0.05
+    b = s42.quasi_static_stiffness(np.deg2rad(np.asarray(Q_PUSH_PAPER_DEG)))
+    Kr = numbers.LWR_K_REACTION_N_PER_M
+    assert abs(b["K_reaction_N_per_m"] - Kr) / Kr < PAPERQ_QS_REACTION_RTOL
 
 
 # ----------------------------------------------------------------------- closed loop
@@ -169,8 +187,8 @@ def test_everything_finite(runs):
 
 
 def test_small_push_stays_nominal_large_push_leaves_the_funnel(runs):
-    small, _, _ = _push(runs, lwr.PUSH_SMALL_N)
-    large, _, _ = _push(runs, lwr.PUSH_LARGE_N)
+    small, _, _ = _push(runs, s42.PUSH_SMALL_N)
+    large, _, _ = _push(runs, s42.PUSH_LARGE_N)
     assert small["mode"] == "nominal" and max(small["max_abs_xi"]) < 0.5
     assert large["mode"] == "reaction" and max(large["max_abs_xi"]) > 2.0
     # The large push leaves through x (J K_v⁻¹ Jᵀ couples y-forces into x) and along y.
@@ -182,8 +200,8 @@ def test_small_push_stays_nominal_large_push_leaves_the_funnel(runs):
 
 
 def test_nominal_stiffness_much_larger_than_reaction(runs):
-    small, _, _ = _push(runs, lwr.PUSH_SMALL_N)
-    large, _, _ = _push(runs, lwr.PUSH_LARGE_N)
+    small, _, _ = _push(runs, s42.PUSH_SMALL_N)
+    large, _, _ = _push(runs, s42.PUSH_LARGE_N)
     Kn, Kr = small["K_y_N_per_m"], large["K_y_N_per_m"]
     print(f"LWR4+ gravity ff: K nominal {Kn:,.0f} N/m, K reaction {Kr:,.0f} N/m")
     assert K_NOMINAL_RANGE[0] < Kn < K_NOMINAL_RANGE[1]
@@ -192,9 +210,9 @@ def test_nominal_stiffness_much_larger_than_reaction(runs):
 
 def test_moving_contact(runs):
     scen, r, imp = runs
-    o = lwr.take(r.obs, scen.index("moving"))
-    mv = lwr.moving_metrics(o)
-    mi = lwr.moving_metrics(imp.obs)
+    o = s42.take(r.obs, scen.index("moving"))
+    mv = s42.moving_metrics(o)
+    mi = s42.moving_metrics(imp.obs)
     print(
         f"LWR4+ moving contact (gravity ff): peak {mv['peak_force_N']:.1f} N, reaction "
         f"{mv['reaction_time_s']:.3f} s, nominal again {mv['return_after_release_s']:.3f} s "
@@ -207,11 +225,11 @@ def test_moving_contact(runs):
     assert np.abs(o.xi[before]).max() < 1.0
     # Proposed law: lower peak than the stiff impedance, and below ISO's transient limit.
     assert mv["peak_force_N"] < mi["peak_force_N"]
-    assert mv["peak_force_N"] < lwr.ISO_BACK_TRANSIENT_N
+    assert mv["peak_force_N"] < numbers.ISO_BACK_TRANSIENT_N
     # It goes into reaction mode on contact and comes back after the person has gone.
     assert mv["reaction_time_s"] > 0.1
     assert mv["t_first_reaction_s"] >= mv["t_contact_s"]
-    assert np.isfinite(mv["nominal_again_s"]) and mv["nominal_again_s"] < lwr.HORIZON_S
+    assert np.isfinite(mv["nominal_again_s"]) and mv["nominal_again_s"] < s42.HORIZON_S
     assert mv["return_after_release_s"] > 0.0
     after = o.t >= mv["nominal_again_s"]
     assert np.abs(o.xi[after]).max() < 1.0

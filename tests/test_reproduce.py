@@ -10,7 +10,7 @@ import re
 
 import pytest
 
-from ppcr_jax import cli, sim
+from ppcr_jax import cli, robots
 
 # "comparable" (Fig. 8: the proposed law vs the practical 0.2 s switch): within a factor
 # of 1.5 either way — the paper shows the two curves at the same scale, not equal.
@@ -36,8 +36,8 @@ TRACKING_MAX_ERROR_M = 1e-3
 TRACKING_IMPEDANCE_FACTOR = 10.0
 # |ξ| < 1 is the funnel (nominal operation) by definition of the law (Fig. 7's claim).
 FUNNEL_XI = 1.0
-# The moving-contact rollout lasts 3 s (ppcr_jax.lwr.HORIZON_S; p_d moves for the first
-# 2 s): the arm must be in nominal mode again before its end.
+# The moving-contact rollout lasts 3 s (scenarios.moving_contact.HORIZON_S; p_d moves for
+# the first 2 s): the arm must be in nominal mode again before its end.
 LWR_MOVING_DURATION_S = 3.0
 # A figure of the report (a 12-panel-or-less matplotlib PNG with axes, lines and labels)
 # is well above 10 kB; an empty or failed savefig is a few kB at most.
@@ -184,10 +184,10 @@ def test_rho_inf_sweep_lower_and_earlier(run):
     for a, b in zip(rows, rows[1:], strict=False):
         assert b["first_peak_N"] < a["first_peak_N"]
         assert b["first_peak_time_s"] < a["first_peak_time_s"]
-    # (ratio ≤ 1 itself is enforced by sim.check_discretisation before each rollout, so the
+    # (ratio ≤ 1 itself is enforced by theorem1.check_discretisation before each rollout, so the
     # run's success implies it.) The recorded ratio is that of the row's own dt and ρ∞ with
     # the paper's k, and no row of the sweep diverged.
-    k = float(sim.default_params("arm3").gains.k)
+    k = float(robots.get("arm3").params().gains.k)
     for r in rows:
         assert not r["diverged"], r
         expected = k * math.pi**2 * r["dt_s"] / (4 * r["rho_inf"])

@@ -48,7 +48,7 @@ from ..core import law, theorem1
 from ..core.types import Config, replace
 from ..engine import make_model as _make_model
 from ..engine import rollout, rollout_batch
-from ..robots.lwr4plus import P_PUSH, Q_PUSH, Q_PUSH_PAPER_DEG
+from ..robots.lwr4plus import Q_PUSH, Q_PUSH_PAPER_DEG
 from ..scenarios import moving_contact
 from . import figures
 
@@ -218,7 +218,7 @@ def take(obs, i):
 
 
 def push_metrics(o, amplitude: float, t_on: float, t_off: float) -> dict:
-    """Metrics of one push rollout ``o`` (``sim.Obs``, numpy, time axis first).
+    """Metrics of one push rollout ``o`` (``Obs``, numpy, time axis first).
 
     K_y = F_E/max|e_y| [N/m] over t ≥ t_on; max|ξ| per axis after onset; the mode
     (reaction if any |ξ_i| ≥ 1), the axis that left the funnel first, the return time
@@ -246,7 +246,7 @@ def push_metrics(o, amplitude: float, t_on: float, t_off: float) -> dict:
 
 
 def moving_metrics(o, dt: float = DT) -> dict:
-    """Metrics of one moving-contact rollout ``o`` (``sim.Obs``, numpy).
+    """Metrics of one moving-contact rollout ``o`` (``Obs``, numpy).
 
     Contact: first/last instants with ‖F‖ > 0; peak ‖F‖ and when; the largest force more
     than ``TRANSIENT_WINDOW_S`` after the first contact (compared with F_qs); time with any
@@ -291,8 +291,156 @@ def moving_metrics(o, dt: float = DT) -> dict:
             i1 = min(int(round(res["t_release_s"] / dt)), len(t) - 1)
             xi_rel = float(np.abs(o.xi[i1]).max())
             res["xi_at_release"] = xi_rel
-            # Remark 3 with k_s = 3 1/s: ln|ξ(t_e)|/k_s once the disturbance is gone.
-            res["remark3_return_s"] = float(np.log(max(xi_rel, 1.0)) / K_S)
+            # Remark 3: ln|ξ(t_e)|/k_s once the disturbance is gone.
+            res["remark3_return_s"] = float(np.log(max(xi_rel, 1.0)) / ROBOT.gains["k_s"])
     return res
 
 
+def _curve(scen: Scenarios, r) -> tuple[dict, object]:
+    """The stiffness curve of the batch's push grid (``analysis.curve_from_summary``, modes
+    from any axis) as a JSON-able dict, and the ``StiffnessResult``. ``r``: the batch's
+    ``Rollout`` (numpy). K = F/max|e_y|; nominal plateau: every |ξ_i| < 1; reaction
+    plateau: F ≥ 30 N with |ξ_y| ≥ 1 (forces where only x has left its funnel still see
+    the nominal y stiffness and belong to neither)."""
+    n = len(scen.forces)
+    s = take(r.summary, slice(0, n))
+    res = curve_from_summary(
+        scen.forces, s.max_abs_xi, s.max_abs_xi_all, s.max_abs_e, s.diverged, "any"
+    )
+    return {
+        "forces_N": res.forces.tolist(),
+        "K_N_per_m": res.stiffness.tolist(),
+        "max_abs_xi_all": res.max_abs_xi_all.tolist(),
+        "max_abs_xi_y": res.max_abs_xi.tolist(),
+        "threshold_bracket_N": list(res.threshold_bracket),
+        "threshold_y_bracket_N": list(metrics.threshold_from_grid(res.forces, res.max_abs_xi)),
+        "K_nominal_N_per_m": res.K_nominal_N_per_m,
+        "K_reaction_N_per_m": res.K_reaction_N_per_m,
+    }, res
+
+
+def reproduce_section(
+    out_dir,
+    quick: bool = False,
+    progress: Callable[[str], None] | None = None,
+    feedforwards: tuple[str, ...] = FEEDFORWARDS,
+) -> dict:
+    """The paper's section 4.2 on the simulated LWR4+: figures and metrics.
+
+    Args:
+      out_dir: folder for the PNGs (created).
+      quick: the 10 N push grid and no threshold refinement (the full run: 2.5 N grid and
+        batched bisection of the any-axis threshold to ``THRESHOLD_TOL_N``, re-using the
+        program).
+      progress: optional callback, called with a short stage name after each stage
+        (``len(feedforwards) + 2`` calls).
+      feedforwards: the variants to run, a subset of ("gravity", "full") containing
+        "gravity" (the paper's experiment). Each is one compiled program; "full" is the
+        most expensive to compile (≈ 1-2 min on a busy 2-core CPU).
+    Returns:
+      a JSON-able metrics dict (keys ``lwr.*``); ``paper.report`` turns it into report rows.
+    """
+    t_start = time.time()
+    ffs = tuple(feedforwards)
+    if "gravity" not in ffs or not set(ffs) <= set(FEEDFORWARDS):
+        raise ValueError(
+            f"feedforwards must contain 'gravity' and be within {FEEDFORWARDS}, got {ffs}"
+        )
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    step = progress or (lambda s: None)
+    g = ROBOT.params(jnp.float64).gains
+    theorem1.check_discretisation(g.k, g.rho_inf, DT)
+    ratio = float(theorem1.discretisation_ratio(float(g.k), float(g.rho_inf), DT))
+    m = make_model()
+    scen = Scenarios(push_forces(quick))
+    nF = len(scen.forces)
+    res, curves = {}, {}
+    for ff in ffs:
+        r = run_scenarios(m, scen, ff)
+        res[ff] = r
+        c, st = _curve(scen, r)
+        if not quick:
+
+            def evaluate(f, ff=ff):
+                # The same compiled program (same shapes), new amplitudes.
+                rr = rollout_batch(m, scen.with_forces(f), config(ff))
+                s = take(rr.summary, slice(0, nF))
+                return np.asarray(s.max_abs_xi_all), np.asarray(s.diverged)
+
+            st = refine_threshold(st, evaluate, batch=nF, tol=THRESHOLD_TOL_N)
+        c["threshold_N"] = st.threshold_N
+        c["threshold_refined_bracket_N"] = list(st.threshold_bracket)
+        curves[ff] = c
+        step(f"LWR4+ proposed law, {ff} feed-forward")
+    imp = run_impedance(m)
+    step("LWR4+ impedance baseline")
+
+    pushes, obs_push = {}, {}
+    for ff in ffs:
+        for F in (PUSH_SMALL_N, PUSH_LARGE_N):
+            o = take(res[ff].obs, scen.index(f"push_{F:g}"))
+            obs_push[(ff, F)] = o
+            pushes[f"{ff}.push_{F:g}N"] = push_metrics(o, F, PUSH_T_ON, PUSH_T_ON + PUSH_DURATION)
+            for tag, dur in (
+                ("long", PUSH_LONG_DURATION),
+                ("paperq", PUSH_DURATION),
+                ("paperq_long", PUSH_LONG_DURATION),
+            ):
+                if f"{tag}_{F:g}" not in scen.names:
+                    continue
+                o = take(res[ff].obs, scen.index(f"{tag}_{F:g}"))
+                pushes[f"{ff}.{tag}_{F:g}N"] = push_metrics(o, F, PUSH_T_ON, PUSH_T_ON + dur)
+    moving, obs_moving = {}, {}
+    for ff in ffs:
+        o = take(res[ff].obs, scen.index("moving"))
+        obs_moving[f"proposed, {ff} ff"] = o
+        moving[ff] = moving_metrics(o)
+    obs_moving["impedance"] = imp.obs
+    moving["impedance"] = moving_metrics(imp.obs)
+    point, normal, t_wall = moving_contact.wall_geometry()
+    diverged = {
+        ff: [n for n, dv in zip(scen.names, res[ff].summary.diverged, strict=True) if dv]
+        for ff in ffs
+    }
+    diverged["impedance"] = ["moving"] if bool(imp.summary.diverged) else []
+
+    figures.fig_push(
+        obs_push, out / "lwr_fig10_push.png", PUSH_SMALL_N, PUSH_LARGE_N, PUSH_T_ON, PUSH_DURATION
+    )
+    figures.fig_curve(curves, out / "lwr_stiffness.png", PUSH_DURATION)
+    figures.fig_moving_path(
+        obs_moving["proposed, gravity ff"],
+        imp.obs,
+        out / "lwr_fig13_path.png",
+        moving_contact.IMPEDANCE_KP,
+    )
+    figures.fig_moving_force(obs_moving, out / "lwr_fig14_force.png")
+    step("LWR4+ figures")
+
+    q_push, q_paper_deg = np.asarray(Q_PUSH), np.asarray(Q_PUSH_PAPER_DEG)
+    p0, p0_paper = moving_contact.start(), np.asarray(moving_contact.P0_PAPER)
+    return {
+        "lwr.q_push_deg": np.rad2deg(q_push).tolist(),
+        "lwr.q_push_paper_deg": q_paper_deg.tolist(),
+        "lwr.q_push_distance_deg": float(np.linalg.norm(np.rad2deg(q_push) - q_paper_deg)),
+        "lwr.discretisation_ratio": ratio,
+        "lwr.quasi_static": {
+            "q_push": quasi_static_stiffness(q_push),
+            "q_paper": quasi_static_stiffness(np.deg2rad(q_paper_deg)),
+        },
+        "lwr.push": pushes,
+        "lwr.curve": curves,
+        "lwr.moving": moving,
+        "lwr.moving.p0_m": p0.tolist(),
+        "lwr.moving.p0_paper_m": p0_paper.tolist(),
+        "lwr.moving.p0_offset_m": float(np.linalg.norm(p0 - p0_paper)),
+        "lwr.moving.peak_speed_m_per_s": moving_contact.peak_speed(),
+        "lwr.moving.wall_point_m": point.tolist(),
+        "lwr.moving.wall_normal": normal.tolist(),
+        "lwr.moving.t_pd_at_wall_s": t_wall,
+        "lwr.diverged": diverged,
+        "lwr.quick": quick,
+        "lwr.feedforwards": list(ffs),
+        "lwr.seconds": time.time() - t_start,
+    }
