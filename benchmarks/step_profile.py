@@ -1,11 +1,11 @@
 #!/usr/bin/env python
 """Where the time of one closed-loop control period goes (arm3 / LWR4+, batched, CPU).
 
-Cumulative stages of one period of ``sim._rollout``, each jitted and vmapped over a batch
+Cumulative stages of one period of ``engine.simulate``, each jitted and vmapped over a batch
 of random states, timed as µs per env-step (best of ``--reps`` calls, after compile):
 
 1. ``stages``: MJX kinematics, com, composite inertia, transmission, com velocities, RNE
-   bias (``sim._stages``);
+   bias (``model.stages``);
 2. ``+ jac, M, chol``: the site position and Jacobian (``mjx.jac``), ``full_m`` and its
    unrolled Cholesky factor;
 3. ``+ controller``: the proposed law (27)-(28) with ``feedforward="full"``;
@@ -31,7 +31,7 @@ import re
 import sys
 import time
 
-XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"  # = ppcr_jax.cli.XLA_CPU_FLAG
+XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"  # = ppcr_jax.runtime.XLA_CPU_FLAG
 
 
 def _hlo_counts(compiled) -> dict:
@@ -60,17 +60,19 @@ def main(argv=None) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from ppcr_jax import robots, sim
-    from ppcr_jax._mjx import mjx
+    from ppcr_jax import engine, robots
+    from ppcr_jax.core import types
+    from ppcr_jax.engine import controllers, linalg, model
+    from ppcr_jax.engine._mjx import mjx
 
     dtype = getattr(jnp, a.dtype)
-    mjm = robots.load(a.robot)
-    m = sim.make_model(mjm, dtype, dt=1e-3)
-    site = robots.spec(a.robot).site
-    sid = sim._site_id(m, site)
+    mjm = robots.get(a.robot).load()
+    m = engine.make_model(mjm, dtype, dt=1e-3)
+    site = robots.get(a.robot).site
+    sid = model.site_id(m, site)
     bid = int(np.asarray(m.site_bodyid)[sid])
-    params = sim.default_params(a.robot, dtype)
-    cfg = sim.Config(n_steps=1, site=site)
+    params = robots.get("arm3").params(a.robot, dtype)
+    cfg = types.Config(n_steps=1, site=site)
     rng = np.random.default_rng(0)
     q = jnp.asarray(np.asarray(params.q0) + 0.05 * rng.standard_normal((a.batch, mjm.nq)), dtype)
     qd = jnp.asarray(0.1 * rng.standard_normal((a.batch, mjm.nv)), dtype)
@@ -81,21 +83,23 @@ def main(argv=None) -> int:
 
     def upto(level):
         def one(qi, qdi):
-            d = sim._stages(m, d0.replace(qpos=qi, qvel=qdi))
+            d = model.stages(m, d0.replace(qpos=qi, qvel=qdi))
             if level == 1:
                 return d.qfrc_bias, d.cdof_dot
-            p_, J = sim._site_jac(m, d, sid, bid)
+            p_, J = model.site_jac(m, d, sid, bid)
             M = mjx.full_m(m, d)
-            L = sim._cholesky(M)
+            L = linalg.cholesky(M)
             if level == 2:
                 return p_, J, L
             t = jnp.asarray(0.5, dtype)
-            st = sim._State(t=t, p=p_, J=J, M=M, L=L, bias=d.qfrc_bias, q=d.qpos, qd=d.qvel)
-            u, e, xi, rho = sim._proposed(m, d, st, params, cfg, sid, bid)
+            st = controllers.State(
+                t=t, p=p_, J=J, M=M, L=L, bias=d.qfrc_bias, q=d.qpos, qd=d.qvel, t_contact=t
+            )
+            u, e, xi, rho = controllers.REGISTRY["proposed"](m, d, st, params, cfg, sid, bid)
             if level == 3:
                 return u, xi
             F = jnp.zeros(3, dtype)
-            dn = sim._finish(m, d, u, F, J, L)
+            dn = model.finish(m, d, u, F, J, L)
             return dn.qpos, dn.qvel, xi
 
         return jax.jit(jax.vmap(one))
@@ -112,9 +116,9 @@ def main(argv=None) -> int:
         rows.append(dict(stage=name, us_per_env_step=1e6 * best / a.batch, compile_s=tc))
         rows[-1].update(_hlo_counts(c))
 
-    bp = sim.broadcast(params, a.batch)
-    rcfg = sim.Config(n_steps=a.steps, record="summary", site=site)
-    fn = sim._compiled(m, rcfg, batched=True)
+    bp = types.broadcast(params, a.batch)
+    rcfg = types.Config(n_steps=a.steps, record="summary", site=site)
+    fn = engine.loop._compiled(m, rcfg, batched=True)
     t0 = time.perf_counter()
     c = fn.lower(bp).compile()
     tc = time.perf_counter() - t0

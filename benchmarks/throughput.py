@@ -2,7 +2,7 @@
 """Closed-loop throughput of the MJX rollout against a MuJoCo-C peer measured in the same run.
 
 For each robot (arm3: 3-DOF, lwr4plus: 7-DOF), dtype (float32, float64) and batch size
-(1, 256, 4096) this measures the batched rollout of ``sim.rollout_batch`` (controller
+(1, 256, 4096) this measures the batched rollout of ``engine.rollout_batch`` (controller
 "proposed", feedforward "full", ``record="summary"``, the paper's force pulse with
 amplitudes 5..60 N across the batch):
 
@@ -73,7 +73,7 @@ SHARDED_BATCH = 4096
 SHARDED_DEVICES = 2
 
 
-# The XLA CPU flag that the `ppcr` CLI and the tests set (ppcr_jax.cli.XLA_CPU_FLAG; kept
+# The XLA CPU flag that the `ppcr` CLI and the tests set (ppcr_jax.runtime.XLA_CPU_FLAG; kept
 # literal so that the parent process imports no JAX).
 XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
 
@@ -98,26 +98,28 @@ def _batch_params(robot, dtype, n):
     """The robot's default params, batched, with pulse amplitudes 5..60 N across the batch."""
     import numpy as np
 
-    from ppcr_jax import sim
+    from ppcr_jax import robots
+    from ppcr_jax.core import types
 
-    p = sim.broadcast(sim.default_params(robot, dtype), n)
+    p = types.broadcast(robots.get(robot).params(dtype), n)
     amps = np.linspace(5.0, 60.0, n) if n > 1 else np.array([10.0])
-    return sim.replace(p, **{"impact.amplitude": amps})
+    return types.replace(p, **{"impact.amplitude": amps})
 
 
 def _program(robot, dtype_name, batch, n_steps):
-    """(jitted batched rollout, its arguments) as ``sim.rollout_batch`` would run it."""
+    """(jitted batched rollout, its arguments) as ``engine.rollout_batch`` would run it."""
     import jax.numpy as jnp
 
-    from ppcr_jax import robots, sim
+    from ppcr_jax import engine, robots
+    from ppcr_jax.core import types
 
     dtype = getattr(jnp, dtype_name)
-    m = sim.make_model(robots.load(robot), dtype, dt=DT)
+    m = engine.make_model(robots.get(robot).load(), dtype, dt=DT)
     params = _batch_params(robot, dtype, batch)
-    cfg = sim.Config(n_steps=n_steps, record="summary", site=robots.spec(robot).site)
-    sim._validate(m, params, cfg)  # what rollout_batch checks before its jit
+    cfg = types.Config(n_steps=n_steps, record="summary", site=robots.get(robot).site)
+    engine.loop._validate(m, params, cfg)  # what rollout_batch checks before its jit
     # rollout_batch's own compiled entry (the model closed over): fn(params).
-    return sim._compiled(m, cfg, batched=True), (params,)
+    return engine.loop._compiled(m, cfg, batched=True), (params,)
 
 
 def _peer_setup(robot):
@@ -126,12 +128,12 @@ def _peer_setup(robot):
     import jax.numpy as jnp
     import numpy as np
 
-    from ppcr_jax import robots, sim
+    from ppcr_jax import robots
 
     with jax.enable_x64(True):  # also in an x64-off child
-        params = sim.default_params(robot, jnp.float64)
+        params = robots.get(robot).params(jnp.float64)
     params = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float64), params)
-    return robots.load(robot), params, robots.spec(robot).site
+    return robots.get(robot).load(), params, robots.get(robot).site
 
 
 def _peer(peer, n_steps, repeats):
@@ -140,7 +142,7 @@ def _peer(peer, n_steps, repeats):
     Returns (best control steps per wall second, control steps per CPU second of the
     calling thread; the peer is single-threaded, and idle XLA pool threads are not its).
     """
-    from ppcr_jax import mjc
+    from ppcr_jax.oracle import mjc
 
     mj_model, params, site = peer
     best, c0 = float("inf"), time.thread_time()

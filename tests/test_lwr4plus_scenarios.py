@@ -260,7 +260,7 @@ def test_cli_stiffness_defaults_are_the_paper_push_test(stiffness_json):
     assert out["feedforward"] == "gravity" and out["mode_axes"] == "any"
     assert out["duration_s"] == 1.5
     assert out["kv"] == [25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025]
-    assert [r["F_N"] for r in out["rows"]] == [lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N]
+    assert [r["F_N"] for r in out["rows"]] == [s42.PUSH_SMALL_N, s42.PUSH_LARGE_N]
     assert not any(r["diverged"] for r in out["rows"])
 
 
@@ -268,7 +268,7 @@ def test_cli_stiffness_matches_direct_push_rollouts(stiffness_json, runs):
     """Each row's K = F/max|e_y| and mode equal those of the independent full-record push
     rollout at the same force; the modes are the paper's (10 N nominal, 40 N reaction)."""
     rows = {r["F_N"]: r for r in stiffness_json["rows"]}
-    for F, paper_mode in ((lwr.PUSH_SMALL_N, "nominal"), (lwr.PUSH_LARGE_N, "reaction")):
+    for F, paper_mode in ((s42.PUSH_SMALL_N, "nominal"), (s42.PUSH_LARGE_N, "reaction")):
         direct, _, _ = _push(runs, F)
         r = rows[F]
         assert r["K_N_per_m"] == pytest.approx(direct["K_y_N_per_m"], rel=CLI_VS_ROLLOUT_RTOL)
@@ -279,22 +279,22 @@ def test_cli_stiffness_matches_direct_push_rollouts(stiffness_json, runs):
         )
         assert r["mode"] == direct["mode"] == paper_mode
     # One force per plateau: the medians are those rows.
-    assert stiffness_json["K_nominal_N_per_m"] == rows[lwr.PUSH_SMALL_N]["K_N_per_m"]
-    assert stiffness_json["K_reaction_N_per_m"] == rows[lwr.PUSH_LARGE_N]["K_N_per_m"]
+    assert stiffness_json["K_nominal_N_per_m"] == rows[s42.PUSH_SMALL_N]["K_N_per_m"]
+    assert stiffness_json["K_reaction_N_per_m"] == rows[s42.PUSH_LARGE_N]["K_N_per_m"]
 
 
 def test_cli_stiffness_threshold_separates_fresh_rollouts(stiffness_json, model):
     """Pushes just below / above the CLI's threshold bracket, simulated afresh (full
-    record, any-axis mode of ``lwr.push_metrics``), are nominal / reaction."""
+    record, any-axis mode of ``s42.push_metrics``), are nominal / reaction."""
     lo, hi = stiffness_json["threshold_bracket_N"]
-    assert lwr.PUSH_SMALL_N < lo < hi < lwr.PUSH_LARGE_N
+    assert s42.PUSH_SMALL_N < lo < hi < s42.PUSH_LARGE_N
     assert hi - lo <= 0.1 + 1e-12
     below, above = lo - THRESHOLD_MARGIN_N, hi + THRESHOLD_MARGIN_N
-    scen = lwr.Scenarios((below, above), extra=False)  # the fixture's shapes: no compile
-    r = lwr.run_scenarios(model, scen, "gravity")
+    scen = s42.Scenarios((below, above), extra=False)  # the fixture's shapes: no compile
+    r = s42.run_scenarios(model, scen, "gravity")
     for F, mode in ((below, "nominal"), (above, "reaction")):
-        o = lwr.take(r.obs, scen.index(f"push_{F:g}"))
-        m = lwr.push_metrics(o, F, lwr.PUSH_T_ON, lwr.PUSH_T_ON + lwr.PUSH_DURATION)
+        o = s42.take(r.obs, scen.index(f"push_{F:g}"))
+        m = s42.push_metrics(o, F, s42.PUSH_T_ON, s42.PUSH_T_ON + s42.PUSH_DURATION)
         assert m["mode"] == mode, (F, m["max_abs_xi"])
 
 
@@ -329,31 +329,31 @@ SWEEP_VS_ROLLOUT_RTOL = 1e-9
 
 def test_sweep_push_and_moving_contact_equal_the_scenario_rollouts(runs, tmp_path):
     """`ppcr_jax.sweep` on scenarios "push" and "moving_contact" (gravity feed-forward)
-    gives the values that the direct rollouts of ``lwr.push_params``/``lwr.moving_params``
+    gives the values that the direct rollouts of ``s42.push_params``/``s42.moving_params``
     (the ``runs`` fixture, full records, metrics from the trajectories) give."""
     from ppcr_jax import sweep
 
     scen, r, _ = runs
-    common = dict(robot="lwr4plus", duration=lwr.HORIZON_S, feedforward="gravity")
+    common = dict(robot="lwr4plus", duration=s42.HORIZON_S, feedforward="gravity")
     push = sweep.SweepSpec(
         scenario="push",
-        pulse_t_on=lwr.PUSH_T_ON,
-        pulse_t_off=lwr.PUSH_T_ON + lwr.PUSH_DURATION,
-        axes={"force": [lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N]},
+        pulse_t_on=s42.PUSH_T_ON,
+        pulse_t_off=s42.PUSH_T_ON + s42.PUSH_DURATION,
+        axes={"force": [s42.PUSH_SMALL_N, s42.PUSH_LARGE_N]},
         **common,
     )
     moving = sweep.SweepSpec(scenario="moving_contact", axes={"k": [0.4]}, **common)
     ds_push = sweep.open(sweep.run(push, tmp_path / "push.zarr", progress=False)["out"])
     ds_mov = sweep.open(sweep.run(moving, tmp_path / "mov.zarr", progress=False)["out"])
-    for F in (lwr.PUSH_SMALL_N, lwr.PUSH_LARGE_N):
-        o = lwr.take(r.obs, scen.index(f"push_{F:g}"))
-        after = o.t >= lwr.PUSH_T_ON
+    for F in (s42.PUSH_SMALL_N, s42.PUSH_LARGE_N):
+        o = s42.take(r.obs, scen.index(f"push_{F:g}"))
+        after = o.t >= s42.PUSH_T_ON
         e_y = np.max(np.abs(o.e[after, 1]))
         pt = ds_push.sel(force=F)
         np.testing.assert_allclose(float(pt.max_abs_e), e_y, rtol=SWEEP_VS_ROLLOUT_RTOL)
         np.testing.assert_allclose(float(pt.stiffness), F / e_y, rtol=SWEEP_VS_ROLLOUT_RTOL)
         assert int(pt.mode) == int(np.max(np.abs(o.xi[after, 1])) >= 1.0)
-    o = lwr.take(r.obs, scen.index("moving"))
+    o = s42.take(r.obs, scen.index("moving"))
     peak = np.max(np.linalg.norm(o.force, axis=1))
     np.testing.assert_allclose(
         float(ds_mov.peak_force.sel(k=0.4)), peak, rtol=SWEEP_VS_ROLLOUT_RTOL

@@ -15,14 +15,18 @@ def subplots(nrows: int = 1, ncols: int = 1, **kwargs):
     """``(fig, axes)`` like ``pyplot.subplots``, on a standalone ``Figure``."""
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=kwargs.pop("figsize", None), layout=kwargs.pop("layout", None))
+    fig = Figure(figsize=kwargs.pop("figsize", None))
     axes = fig.subplots(nrows, ncols, **kwargs)
     return fig, axes
 
 
 def save(fig, path) -> pathlib.Path:
     """Write ``fig`` as a PNG at ``path`` (folders created); returns the path."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    FigureCanvasAgg(fig)  # render with Agg whatever pyplot's backend is
+    fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     return path

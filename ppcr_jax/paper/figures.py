@@ -4,19 +4,18 @@ file and returns its path; inputs are numpy arrays, ``Obs`` of one rollout, or r
 ``analysis`` and ``paper.section41``/``section42``.
 
 Importing this module selects no matplotlib backend: the figures are bare
-``matplotlib.figure.Figure`` objects rendered by the Agg canvas in ``save``, so they are
-written headless while an interactive session keeps its own pyplot backend.
+``matplotlib.figure.Figure`` objects rendered by the Agg canvas in
+``analysis.plotting.save``, so they are written headless while an interactive session
+keeps its own pyplot backend.
 """
 
 from __future__ import annotations
 
-import pathlib
-
 import jax.numpy as jnp
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
+from ..analysis.plotting import save
+from ..analysis.plotting import subplots as _subplots
 from ..core import law, theorem1
 from . import numbers
 
@@ -38,24 +37,6 @@ __all__ = [
 ]
 
 _AX_COLORS = {"x": "tab:blue", "y": "tab:green", "z": "black"}
-
-
-def _subplots(*args, figsize=None, **kwargs):
-    """(figure, axes) like ``pyplot.subplots``, on a ``matplotlib.figure.Figure`` that no
-    pyplot backend manages (nothing to close, no display needed)."""
-    fig = Figure(figsize=figsize)
-    return fig, fig.subplots(*args, **kwargs)
-
-
-def save(fig, path) -> pathlib.Path:
-    """Render ``fig`` (a bare ``Figure`` of ``_subplots``) with the Agg canvas to ``path``
-    (PNG, 130 dpi) and return the path. No pyplot state is touched."""
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    FigureCanvasAgg(fig)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    return path
 
 
 def fig_errors(cases, path, title="Position error responses (paper Fig. 4)"):
