@@ -364,8 +364,8 @@ def test_sweep_push_and_moving_contact_equal_the_scenario_rollouts(runs, tmp_pat
 @pytest.mark.parametrize(
     "kw, words",
     [
-        (dict(robot="arm3", scenario="push"), "defined for robot 'lwr4plus'"),
-        (dict(robot="lwr4plus", scenario="wall"), "defined for robot 'arm3'"),
+        (dict(robot="arm3", scenario="moving_contact"), "defined for 'lwr4plus' only"),
+        (dict(robot="lwr4plus", scenario="wall"), "does not support robot 'lwr4plus'"),
         (dict(robot="lwr4plus", scenario="moving_contact", axes={"force": [10.0]}), "force"),
         (dict(robot="lwr4plus", scenario="push", feedforward="none"), "feedforward"),
     ],
