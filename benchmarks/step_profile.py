@@ -31,7 +31,7 @@ import re
 import sys
 import time
 
-XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"  # = ppcr_jax.runtime.XLA_CPU_FLAG
+from ppcr_jax.runtime import XLA_CPU_FLAG  # noqa: E402  (imports no JAX)
 
 
 def _hlo_counts(compiled) -> dict:

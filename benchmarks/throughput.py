@@ -73,9 +73,8 @@ SHARDED_BATCH = 4096
 SHARDED_DEVICES = 2
 
 
-# The XLA CPU flag that the `ppcr` CLI and the tests set (ppcr_jax.runtime.XLA_CPU_FLAG; kept
-# literal so that the parent process imports no JAX).
-XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
+# The XLA CPU flag that ``import ppcr_jax`` sets (importing ppcr_jax.runtime imports no JAX).
+from ppcr_jax.runtime import XLA_CPU_FLAG  # noqa: E402
 
 
 def log(*args):

@@ -22,9 +22,9 @@ __all__ = ["XLA_CPU_FLAG", "backend_started", "configure", "ensure_xla_flags", "
 # XLA's CPU fusion emitters make MJX's kinematics of the 7-link LWR4+ ~350x slower.
 XLA_CPU_FLAG = "--xla_cpu_use_fusion_emitters=false"
 _DEVICE_FLAG = "--xla_force_host_platform_device_count"
-# The persistent compilation cache (override with PPCR_JAX_CACHE); programs that took
-# longer than this to compile are stored [s].
-CACHE_DIR = os.environ.get("PPCR_JAX_CACHE", os.path.expanduser("~/.cache/ppcr_jax"))
+# The persistent compilation cache: $PPCR_JAX_CACHE, else this folder; programs that took
+# longer than CACHE_MIN_COMPILE_S to compile are stored [s].
+DEFAULT_CACHE_DIR = os.path.expanduser("~/.cache/ppcr_jax")
 CACHE_MIN_COMPILE_S = 1.0
 
 
@@ -77,8 +77,8 @@ def set_host_devices(n: int) -> None:
 
 def configure(precision: str = "float64", devices: int | None = None):
     """Set JAX up for an application: ``precision`` "float64" enables x64; the persistent
-    compilation cache in ``CACHE_DIR``; ``devices`` host CPU devices (before JAX starts).
-    Returns the ``jax`` module."""
+    compilation cache in ``$PPCR_JAX_CACHE`` (default ``DEFAULT_CACHE_DIR``); ``devices``
+    host CPU devices (before JAX starts). Returns the ``jax`` module."""
     if precision not in ("float64", "float32"):
         raise ValueError(f"precision must be float64 or float32, got {precision!r}")
     if devices is not None:
@@ -88,6 +88,8 @@ def configure(precision: str = "float64", devices: int | None = None):
 
     if precision == "float64":
         jax.config.update("jax_enable_x64", True)
-    jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
+    jax.config.update(
+        "jax_compilation_cache_dir", os.environ.get("PPCR_JAX_CACHE", DEFAULT_CACHE_DIR)
+    )
     jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
     return jax

@@ -13,20 +13,14 @@ import pytest
 # shell would hand to a Jupyter kernel or a README command (see ``user_env`` below).
 _STARTED_WITH = dict(os.environ)
 
-# XLA's CPU fusion emitters make MJX's kinematics of the 7-link LWR4+ ~350x slower
-# (measured 508 ms vs 2.1 ms per call); must be set before JAX starts its backend.
-_FLAG = "--xla_cpu_use_fusion_emitters=false"
-if _FLAG not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
-
-import jax  # noqa: E402
-
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-SHARED = ROOT.parent / "shared"
-
 os.environ.setdefault("PPCR_JAX_CACHE", str(ROOT / ".jax_cache"))
-jax.config.update("jax_enable_x64", True)
-jax.config.update("jax_compilation_cache_dir", os.environ["PPCR_JAX_CACHE"])
+
+# As an application would: ``import ppcr_jax`` adds the XLA CPU flag before JAX starts,
+# ``runtime.configure`` enables x64 and the persistent compilation cache.
+from ppcr_jax import runtime  # noqa: E402
+
+jax = runtime.configure("float64")
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 

@@ -17,7 +17,7 @@ from ppcr_jax import cli, engine, robots
 from ppcr_jax.analysis import metrics
 from ppcr_jax.core import checks, theorem1, types
 
-# DESIGN.md §2: q(0) = [45, 53, -35.4] deg gives p_e(0) ≈ [0.55, 0.55, 0.55] m; the paper
+# The paper's section 4.1: q(0) = [45, 53, -35.4] deg gives p_e(0) ≈ [0.55, 0.55, 0.55] m; the paper
 # rounds to 1 cm... the check value is stated to 2 decimals, so 1 mm is the honest margin.
 Q0_POSITION_TOL_M = 1e-3
 # The paper's Fig. 6 acceptance window (issue 3), not our own output.

@@ -129,7 +129,7 @@ def _section41(mt: dict) -> list[str]:
         lines.append(f"- {k}: paper {pv:g}, ours {ov:.4g} ({_pct(ov, pv):+.0f}%).")
     arm = robots.get("arm3")
     k, rinf = arm.gains["k"], N.RHO_INF_IDEAL_M
-    dt_ideal = 4 * rinf / (k * math.pi**2)
+    dt_ideal = theorem1.DISCRETISATION_LIMIT / theorem1.discretisation_ratio(k, rinf, 1.0)
     n_ideal = arm.task[2] / dt_ideal
     late = section41.LATE_S
     lines += [

@@ -193,7 +193,7 @@ def reproduce_section(
                     "first_peak_N": pk,
                     "first_peak_time_s": tpk,
                     "max_force_N": float(f.max()),
-                    "ratio_k_pi2_dt_4rho": float(g.k) * math.pi**2 * dt / (4 * r),
+                    "ratio_k_pi2_dt_4rho": float(theorem1.discretisation_ratio(float(g.k), r, dt)),
                     "diverged": bool(res.summary.diverged[i]),
                     "_t": o.t,
                     "_f": f,
@@ -210,7 +210,9 @@ def reproduce_section(
     # metrics key → rollout name of the wall runs
     walls = {k: k for k in ("impedance_high", "switched_0.001", "switched_0.2")}
     walls["proposed"] = "wall"
-    dt_ideal = 4 * numbers.RHO_INF_IDEAL_M / (float(g.k) * math.pi**2)
+    dt_ideal = theorem1.DISCRETISATION_LIMIT / theorem1.discretisation_ratio(
+        float(g.k), numbers.RHO_INF_IDEAL_M, 1.0
+    )
     mt = {
         "fig6.threshold_N": st.threshold_N,
         "fig6.threshold_bracket_N": list(st.threshold_bracket),
