@@ -5,8 +5,6 @@ against the curve's own definition, not against numbers this code produced."""
 
 from __future__ import annotations
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -137,3 +135,40 @@ def test_small_sweep_equals_direct_rollouts(arm4, curve, tmp_path):
     i = [int(np.argmin(np.abs(FORCES - f))) for f in (1.0, 10.0)]
     np.testing.assert_allclose(ds.max_abs_e.values, res.max_abs_e[i], rtol=1e-12)
     assert ds.mode.values.tolist() == (res.max_abs_xi[i] >= 1.0).astype(int).tolist()
+
+
+def test_tune_on_custom_robot(arm4, curve):
+    """``tuning`` on the 4-DOF arm: a target 20 % above its own curve's threshold and 25 %
+    stiffer than its curve at F_ref = 10 N (measured: reached in 2 iterations by moving k_s
+    and ρ∞), re-simulated by an independent ``analysis.stiffness_curve`` within the tuner's
+    acceptance (1 N, 5 %)."""
+    from ppcr_jax import tuning
+    from ppcr_jax.tuning.result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N
+
+    su, res = curve
+    f_ref = 10.0
+    F_t = 1.2 * res.threshold_N
+    K_t = 1.25 * float(res.stiffness[np.flatnonzero(FORCES == f_ref)[0]])
+    prob = tuning.make_problem(F_t, K_t, robot=arm4, f_ref=f_ref, dt=DT)
+    assert prob.prior == () and prob.cfg.site == arm4.site
+    out = tuning.tune(tuning.setup(arm4, DT), prob, "grad")
+    assert out.feasible, out.binding_constraints
+    g = out.gains
+    params = types.replace(
+        su.params,
+        **{
+            "gains.k": g["k"],
+            "gains.k_s": g["ks"],
+            "gains.rho_inf": g["rho_inf"],
+            "gains.l": g["l"],
+            "kv": arm4.kv_vector(g["kv"]),
+        },
+    )
+    analysis.check_gains(arm4, params, DT)
+    forces = np.union1d(FORCES, [f_ref])
+    again = analysis.stiffness_curve(
+        su.m, params, forces, "x", site=arm4.site, duration=su.duration
+    )
+    K = float(again.stiffness[np.flatnonzero(forces == f_ref)[0]])
+    assert abs(again.threshold_N - F_t) <= ACCEPT_THRESHOLD_N, (again.threshold_N, F_t, g)
+    assert abs(K / K_t - 1.0) <= ACCEPT_STIFFNESS_REL, (K, K_t, g)

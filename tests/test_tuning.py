@@ -1,10 +1,12 @@
 """Tests of ``ppcr_jax.tuning`` (float64, conftest): gradients vs finite differences,
-the reparametrisation's feasibility, infeasible targets and bad input.
+the reparametrisation's feasibility, infeasible targets, bad input, and the acceptance of
+a tuned result re-simulated by an independent ``analysis.stiffness_curve``.
 
 Cost: one compiled primal batch program (``tuning.evaluate.BATCH`` rollouts of the tuner's short
 horizon) and one compiled forward-mode program (6 tangents) are shared by every test;
-module-scoped fixtures compute the finite differences once. The full acceptance runs
-(both methods, both targets, a fresh 3-s re-simulation) are ``@pytest.mark.slow``.
+module-scoped fixtures compute the finite differences once. One acceptance case (20 N,
+650 N/m, K_v fixed, grad) runs by default; the full matrix (both methods, all targets, the
+whole 5:61:1 N re-simulation) is ``@pytest.mark.slow``.
 """
 
 from __future__ import annotations
@@ -17,7 +19,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ppcr_jax import cli, sim, tuning
+from ppcr_jax import analysis, cli, tuning
+from ppcr_jax.cli import common
+from ppcr_jax.cli import tune as cli_tune
+from ppcr_jax.core import theorem1 as core_theorem1
+from ppcr_jax.core.types import replace
 from ppcr_jax.tuning import evaluate, reparam
 
 # The point where every gain measurably moves both metrics: the paper's gains with
@@ -128,7 +134,7 @@ def test_reparametrisation_maps_any_theta_into_the_feasible_set(theorem1):
         jax.vmap(lambda t: reparam._gains5(t, sp, prob.tune, theorem1))(jnp.asarray(thetas))
     )
     k, ks, rho_inf, kv, l = g5.T
-    kv_vec = kv[:, None] * np.asarray(sp.kv_shape)[None]
+    kv_vec = kv[:, None] * np.asarray(sp.kv_pattern)[None]
     delta = np.array(
         jax.vmap(lambda v: tuning.theorem1._delta_unit(v, sp, theorem1))(jnp.asarray(kv_vec))
     )
@@ -146,8 +152,8 @@ def test_reparametrisation_maps_any_theta_into_the_feasible_set(theorem1):
     assert np.all(prob.threshold_N * delta < bound)
     # discretisation k π² dt / (4 ρ∞) ≤ L, and the library's own check agrees
     ratio = k * math.pi**2 * prob.dt / (4 * rho_inf)
-    assert np.all(ratio <= sim.DISCRETISATION_LIMIT)
-    sim.check_discretisation(k, rho_inf, prob.dt)
+    assert np.all(ratio <= core_theorem1.DISCRETISATION_LIMIT)
+    core_theorem1.check_discretisation(k, rho_inf, prob.dt)
     # boxes and positivity; ρ∞ < ρ0 (ρ∞ ≤ ρ0/2)
     assert np.all(rho_inf <= 0.5 * float(sp.rho0) * (1 + 1e-12)) and np.all(rho_inf > 0)
     assert np.all((ks > 0) & (l > 0) & (kv > 0) & (k > 0))
@@ -238,9 +244,9 @@ def test_tuned_set_that_cannot_move_a_target_is_rejected(m):
 def test_cli_bad_input_exit_status_2(capsys):
     import argparse
 
-    p = cli._Parser(prog="ppcr")
-    sub = p.add_subparsers(dest="command", required=True, parser_class=cli._Parser)
-    tuning.add_parser(sub)
+    p = common.Parser(prog="ppcr")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=common.Parser)
+    cli_tune.add_parser(sub)
     args = p.parse_args(["tune", "--threshold", "0", "--stiffness", "650"])
     assert isinstance(args, argparse.Namespace)
     try:
@@ -292,17 +298,40 @@ def test_cli_infeasible_target_exit_1_with_binding_constraint(m, capsys):
     assert "stiffness_floor" in {c["name"] for c in out["binding_constraints"]}
 
 
-def test_parser_registers_tune_without_importing_jax():
+def test_parser_registers_tune_without_starting_jax():
     import subprocess
     import sys
 
     code = (
-        "import sys; from ppcr_jax import cli; p = cli.build_parser(); "
-        "a = p.parse_args(['tune', '--threshold', '20', '--stiffness', '650']); "
-        "print(a.command, 'jax' in sys.modules)"
+        "from ppcr_jax import cli, runtime; p = cli.build_parser(); "
+        "a = p.parse_args(['tune', '--threshold', '20', '--stiffness', '650', '--robot', "
+        "'lwr4plus', '--scenario', 'push']); "
+        "print(a.command, a.robot, a.scenario, runtime.backend_started())"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert out.stdout.split() == ["tune", "False"]
+    assert out.stdout.split() == ["tune", "lwr4plus", "push", "False"]
+
+
+def test_kv_is_a_scale_on_the_robots_kv_pattern():
+    # arm3: pattern I, so kv = 15 is the paper's K_v = 15·I; the LWR4+: kv = 1 is the
+    # paper's diag(25, 50, 25, 25, 2.5, 0.25, 0.025); the push scenario's own timing.
+    prob = tuning.make_problem(20.0, 650.0)
+    assert float(prob.spec.fixed[3]) == 15.0
+    np.testing.assert_array_equal(np.asarray(prob.spec.kv_pattern), [1.0, 1.0, 1.0])
+    assert (float(prob.params.impact.t_on), float(prob.params.impact.t_off)) == (0.95, 1.05)
+    lwr = tuning.make_problem(20.0, 650.0, robot="lwr4plus", scenario="push")
+    assert float(lwr.spec.fixed[3]) == 1.0
+    np.testing.assert_array_equal(
+        np.asarray(lwr.spec.kv_pattern), [25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025]
+    )
+    assert lwr.mode_axes == "any" and lwr.cfg.feedforward == "gravity"
+    # kv_hi is where dt·λ_max(M⁻¹K_v) reaches the inner-loop limit at q0 or beyond
+    r = core_theorem1.inner_loop_ratio(
+        float(lwr.spec.kv_hi) * np.asarray(lwr.spec.kv_pattern),
+        lwr.robot.inertia(lwr.robot.q0),
+        1e-3,
+    )
+    assert r <= core_theorem1.INNER_LOOP_LIMIT * (1 + 1e-9)
 
 
 # ------------------------------------------------------------------------- acceptance
@@ -325,26 +354,47 @@ ACCEPT_THRESHOLD_N = 1.0
 ACCEPT_STIFFNESS_REL = 0.05
 
 
-def resimulate_independently(gains, f_ref=40.0):
-    """The paper's Fig. 6 sweep (3 s, 5:61:1 N plus F_ref, threshold to 0.1 N) with
-    ``gains``, built from ``sim``/``experiments`` only — none of the tuner's code."""
-    from ppcr_jax import experiments
-
-    m, params, site = experiments.setup("arm3", dt=1e-3, dtype=jnp.float64)
-    kv = np.asarray(params.kv, dtype=float)
-    params = sim.replace(
-        params,
+def resimulate_independently(gains, f_ref=40.0, forces=None):
+    """The paper's Fig. 6 sweep (3 s, 5:61:1 N plus F_ref unless ``forces`` [N] are given,
+    threshold to 0.1 N) with ``gains`` (kv a scale on arm3's K_v pattern), built from
+    ``analysis`` only — none of the tuner's code."""
+    su = analysis.setup("arm3", "pulse", 1e-3)
+    params = replace(
+        su.params,
         **{
             "gains.k": gains["k"],
             "gains.k_s": gains["ks"],
             "gains.rho_inf": gains["rho_inf"],
             "gains.l": gains["l"],
-            "kv": gains["kv"] * kv / kv.max(),
+            "kv": su.robot.kv_vector(gains["kv"]),
         },
     )
-    forces = np.union1d(np.arange(5.0, 61.0, 1.0), [f_ref])
-    res = experiments.stiffness_curve(m, params, forces, "x", site=site, duration=3.0)
+    analysis.check_gains(su.robot, params, su.dt)
+    forces = np.arange(5.0, 61.0, 1.0) if forces is None else np.asarray(forces, dtype=float)
+    forces = np.union1d(forces, [f_ref])
+    res = analysis.stiffness_curve(
+        su.m, params, forces, "x", site=su.site, duration=su.duration, mode_axes=su.mode_axes
+    )
     return res.threshold_N, float(res.stiffness[np.flatnonzero(forces == f_ref)[0]])
+
+
+# The default run's acceptance case: ``ppcr tune --threshold 20 --stiffness 650`` (K_v
+# fixed, grad). Its re-simulation sweeps forces around the target only (16..25 N plus F_ref:
+# the threshold still comes from the curve's own grid and bisection) to stay within ~60 s.
+DEFAULT_CASE_FORCES = np.arange(16.0, 26.0, 1.0)
+
+
+def test_default_acceptance_20N_650Npm(m):
+    prob = tuning.make_problem(20.0, 650.0)
+    res = tuning.tune(m, prob, "grad")
+    assert res.feasible, res.binding_constraints
+    thr, K = resimulate_independently(res.gains, prob.f_ref_N, DEFAULT_CASE_FORCES)
+    assert abs(thr - 20.0) <= ACCEPT_THRESHOLD_N, (thr, res.gains)
+    assert abs(K / 650.0 - 1.0) <= ACCEPT_STIFFNESS_REL, (K, res.gains)
+    # the tuner's own numbers of this case (also what ``ppcr tune`` prints)
+    g = res.gains
+    assert (round(g["k"], 4), round(g["ks"], 3), round(g["kv"], 6)) == (0.5745, 4.514, 15.0)
+    assert f"{g['rho_inf']:.4g}" == "0.001494"
 
 
 @pytest.mark.slow

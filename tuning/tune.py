@@ -6,13 +6,15 @@
     python tuning/tune.py CONFIG --method both --verify --out results.json
 
 A config has ``defaults`` (f_ref, scenario, robot, dt, theorem1 — any ``make_problem``
-keyword) and ``cases``, each with name, threshold [N], stiffness [N/m], tune (list of
-gains) and optionally expect_feasible (a bool, or {theorem1 model: bool}) and per-case
-overrides of the defaults. ``--theorem1`` overrides the config's Theorem-1 model.
+keyword; robot a registered name, scenario one with a force pulse) and ``cases``, each
+with name, threshold [N], stiffness [N/m], tune (list of gains) and optionally
+expect_feasible (a bool, or {theorem1 model: bool}) and per-case overrides of the defaults.
+``--theorem1`` overrides the config's Theorem-1 model.
 
-``--verify`` re-simulates the returned gains with a fresh ``experiments.stiffness_curve``
-sweep (3 s, forces 5:61:1 N plus F_ref, threshold to 0.1 N) — not the tuner's own
-numbers — and checks threshold ±1 N and stiffness ±5 %. Per-iteration progress goes to
+``--verify`` re-simulates the returned gains with a fresh ``analysis.stiffness_curve``
+sweep (the scenario's horizon and the robot's stiffness-test forces plus F_ref — on arm3
+3 s, 5:61:1 N —, threshold to 0.1 N) — not the tuner's own numbers — and checks threshold
+±1 N and stiffness ±5 %. Per-iteration progress goes to
 stderr; the summary to stdout; ``--out`` writes every result as one JSON file.
 Exit status: 0 if every case met its expectation, 1 otherwise, 2 on bad input.
 """
@@ -22,17 +24,13 @@ from __future__ import annotations
 import argparse
 import json
 import logging
-import os
 import pathlib
 import sys
 import time
 
-import jax
+from ppcr_jax import runtime
 
-jax.config.update("jax_enable_x64", True)
-_CACHE = os.environ.get("PPCR_JAX_CACHE", os.path.expanduser("~/.cache/ppcr_jax"))
-jax.config.update("jax_compilation_cache_dir", _CACHE)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+runtime.configure("float64")  # x64, the compilation cache, XLA's CPU flag
 
 from ppcr_jax import tuning  # noqa: E402
 from ppcr_jax.tuning.result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N  # noqa: E402
@@ -71,11 +69,21 @@ def run_case(
     for method in methods:
         extra = {"max_iter": max_iter} if method == "grad" else {}
         res = tuning.tune(m, problem, method, **extra).to_dict(history=True)
-        rec = {"case": case["name"], "theorem1": problem.theorem1, **res}
+        rec = {
+            "case": case["name"],
+            "robot": problem.robot.name,
+            "scenario": problem.scenario,
+            "theorem1": problem.theorem1,
+            **res,
+        }
         if verify and res["feasible"]:
             t0 = time.perf_counter()
             thr, K, _ = tuning.resimulate(
-                res["gains"], f_ref=problem.f_ref_N, robot=problem.robot, dt=problem.dt
+                res["gains"],
+                f_ref=problem.f_ref_N,
+                robot=problem.robot,
+                scenario=problem.scenario,
+                dt=problem.dt,
             )
             rec["resimulated"] = {
                 "threshold_N": thr,
@@ -103,7 +111,8 @@ def run_case(
 def summary(rec: dict) -> str:
     g, a, t = rec["gains"], rec["achieved"], rec["targets"]
     lines = [
-        f"[{rec['case']} / {rec['method']} / theorem1={rec['theorem1']}] "
+        f"[{rec['case']} / {rec['robot']} / {rec['scenario']} / {rec['method']} / "
+        f"theorem1={rec['theorem1']}] "
         f"{'feasible' if rec['feasible'] else 'INFEASIBLE'}"
         f" ({rec['iterations']} iterations, {rec['rollouts']} rollouts, {rec['seconds']:.1f} s)",
         "  gains: " + ", ".join(f"{k} = {v:.5g}" for k, v in g.items()),
@@ -130,7 +139,9 @@ def main(argv=None) -> int:
     p.add_argument("--method", default="grad", choices=("grad", "grid", "both"))
     p.add_argument("--max-iter", type=int, default=40)
     p.add_argument("--theorem1", choices=tuning.THEOREM1_MODELS, help="override the config")
-    p.add_argument("--verify", action="store_true", help="fresh 3-s re-simulation")
+    p.add_argument(
+        "--verify", action="store_true", help="fresh re-simulation (analysis.stiffness_curve)"
+    )
     p.add_argument("--out", help="write all results to this JSON file")
     p.add_argument("--quiet", action="store_true", help="no per-iteration log")
     args = p.parse_args(argv)

@@ -1,22 +1,23 @@
-"""``ppcr tune``: the argparse sub-command (``add_parser``, ``cmd_tune``)."""
+"""``ppcr tune``: gains for a target force threshold and reaction stiffness, for any
+registered robot and any scenario with a force pulse (``ppcr_jax.tuning``)."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import logging
 import sys
 
-from .. import runtime
-from .frontend import METHODS, tune
-from .grad import OPTIMIZERS
-from .problem import DEFAULT_TUNE, F_REF_DEFAULT, GAINS, make_problem, setup
-from .result import log
-from .theorem1 import DEFAULT_THEOREM1, THEOREM1_MODELS
+from .common import dumps
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``ppcr tune`` on an argparse sub-parsers object (func = ``cmd_tune``)."""
+    """Register ``ppcr tune`` on an argparse sub-parsers object (func = ``cmd_tune``).
+    Imports the library (JAX included) but starts no JAX backend."""
+    from .. import robots, scenarios
+    from ..tuning.grad import OPTIMIZERS
+    from ..tuning.problem import DEFAULT_TUNE, F_REF_DEFAULT, GAINS
+    from ..tuning.theorem1 import DEFAULT_THEOREM1, THEOREM1_MODELS
+
     p = subparsers.add_parser(
         "tune",
         help="gains for a target force threshold and reaction stiffness",
@@ -42,7 +43,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument(
         "--tune",
         default=",".join(DEFAULT_TUNE),
-        help=f"gains to tune, from {','.join(GAINS)} (default k,ks,rho_inf)",
+        help=f"gains to tune, from {','.join(GAINS)} (default {','.join(DEFAULT_TUNE)}); kv is "
+        "a scale on the robot's K_v pattern, K_v = kv * pattern (arm3: pattern I, paper kv = "
+        "15; lwr4plus: pattern diag(25,50,25,25,2.5,0.25,0.025), paper kv = 1)",
     )
     p.add_argument(
         "--method",
@@ -61,7 +64,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="N",
         help="reference impact of the stiffness [N] (40)",
     )
-    p.add_argument("--scenario", default="pulse", help="pulse (the paper's x-pulse)")
+    p.add_argument("--robot", default="arm3", help=f"robot: {', '.join(robots.names())}")
+    force = [n for n in scenarios.names() if scenarios.get(n).force]
+    p.add_argument(
+        "--scenario",
+        default="pulse",
+        help=f"a scenario with a force pulse: {', '.join(force)} (pulse on arm3: the paper's "
+        "x-pulse at 0.95-1.05 s); its timing, axis, feed-forward and mode reading are used",
+    )
+    p.add_argument("--dt", type=float, default=1e-3, help="control period [s] (0.001)")
     p.add_argument(
         "--theorem1",
         default=DEFAULT_THEOREM1,
@@ -89,7 +100,12 @@ class _StderrHandler(logging.StreamHandler):
 def cmd_tune(args) -> int:
     """``ppcr tune``: validate, tune, print. Exit status 0 when feasible, 1 when reported
     infeasible (result still printed), 2 on bad input (ValueError, via the CLI)."""
+    from .. import runtime
+
     runtime.configure("float64")
+    from ..tuning import METHODS, OPTIMIZERS, make_problem, setup, tune
+    from ..tuning.result import log
+
     if args.method not in METHODS:
         raise ValueError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
     if args.max_iter < 0:
@@ -106,6 +122,8 @@ def cmd_tune(args) -> int:
         tune=args.tune,
         f_ref=args.f_ref,
         scenario=args.scenario,
+        robot=args.robot,
+        dt=args.dt,
         theorem1=args.theorem1,
     )
     m = setup(problem.robot, problem.dt)
@@ -116,11 +134,12 @@ def cmd_tune(args) -> int:
     kw = {"max_iter": args.max_iter, "optimizer": args.optimizer} if args.method == "grad" else {}
     res = tune(m, problem, args.method, **kw)
     if args.json:
-        print(json.dumps(res.to_dict()))
+        print(dumps(res.to_dict()))
         return 0 if res.feasible else 1
     g = res.gains
     print(
-        f"method {res.method}, tuned {','.join(res.tune)}: "
+        f"{problem.robot.name} / {problem.scenario}: method {res.method}, tuned "
+        f"{','.join(res.tune)}: "
         f"{'FEASIBLE' if res.feasible else 'INFEASIBLE'}"
     )
     print("gains: " + ", ".join(f"{k} = {v:.6g}" for k, v in g.items()))

@@ -1,36 +1,39 @@
 """Gain tuners: hit a nominal-mode force threshold and a reaction-mode stiffness.
 
-A user states how large an impact the robot must absorb while keeping its prescribed
+For any registered robot and any scenario with a force pulse ("pulse", "push"), a user
+states how large an impact the robot must absorb while keeping its prescribed
 performance — the nominal-mode force threshold F* [N] — and how soft it must be once it is
 pushed out of the funnel — the apparent stiffness K = F_ref / max_t |e·n| [N/m] at a
-reference impact F_ref (default 40 N) — and gets gains (k, k_s, ρ∞ and optionally K_v, l).
+reference impact F_ref (default 40 N) — and gets gains (k, k_s, ρ∞ and optionally kv, l;
+kv is a scale on the robot's K_v pattern, K_v = kv·``Robot.kv_pattern``).
 Theorem 1 and the discretisation limits hold by construction (a reparametrisation
 θ ∈ R^p → gains, never a penalty); Remark 2 (ρ0 ≥ |e(0)|/ζ2) is checked and reported (ρ0
 is not tuned).
 
 Modules (each imports only those above it):
-  ``theorem1``  Theorem-1 / discretisation algebra: δ(kv) models, b(k_s·c), k_min,
-                ``discretisation_ratio``, ``predicted_threshold``.
-  ``problem``   ``Problem``, ``make_problem``, ``setup``; targets, the nominal path (host
-                IK) and the a-priori (outcome) constraints ``Problem.prior``.
+  ``theorem1``  the tuner's Theorem-1 algebra on top of ``core.theorem1``: δ(kv)
+                models, b(k_s·c), k_min, ``predicted_threshold``.
+  ``problem``   ``Problem``, ``make_problem``, ``setup``; targets, the robot × scenario,
+                the nominal path (host IK, ``Robot.inertia``) and the a-priori
+                (outcome) constraints ``Problem.prior``.
   ``reparam``   θ ↔ gains (``to_gains``, ``to_theta``) and the gains' boxes.
-  ``evaluate``  rollouts of candidate gains: ``threshold``, ``stiffness``,
-                ``sensitivities`` (IFT / ``jax.jvp``), ``check_gains``.
+  ``evaluate``  rollouts of candidate gains (``engine.rollout_batch``, ``jax.jvp`` of
+                ``engine.simulate``): ``threshold``, ``stiffness``, ``sensitivities``
+                (IFT / ``jax.jvp``), ``check_gains``.
   ``result``    ``TuneResult``, the loss, acceptance and binding constraints.
   ``grad``      the optax-style gradient tuner (``grad_init``, ``grad_update``,
                 ``tune_grad``, ``scale_by_gauss_newton``, ``default_optimizer``).
   ``grid``      the grid tuner (``tune_grid``).
-  ``frontend``  ``tune`` (either method) and ``resimulate`` (an independent sweep).
-  ``command``   ``ppcr tune`` (``add_parser``, ``cmd_tune``).
+  ``frontend``  ``tune`` (either method) and ``resimulate`` (an independent
+                ``analysis.stiffness_curve``).
+The command line is ``ppcr tune`` (``ppcr_jax.cli.tune``).
 
-Importing this package starts no JAX (``ppcr``'s parser imports it to register
-``ppcr tune``; XLA flags must act first): JAX and the simulator are imported on first use.
+Importing this package imports JAX but starts no backend (no array is built at import).
 
-Units: N, m, s; k [m/s], k_s, l [1/s], ρ∞ [m], kv [N·m·s/rad]. float64 only (enable
-``jax_enable_x64``; the CLI does).
+Units: N, m, s; k [m/s], k_s, l [1/s], ρ∞ [m], kv [–, scale of the K_v pattern]. float64
+only (enable ``jax_enable_x64``; ``ppcr_jax.runtime.configure`` and the CLI do).
 """
 
-from .command import add_parser, cmd_tune
 from .evaluate import check_gains, sensitivities, stiffness, threshold
 from .frontend import METHODS, resimulate, tune
 from .grad import (
@@ -58,9 +61,7 @@ __all__ = [
     "SCENARIOS",
     "THEOREM1_MODELS",
     "TuneResult",
-    "add_parser",
     "check_gains",
-    "cmd_tune",
     "default_optimizer",
     "OPTIMIZERS",
     "grad_init",

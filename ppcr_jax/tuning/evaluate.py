@@ -1,28 +1,46 @@
 """Simulation of candidate gain sets: thresholds, stiffnesses, derivatives, checks.
 
+Rollouts: ``engine.rollout_batch`` (primal, ``BATCH`` rows per call) and ``jax.jvp`` of
+``engine.simulate`` (one compiled forward-mode program, cached by ``engine.program``).
+The mode of a rollout is read as the scenario reads it (``Problem.mode_axes``: |ξ·n| on the
+force axis, or any |ξ_i|).
+
+Threshold search: ``_thresholds`` brackets and bisects F* for P candidate gain sets at
+once, each with its own bracket, all rows of a round in one batch of rollouts.
+``analysis.metrics.bisect_threshold`` refines one bracket of one gain set per call, so it
+cannot share a batch across candidate gain sets (the grid tuner bisects 75-225 of them
+together); this is the tuner's one threshold search. For one gain set (``per = BATCH``)
+its refinement step is the same rule as ``bisect_threshold``'s (``per`` forces equally
+spaced inside the bracket).
+
 Gradients: K(θ) is differentiated through the rollout in forward mode (``jax.jvp`` of
-``sim._rollout``, one tangent per tuned gain). The threshold is not differentiated
+``engine.simulate``, one tangent per tuned gain). The threshold is not differentiated
 through its bisection: g(F, θ) = max_t |ξ·n| is smooth on the nominal branch F < F*, and
 its F-slope blows up like 1/(F* − F) as the trajectory approaches the separatrix, so
 dF*/dθ = −∂_θ g/∂_F g evaluated at the bracket's lower end F_lo converges to the true
 derivative linearly in F* − F_lo (measured: error 1.3 % at 1e-3 N, 0.02 % at 1e-5 N for
 ρ∞, the worst gain).
 
-Units: N, m, s; gains as in ``reparam``. Shapes: gains5 (5,) or (N, 5) in ``GAINS`` order.
+Units: N, m, s; gains as in ``reparam`` (kv: a scale on the robot's K_v pattern). Shapes:
+gains5 (5,) or (N, 5) in ``GAINS`` order.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from ._lazy import jax, jnp, law, sim
+from .. import engine
+from ..core import law
+from ..core import theorem1 as core_theorem1
+from ..core.types import Params, broadcast, replace
 from .problem import GAINS, Problem
 from .reparam import _as_dict, _fractions
-from .theorem1 import _b_ks, _delta_jit, _keeps_ks, discretisation_ratio, predicted_threshold
+from .theorem1 import KIND, _b_ks, _delta_jit, _keeps_ks, predicted_threshold
 
 # Bracket width of F* while tuning; the IFT gradient at F_lo is then within ~1 % and the
 # threshold within 1e-3 N.
@@ -46,46 +64,52 @@ class _Counter:
     tangents: int = 0
 
 
-# ``sim.Params`` paths of the scalar gains (K_v, a vector, is kv·kv_shape)
+# ``Params`` paths of the scalar gains (K_v, a vector, is kv·kv_pattern)
 _PARAM_PATHS = {"k": "gains.k", "ks": "gains.k_s", "rho_inf": "gains.rho_inf", "l": "gains.l"}
 
 
-def gains_params(base: sim.Params, gains: dict, kv_shape, force=None) -> sim.Params:
+def gains_params(base: Params, gains: dict, kv_pattern, force=None) -> Params:
     """``base`` with the gains ``gains`` ({name in ``GAINS``: value}; names left out keep
     their value in ``base``) and, if given, the impact amplitude ``force`` [N].
 
     Values are scalars, or (N,) arrays for a ``base`` broadcast to N rows
-    (``sim.broadcast``); K_v = kv·kv_shape (kv_shape (nv,), so K_v (nv,) or (N, nv)).
-    Host or traced arrays alike.
+    (``core.types.broadcast``); K_v = kv·kv_pattern (the robot's pattern (nv,), so K_v
+    (nv,) or (N, nv)). Host or traced arrays alike.
     """
     upd = {path: gains[name] for name, path in _PARAM_PATHS.items() if name in gains}
     if "kv" in gains:
         kv = gains["kv"]
-        upd["kv"] = kv * kv_shape if np.ndim(kv) == 0 else kv[:, None] * kv_shape[None, :]
+        upd["kv"] = kv * kv_pattern if np.ndim(kv) == 0 else kv[:, None] * kv_pattern[None, :]
     if force is not None:
         upd["impact.amplitude"] = force
-    return sim.replace(base, **upd)
+    return replace(base, **upd)
+
+
+def _mode_xi(summary, mode_axes: str):
+    """The ``Summary`` field that decides the mode: max|ξ·n| ("axis") or max|ξ_i| ("any")."""
+    return summary.max_abs_xi if mode_axes == "axis" else summary.max_abs_xi_all
 
 
 def _simulate(m, problem: Problem, g5, forces, counter: _Counter):
     """Rollouts of rows (g5 (N, 5), forces (N,)) in chunks of ``BATCH``.
 
-    Returns dict of (N,) arrays: xi (max|ξ·n|), e (max|e·n|), diverged.
+    Returns dict of (N,) arrays: xi (max|ξ| of the scenario's mode reading), e (max|e·n|),
+    diverged.
     """
     g5 = np.atleast_2d(np.asarray(g5, dtype=float))
     forces = np.asarray(forces, dtype=float).reshape(-1)
     N = forces.shape[0]
     if g5.shape[0] == 1 and N > 1:
         g5 = np.repeat(g5, N, axis=0)
-    kv_shape = np.asarray(problem.spec.kv_shape)
+    kv_pattern = np.asarray(problem.spec.kv_pattern)
     xi, e, dv = np.empty(N), np.empty(N), np.empty(N, bool)
     for a in range(0, N, BATCH):
         b = min(a + BATCH, N)
         idx = np.concatenate([np.arange(a, b), np.full(BATCH - (b - a), a)])
         rows = dict(zip(GAINS, g5[idx].T, strict=True))
-        p = gains_params(sim.broadcast(problem.params, BATCH), rows, kv_shape, forces[idx])
-        s = sim.rollout_batch(m, p, problem.cfg).summary
-        xi[a:b] = np.asarray(s.max_abs_xi)[: b - a]
+        p = gains_params(broadcast(problem.params, BATCH), rows, kv_pattern, forces[idx])
+        s = engine.rollout_batch(m, p, problem.cfg).summary
+        xi[a:b] = np.asarray(_mode_xi(s, problem.mode_axes))[: b - a]
         e[a:b] = np.asarray(s.max_abs_e)[: b - a]
         dv[a:b] = np.asarray(s.diverged)[: b - a]
         counter.rollouts += b - a
@@ -154,39 +178,35 @@ def _thresholds(m, problem, g5, guess, counter, *, tol, per=1, rel_width=_BRACKE
     return lo, hi
 
 
-def _core(m, x, base: sim.Params, kv_shape, cfg):
-    """x = (k, k_s, ρ∞, kv, l, F) → (max|ξ·n|, max|e·n|) of one rollout, aux = diverged."""
-    p = gains_params(base, {n: x[i] for i, n in enumerate(GAINS)}, kv_shape, x[5])
-    s = sim._rollout(m, p, cfg).summary
-    return jnp.stack([s.max_abs_xi, s.max_abs_e]), s.diverged.astype(x.dtype)
+def _core(m, x, base: Params, kv_pattern, cfg, mode_axes):
+    """x = (k, k_s, ρ∞, kv, l, F) → (max|ξ| of the mode reading, max|e·n|) of one rollout,
+    aux = diverged."""
+    p = gains_params(base, {n: x[i] for i, n in enumerate(GAINS)}, kv_pattern, x[5])
+    s = engine.simulate(m, p, cfg).summary
+    return jnp.stack([_mode_xi(s, mode_axes), s.max_abs_e]), s.diverged.astype(x.dtype)
 
 
 N_TANGENTS = 6  # one compiled forward-mode program for every tuned set (padded tangents)
 
 
-# Forward-mode programs, one per (model, cfg), the model closed over as in
-# ``sim._compiled`` (a traced model measured 1.7x slower on arm3); the entry keeps the
-# model alive so that its id is never reused.
-_JVP_PROGRAMS: dict = {}
+def _jvp(m, x, tangents, base, kv_pattern, cfg, mode_axes):
+    """``_core`` at x (6,) and its derivatives along each row of ``tangents`` (6, 6); one
+    program per (model, cfg, mode reading), cached by ``engine.program``."""
 
-
-def _jvp(m, x, tangents, base, kv_shape, cfg):
-    """``_core`` at x (6,) and its derivatives along each row of ``tangents`` (6, 6)."""
-    key = (id(m), cfg)
-    hit = _JVP_PROGRAMS.get(key)
-    if hit is None or hit[0] is not m:
-
-        def program(x, tangents, base, kv_shape):
-            f = functools.partial(_core, m, base=base, kv_shape=kv_shape, cfg=cfg)
+    def make():
+        def run(x, tangents, base, kv_pattern):
+            f = functools.partial(
+                _core, m, base=base, kv_pattern=kv_pattern, cfg=cfg, mode_axes=mode_axes
+            )
 
             def one(v):
                 return jax.jvp(f, (x,), (v,), has_aux=True)
 
             return jax.vmap(one, out_axes=(None, 0, None))(tangents)
 
-        hit = (m, jax.jit(program))
-        _JVP_PROGRAMS[key] = hit
-    return hit[1](x, tangents, base, kv_shape)
+        return jax.jit(run)
+
+    return engine.program(m, cfg, f"tuning.jvp.{mode_axes}", make)(x, tangents, base, kv_pattern)
 
 
 def _evaluate_jvp(m, problem, g5, force, tangents, counter):
@@ -197,7 +217,15 @@ def _evaluate_jvp(m, problem, g5, force, tangents, counter):
     pad = np.zeros((N_TANGENTS, 6))
     pad[:T] = tangents
     x = jnp.asarray(np.append(g5, force), jnp.float64)
-    y, dy, aux = _jvp(m, x, jnp.asarray(pad), problem.params, problem.spec.kv_shape, problem.cfg)
+    y, dy, aux = _jvp(
+        m,
+        x,
+        jnp.asarray(pad),
+        problem.params,
+        problem.spec.kv_pattern,
+        problem.cfg,
+        problem.mode_axes,
+    )
     counter.rollouts += 1
     counter.tangents += T
     return np.asarray(y), np.asarray(dy)[:T], float(aux)
@@ -269,7 +297,7 @@ def check_gains(problem: Problem, gains: dict) -> dict:
     L = float(sp.limit)
     F_t = problem.threshold_N
     out = {}
-    kv_vec = jnp.asarray(g["kv"] * np.asarray(sp.kv_shape))
+    kv_vec = jnp.asarray(g["kv"] * np.asarray(sp.kv_pattern))
     a = g["ks"] * g["rho_inf"] / g["k"]
     for model in ("static", "dynamic", "static-ks", "dynamic-ks"):
         d = float(_delta_jit(kv_vec, sp, model))
@@ -280,21 +308,28 @@ def check_gains(problem: Problem, gains: dict) -> dict:
             "holds": bool(F_t * d < bound),
             "predicted_threshold_N": bound / d,
         }
-    ratio = discretisation_ratio(g["k"], g["rho_inf"], problem.dt)
+    ratio = float(core_theorem1.discretisation_ratio(g["k"], g["rho_inf"], problem.dt, KIND))
     out["discretisation"] = {"ratio": ratio, "limit": L, "holds": bool(ratio <= L * (1 + 1e-6))}
-    inner = g["kv"] / float(sp.kv_hi) * L
-    out["inner_loop"] = {"ratio": inner, "limit": L, "holds": bool(inner <= L * (1 + 1e-6))}
+    # dt·λ_max(M⁻¹K_v) along the path is linear in kv and equals the limit at kv_hi
+    L_in = float(core_theorem1.INNER_LOOP_LIMIT)
+    inner = g["kv"] / float(sp.kv_hi) * L_in
+    out["inner_loop"] = {
+        "ratio": inner,
+        "limit": L_in,
+        "holds": bool(inner <= L_in * (1 + 1e-6)),
+    }
     rho0 = float(sp.rho0)
     e0 = float(np.max(np.abs(problem.e0)))
     model = "static" if problem.theorem1 == "off" else problem.theorem1
     d = F_t * float(_delta_jit(kv_vec, sp, model))
     if _keeps_ks(model):  # largest ζ with k·h(ζ) + k_s·ρ∞·ζ ≥ Δ (on a fine grid)
         z = np.linspace(0.0, 1.0, 100001)
-        ok = g["k"] * math.pi / 4 * np.sin(math.pi * z) + g["ks"] * g["rho_inf"] * z >= d
+        hz = np.asarray(law.h(jnp.asarray(z), KIND))
+        ok = g["k"] * hz + g["ks"] * g["rho_inf"] * z >= d
         z2 = float(z[ok].max()) if ok.any() else float("nan")
     else:
         try:
-            _, z2 = law.invariant_set(d, g["k"])
+            _, z2 = core_theorem1.invariant_set(d, g["k"], KIND)
             z2 = float(z2)
         except ValueError:
             z2 = float("nan")

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 
-from ._lazy import experiments, jnp
+from .. import analysis
+from ..core import checks
 from .evaluate import gains_params
 from .grad import tune_grad
 from .grid import tune_grid
@@ -19,26 +21,37 @@ def resimulate(
     *,
     f_ref: float = F_REF_DEFAULT,
     forces=None,
-    robot: str = "arm3",
+    robot="arm3",
+    scenario: str = "pulse",
     dt: float = 1e-3,
-    duration: float = 3.0,
+    duration: float | None = None,
     m=None,
 ):
-    """Independent check of tuned gains: a fresh ``experiments.stiffness_curve`` sweep.
+    """Independent check of tuned gains: a fresh ``analysis.stiffness_curve`` sweep.
 
-    Runs the paper's Fig. 6 experiment (full ``duration``, forces 5:61:1 N plus ``f_ref``
-    unless given, threshold refined to 0.1 N) with ``gains`` ({k, ks, rho_inf, kv, l},
-    kv uniform). Returns (threshold_N, K at f_ref [N/m], ``StiffnessResult``).
+    Runs the scenario's stiffness test on ``robot`` (name or ``Robot``) over its full
+    horizon (``duration`` [s] overrides it), forces = the robot's ``stiffness.forces``
+    plus ``f_ref`` unless given [N], threshold refined to 0.1 N, with ``gains`` ({k, ks,
+    rho_inf, kv, l}; kv a scale on the robot's K_v pattern; names left out keep the
+    robot's values). Returns (threshold_N, K at f_ref [N/m], ``StiffnessResult``).
     """
-    m_, params, site = experiments.setup(robot, dt=dt, dtype=jnp.float64)
-    m = m_ if m is None else m
-    kv = np.asarray(params.kv, dtype=float)
+    su = analysis.setup(robot, scenario, dt, jnp.float64)
+    m = su.m if m is None else m
     given = {name: float(v) for name, v in gains.items() if name in GAINS}
-    params = gains_params(params, given, kv / kv.max())
+    params = gains_params(su.params, given, np.asarray(su.robot.kv_pattern, dtype=float))
     if forces is None:
-        forces = experiments.parse_range(experiments.STIFFNESS_DEFAULTS[robot]["forces"])
+        forces = checks.parse_range(su.robot.stiffness.forces, "forces")
     forces = np.union1d(np.asarray(forces, dtype=float), [f_ref])
-    res = experiments.stiffness_curve(m, params, forces, "x", site=site, duration=duration)
+    res = analysis.stiffness_curve(
+        m,
+        params,
+        forces,
+        su.robot.stiffness.axis,
+        site=su.site,
+        duration=su.duration if duration is None else duration,
+        feedforward=su.feedforward,
+        mode_axes=su.mode_axes,
+    )
     i = int(np.flatnonzero(forces == f_ref)[0])
     return float(res.threshold_N), float(res.stiffness[i]), res
 

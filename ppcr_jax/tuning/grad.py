@@ -7,9 +7,10 @@ import time
 from collections.abc import Callable
 from typing import NamedTuple
 
+import jax.numpy as jnp
 import numpy as np
+import optax
 
-from ._lazy import jnp, optax
 from .evaluate import (
     _BRACKET_REL,
     _F_RATIO_GUESS,

@@ -6,9 +6,9 @@ import math
 import time
 from collections.abc import Callable
 
+import jax.numpy as jnp
 import numpy as np
 
-from ._lazy import jnp
 from .evaluate import _F_RATIO_GUESS, THRESHOLD_RESOLUTION_N, _Counter, _simulate, _thresholds
 from .problem import GAINS, Problem, _closest_problem
 from .reparam import _as_dict, _gains5_jit, _theta_to_u, _u_to_theta, to_theta

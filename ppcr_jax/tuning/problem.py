@@ -1,7 +1,14 @@
 """The tuning problem: targets, tuned set, path data and a-priori (outcome) constraints.
 
-Targets (scenario "pulse", the paper's Fig. 6 experiment, section 4.1)
-  F*  the largest pulse amplitude F_E with max_t |ξ(t)·n| < 1 (``metrics``' threshold).
+Any registered robot (``robots.get``) and any registered scenario with a force pulse
+(``Scenario.force``: "pulse", "push", ...). The pulse's timing, axis and edges, the
+feed-forward variant and how the mode is read come from the scenario on that robot
+(``scenarios.params``, ``Scenario.feedforward``/``mode_axes``); on arm3 "pulse" is the
+paper's Fig. 6 experiment (section 4.1): an x-pulse at 0.95-1.05 s on the quintic.
+
+Targets
+  F*  the largest pulse amplitude F_E that stays nominal (max_t |ξ(t)·n| < 1 for the
+      scenario's "axis" mode reading, max_t,i |ξ_i| < 1 for "any").
   K   F_ref / max_t |e(t)·n| at F_E = F_ref, which must be a reaction-mode impact.
 
 Outcome constraints checked before any simulation (``Problem.prior``):
@@ -12,7 +19,10 @@ Outcome constraints checked before any simulation (``Problem.prior``):
   theorem1_discretisation  k_min(kv) ≥ k_max: Theorem 1 and the discretisation limit
                            cannot both hold for F_target.
 
-Units: N, m, s; k [m/s], k_s, l [1/s], ρ∞ [m], kv [N·m·s/rad].
+kv is a scale on the robot's K_v pattern: K_v = kv·``Robot.kv_pattern`` (arm3: pattern I,
+paper kv = 15; LWR4+: pattern diag(25, 50, 25, 25, 2.5, 0.25, 0.025), paper kv = 1).
+
+Units: N, m, s; k [m/s], k_s, l [1/s], ρ∞ [m], kv [–, a scale of the pattern's N·m·s/rad].
 """
 
 from __future__ import annotations
@@ -21,30 +31,46 @@ import dataclasses
 import math
 from typing import NamedTuple
 
+import jax
+import jax.numpy as jnp
+import mujoco
 import numpy as np
 
-from ._lazy import experiments, ik, jax, jnp, law, robots, sim
+from .. import engine, robots, scenarios
+from ..core import law
+from ..core import theorem1 as core_theorem1
+from ..core.signals import pulse, quintic
+from ..core.types import Config, Params
+from ..robots import ik
 from .theorem1 import (
     BOUND_EPS,
     DEFAULT_THEOREM1,
     K_OFF_FRACTION,
+    KIND,
     THEOREM1_MODELS,
     _delta_jit,
     _kv_for_theorem1,
-    discretisation_ratio,
 )
 
 GAINS = ("k", "ks", "rho_inf", "kv", "l")
 DEFAULT_TUNE = ("k", "ks", "rho_inf")
-SCENARIOS = ("pulse",)
+# The built-in scenarios with a force pulse (any registered one with ``Scenario.force`` works).
+SCENARIOS = ("pulse", "push")
 F_REF_DEFAULT = 40.0
 # K is measured at F_ref in reaction mode; with F* close to F_ref the escape comes late in
 # the pulse and max|e| is a few ρ∞ (K at 11 N for F* = 10.8 N is 1577 N/m vs 654 at 40 N),
 # so the target threshold must stay 10 % below F_ref.
 REACTION_MARGIN = 0.1
 RHO_INF_MAX_FRACTION = 0.5  # ρ∞ ≤ ρ0/2 keeps ρ0 > ρ∞ with room for the funnel to shrink
-KV_MIN = 1.0  # [N·m·s/rad]
-HORIZON_AFTER_PULSE_S = 0.3  # max|e| and max|ξ| peak by t_off + 0.1 s in every case seen
+KV_MIN = 1.0  # lower end of kv's box when kv is tuned [scale of the K_v pattern]
+# The tuner's rollouts end this long after the pulse (or at the scenario's horizon if that
+# is sooner): max|e| and max|ξ| peak by t_off + 0.1 s in every case seen.
+HORIZON_AFTER_PULSE_S = 0.3
+# The path data (J, M) are sampled every control period inside the pulse window
+# [t_on − before, t_off + after] and every ``PATH_STRIDE`` periods elsewhere [s, s, –].
+WINDOW_BEFORE_S = 0.1
+WINDOW_AFTER_S = 0.3
+PATH_STRIDE = 10
 
 
 class _Spec(NamedTuple):
@@ -59,7 +85,7 @@ class _Spec(NamedTuple):
     kv_lo: jax.Array
     kv_hi: jax.Array
     fixed: jax.Array  # (5,) values of GAINS used when not tuned (kv: scale)
-    kv_shape: jax.Array  # (nv,) K_v = kv·kv_shape
+    kv_pattern: jax.Array  # (nv,) the robot's K_v pattern: K_v = kv·kv_pattern
     jtn: jax.Array  # (W, nv) J(q_t)ᵀ n over the pulse window
     minv: jax.Array  # (W, nv, nv) M(q_t)⁻¹
     pulse: jax.Array  # (W,) |F(t)| / F_E
@@ -83,9 +109,13 @@ class Problem:
     Attributes:
       threshold_N, stiffness_N_per_m, f_ref_N: targets F*, K and the reference impact.
       tune: tuned gains (subset of ``GAINS``, in ``GAINS`` order).
-      scenario, robot, dt, theorem1: as given to ``make_problem``.
-      params: the scenario's ``sim.Params`` (paper gains for the fixed ones).
-      cfg: ``sim.Config`` of the tuner's rollouts (summary, short horizon).
+      scenario: the scenario's name; robot: the ``robots.Robot``; dt [s], theorem1: as
+        given to ``make_problem``.
+      params: the scenario's ``Params`` on the robot (its gains for the fixed ones).
+      cfg: ``Config`` of the tuner's rollouts (summary, short horizon, the scenario's
+        feed-forward).
+      mode_axes: "axis" or "any", how the scenario reads the mode (which ``Summary``
+        field, max_abs_xi or max_abs_xi_all, decides nominal vs reaction).
       spec: ``_Spec`` of the reparametrisation.
       e0: e(0) = p_e(q0) − p_d(0) [m]; lam_min_M: min eigenvalue of M along the path.
       prior: constraints violated before any simulation (empty: none).
@@ -96,11 +126,12 @@ class Problem:
     f_ref_N: float
     tune: tuple
     scenario: str
-    robot: str
+    robot: robots.Robot
     dt: float
     theorem1: str
-    params: sim.Params
-    cfg: sim.Config
+    params: Params
+    cfg: Config
+    mode_axes: str
     spec: _Spec
     e0: np.ndarray
     lam_min_M: float
@@ -115,10 +146,11 @@ class Problem:
         }
 
 
-def setup(robot: str = "arm3", dt: float = 1e-3):
-    """The float64 ``mjx.Model`` the tuners run on (``experiments.setup``)."""
+def setup(robot="arm3", dt: float = 1e-3):
+    """The float64 ``mjx.Model`` of ``robot`` (name or ``Robot``) at control period ``dt``
+    [s] that the tuners run on."""
     _require_x64()
-    return experiments.setup(robot, dt=dt, dtype=jnp.float64)[0]
+    return engine.make_model(robots.get(robot).load(), jnp.float64, dt=dt)
 
 
 def _require_x64():
@@ -150,48 +182,48 @@ def _positive_target(name, value):
     return v
 
 
-def _pulse_profile(t, imp) -> np.ndarray:
-    s = float(imp.steepness)
-    return 0.5 * (np.tanh(s * (t - float(imp.t_on))) - np.tanh(s * (t - float(imp.t_off))))
+def _path(robot: robots.Robot, params: Params, dt, duration):
+    """Nominal path (IK of p_d(t) from q0) of the scenario.
 
-
-def _path(robot, site, params, dt, duration):
-    """Nominal path (IK of p_d(t)): J(q)ᵀn, M⁻¹ over the pulse window, min eig(M)."""
-    import mujoco
-
-    model = robots.load(robot)
+    Returns (jtn (W, nv) = J(q_t)ᵀn, minv (W, nv, nv) = M(q_t)⁻¹, pulse (W,) = |F(t)|/F_E
+    over the pulse window's W control periods; M (S, nv, nv) at every sampled point of the
+    whole path; lam_min = min eig M over it [kg·m²]; e0 = p_e(q0) − p_d(0) (3,) [m]).
+    M is ``robot.inertia`` (MuJoCo C), J the site's translational Jacobian.
+    """
+    model = robot.load()
     data = mujoco.MjData(model)
-    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+    sid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, robot.site)
     task = jax.tree_util.tree_map(np.asarray, params.task)
     imp = jax.tree_util.tree_map(np.asarray, params.impact)
     n = np.asarray(imp.direction, dtype=float)
     t_all = np.arange(int(round(duration / dt))) * dt
-    t0w, t1w = float(imp.t_on) - 0.1, float(imp.t_off) + 0.3
+    t0w, t1w = float(imp.t_on) - WINDOW_BEFORE_S, float(imp.t_off) + WINDOW_AFTER_S
     q = np.asarray(params.q0, dtype=float)
-    jtn, minv, pulse, lam = [], [], [], []
+    jtn, minv, t_win, Ms = [], [], [], []
     nv = model.nv
     for i, t in enumerate(t_all):
         in_win = t0w <= t <= t1w
-        if not (in_win or i % 10 == 0):
+        if not (in_win or i % PATH_STRIDE == 0):
             continue
-        pd = np.asarray(sim.quintic(t, task)[0])
-        q = ik.ik_position(model, site, pd, q).q
-        data.qpos[:] = q
-        data.qvel[:] = 0.0
-        mujoco.mj_forward(model, data)
-        M = np.zeros((nv, nv))
-        mujoco.mj_fullM(model, data, M)  # signature (m, d, dst) in 3.17
-        lam.append(np.linalg.eigvalsh(M)[0])
+        pd = np.asarray(quintic(t, task)[0])
+        q = ik.ik_position(model, robot.site, pd, q).q
+        M = robot.inertia(q)
+        Ms.append(M)
         if in_win:
+            data.qpos[:] = q
+            mujoco.mj_forward(model, data)
             jacp = np.zeros((3, nv))
             mujoco.mj_jacSite(model, data, jacp, None, sid)
             jtn.append(jacp.T @ n)
             minv.append(np.linalg.inv(M))
-            pulse.append(abs(_pulse_profile(t, imp)))
-    data.qpos[:] = np.asarray(params.q0)
-    mujoco.mj_kinematics(model, data)
-    e0 = data.site_xpos[sid] - np.asarray(sim.quintic(0.0, task)[0])
-    return (np.array(jtn), np.array(minv), np.array(pulse), float(min(lam)), e0)
+            t_win.append(t)
+    prof = np.abs(
+        np.asarray(pulse(np.array(t_win), 1.0, imp.t_on, imp.t_off, imp.steepness), dtype=float)
+    )
+    Ms = np.array(Ms)
+    lam_min = float(np.min(np.linalg.eigvalsh(Ms)[:, 0]))
+    e0 = robot.hold_point(params.q0) - np.asarray(quintic(0.0, task)[0])
+    return np.array(jtn), np.array(minv), prof, Ms, lam_min, e0
 
 
 def make_problem(
@@ -201,59 +233,87 @@ def make_problem(
     tune=DEFAULT_TUNE,
     f_ref=F_REF_DEFAULT,
     scenario: str = "pulse",
-    robot: str = "arm3",
+    robot="arm3",
     dt: float = 1e-3,
     theorem1: str = DEFAULT_THEOREM1,
-    duration: float = 3.0,
+    duration: float | None = None,
 ) -> Problem:
     """Validate the request and build the ``Problem`` (no rollout; ~1 s of IK on host).
 
     Args:
       threshold: target nominal-mode threshold F* [N] > 0.
       stiffness: target reaction stiffness K at ``f_ref`` [N/m] > 0.
-      tune: gains to tune, a subset of ``GAINS`` (list or "k,ks,rho_inf").
+      tune: gains to tune, a subset of ``GAINS`` (list or "k,ks,rho_inf"); kv is a scale
+        on the robot's K_v pattern (K_v = kv·``Robot.kv_pattern``).
       f_ref: reference impact of the stiffness [N] > 0.
-      scenario: "pulse" (the paper's x-pulse at 0.95-1.05 s).
+      scenario: a registered scenario with a force pulse ("pulse", "push", ...).
+      robot: a registered robot's name or a ``robots.Robot``.
+      dt: control period [s].
       theorem1: Theorem-1 disturbance model, one of ``THEOREM1_MODELS``.
-      duration: the trajectory's simulated span used for path checks [s].
+      duration: the trajectory's span used for the path checks [s] (default: the
+        scenario's horizon on the robot).
     Raises:
-      ValueError: non-positive targets, unknown gain/scenario/model, or fixed gains that
-        violate the discretisation limits (naming the parameter).
+      ValueError: non-positive targets, unknown gain/robot/scenario/model, a scenario
+        without a force pulse, or fixed gains that violate the discretisation limits
+        (naming the parameter).
     """
     _require_x64()
     F_t = _positive_target("--threshold", threshold)
     K_t = _positive_target("--stiffness", stiffness)
     f_ref = _positive_target("--f-ref", f_ref)
     names = _parse_tune(tune)
-    if scenario not in SCENARIOS:
-        raise ValueError(f"--scenario must be one of {', '.join(SCENARIOS)}, got {scenario!r}")
+    try:
+        sc = scenarios.get(scenario)
+    except ValueError:
+        raise ValueError(
+            f"--scenario must be a registered scenario with a force pulse "
+            f"({', '.join(n for n in scenarios.names() if scenarios.get(n).force)}), "
+            f"got {scenario!r}"
+        ) from None
+    if not sc.force:
+        raise ValueError(
+            f"--scenario {sc.name!r} has no force pulse; the tuner needs one "
+            f"({', '.join(n for n in scenarios.names() if scenarios.get(n).force)})"
+        )
+    try:
+        rb = robots.get(robot)
+    except ValueError as exc:
+        raise ValueError(f"--robot: {exc}") from None
+    sc.check(rb)
     if theorem1 not in THEOREM1_MODELS:
         raise ValueError(
             f"--theorem1 must be one of {', '.join(THEOREM1_MODELS)}, got {theorem1!r}"
         )
     _positive_target("dt", dt)
-    rspec = robots.spec(robot)
-    params = sim.default_params(robot, jnp.float64)
-    params = sim.replace(params, **{"impact.direction": np.array(experiments.AXES["x"])})
+    params = scenarios.params(sc, rb, jnp.float64)
+    horizon = float(sc.duration(rb))
+    duration = horizon if duration is None else _positive_target("duration", duration)
     imp = params.impact
-    n_steps = int(round((float(imp.t_off) + HORIZON_AFTER_PULSE_S) / dt))
-    cfg = sim.Config(n_steps=n_steps, record="summary", site=rspec.site)
-    jtn, minv, pulse, lam_min, e0 = _path(robot, rspec.site, params, dt, duration)
+    t_end = min(horizon, float(imp.t_off) + HORIZON_AFTER_PULSE_S)
+    cfg = Config(
+        n_steps=int(round(t_end / dt)),
+        feedforward=sc.feedforward(rb),
+        kind=KIND,
+        record="summary",
+        site=rb.site,
+    )
+    jtn, minv, pulse_w, Ms, lam_min, e0 = _path(rb, params, dt, duration)
 
     g = params.gains
-    kv_def = np.asarray(params.kv, dtype=float)
-    kv_scale = float(kv_def.max())
-    kv_shape = kv_def / kv_scale
-    limit = float(sim.DISCRETISATION_LIMIT)
+    kv_pattern = np.asarray(rb.kv_pattern, dtype=float)
+    limit = float(core_theorem1.DISCRETISATION_LIMIT)
     rho0 = float(g.rho0)
-    fixed = np.array([float(g.k), float(g.k_s), float(g.rho_inf), kv_scale, float(g.l)])
+    fixed = np.array([float(g.k), float(g.k_s), float(g.rho_inf), float(rb.kv), float(g.l)])
     rho_inf_hi = RHO_INF_MAX_FRACTION * rho0 if "rho_inf" in names else fixed[2]
-    k_hi = limit * rho_inf_hi / discretisation_ratio(1.0, 1.0, dt) / (1.0 + BOUND_EPS)
-    # inner loop: dt·kv·λ_max(S^½ M⁻¹ S^½) ≤ L along the path
-    sq = np.sqrt(kv_shape)
-    lam_inv = max(np.linalg.eigvalsh(sq[:, None] * mi * sq[None, :])[-1] for mi in minv)
-    lam_inv = max(lam_inv, 1.0 / lam_min)  # the whole path, not only the pulse window
-    kv_hi = limit / (dt * lam_inv) / (1.0 + BOUND_EPS)
+    k_hi = (
+        limit
+        * rho_inf_hi
+        / core_theorem1.discretisation_ratio(1.0, 1.0, dt, KIND)
+        / (1.0 + BOUND_EPS)
+    )
+    # inner loop: dt·λ_max(M⁻¹K_v) ≤ L along the whole path; linear in kv
+    inner_unit = core_theorem1.inner_loop_ratio(kv_pattern, Ms, dt)
+    kv_hi = core_theorem1.INNER_LOOP_LIMIT / inner_unit / (1.0 + BOUND_EPS)
     spec = _Spec(
         f_guard=F_t,
         dt=dt,
@@ -264,11 +324,11 @@ def make_problem(
         kv_lo=KV_MIN,
         kv_hi=kv_hi,
         fixed=fixed,
-        kv_shape=kv_shape,
+        kv_pattern=kv_pattern,
         jtn=jtn,
         minv=minv,
-        pulse=pulse,
-        h_m=law.h_max("sine"),
+        pulse=pulse_w,
+        h_m=law.h_max(KIND),
     )
     spec = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), spec)
     prob = Problem(
@@ -276,12 +336,13 @@ def make_problem(
         stiffness_N_per_m=K_t,
         f_ref_N=f_ref,
         tune=names,
-        scenario=scenario,
-        robot=robot,
+        scenario=sc.name,
+        robot=rb,
         dt=float(dt),
         theorem1=theorem1,
         params=params,
         cfg=cfg,
+        mode_axes=sc.mode_axes(rb),
         spec=spec,
         e0=np.asarray(e0),
         lam_min_M=lam_min,
@@ -304,11 +365,13 @@ def _check_fixed(prob: Problem):
     L, dt = float(prob.spec.limit), prob.dt
     if "kv" not in prob.tune and fx[3] > float(prob.spec.kv_hi) * (1 + 2 * BOUND_EPS):
         raise ValueError(
-            f"fixed kv = {fx[3]:g} breaks the inner-loop limit dt*kv/lambda_min(M) <= {L:g} "
-            f"(kv <= {float(prob.spec.kv_hi):.3g}); tune kv or lower it"
+            f"fixed kv = {fx[3]:g} (K_v = kv * the K_v pattern of {prob.robot.name}) breaks "
+            f"the inner-loop limit dt*lambda_max(M^-1 K_v) <= "
+            f"{core_theorem1.INNER_LOOP_LIMIT:g} along the path (kv <= "
+            f"{float(prob.spec.kv_hi):.3g}); tune kv or lower it"
         )
     if "k" not in prob.tune and "rho_inf" not in prob.tune:
-        sim.check_discretisation(fx[0], fx[2], dt, L)
+        core_theorem1.check_discretisation(fx[0], fx[2], dt, L)
 
 
 # ------------------------------------------------------------ a-priori feasibility
@@ -333,7 +396,7 @@ def _prior_constraints(prob: Problem) -> list:
     tuned = prob.tune
     kv_best = float(sp.kv_hi) if "kv" in tuned else fx[3]
     if prob.theorem1 != "off":
-        d = float(_delta_jit(jnp.asarray(kv_best * np.asarray(sp.kv_shape)), sp, prob.theorem1))
+        d = float(_delta_jit(jnp.asarray(kv_best * np.asarray(sp.kv_pattern)), sp, prob.theorem1))
         k_min = F_t * d / float(sp.h_m)
         k_cap = float(sp.k_hi) if "k" in tuned else fx[0]
         if k_min >= k_cap:
@@ -355,7 +418,7 @@ def _prior_constraints(prob: Problem) -> list:
             )
     # stiffness floor: in reaction mode ė <= d, so max e <= rho(t_on) + F_ref ∫ δ_t dt
     kv_low = float(sp.kv_lo) if "kv" in tuned else fx[3]
-    kvv = kv_low * np.asarray(sp.kv_shape)
+    kvv = kv_low * np.asarray(sp.kv_pattern)
     impulse = prob.dt * float(
         np.sum(np.asarray(sp.pulse) * np.sum(np.asarray(sp.jtn) ** 2 / kvv, axis=-1))
     )

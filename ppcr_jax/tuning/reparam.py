@@ -1,15 +1,17 @@
 """Reparametrisation θ ∈ R^p ↔ gains (k, k_s, ρ∞, kv, l): constraints by construction.
 
 Constraints, enforced by construction (never a penalty), in the order kv → k → ρ∞:
-  kv  K_v = kv·S (S the robot's default K_v over its largest entry; arm3: K_v = kv·I),
+  kv  a scale on the robot's K_v pattern, K_v = kv·``Robot.kv_pattern`` (arm3: pattern I,
+      paper kv = 15; LWR4+: pattern diag(25, 50, 25, 25, 2.5, 0.25, 0.025), paper kv = 1),
       KV_MIN ≤ kv ≤ kv_max: the inner loop is explicit in K_v (the torque is computed
       from the velocity at the start of the period), so dt·λ_max(M⁻¹K_v) along the path
-      must stay ≤ ``sim.DISCRETISATION_LIMIT`` (kv_max ≈ 18 for arm3 at 1 kHz; measured:
-      kv = 25 chatters, kv ≥ 60 diverges).
+      must stay ≤ ``core.theorem1.INNER_LOOP_LIMIT`` (kv_max ≈ 18 for arm3 at 1 kHz;
+      measured: kv = 25 chatters, kv ≥ 60 diverges).
   k   Theorem 1 (``theorem1``): k > k_min(kv) (or k_min(kv, k_s) for the "-ks" models),
-      and k ≤ k_max = 4·L·ρ∞_max/(π²·dt) so that the discretisation limit can be met
-      with ρ∞ ≤ ρ∞_max. Order: kv → k_s → k → ρ∞.
-  ρ∞  discretisation k·π²·dt/(4ρ∞) ≤ L ⇒ ρ∞ ≥ ρ∞_min(k); ρ∞ ≤ ρ∞_max = ρ0/2 (< ρ0).
+      and k ≤ k_max = L·ρ∞_max/(h'(0)·dt) so that the discretisation limit
+      ``core.theorem1.discretisation_ratio`` ≤ L can be met with ρ∞ ≤ ρ∞_max. Order:
+      kv → k_s → k → ρ∞.
+  ρ∞  discretisation k·h'(0)·dt/ρ∞ ≤ L ⇒ ρ∞ ≥ ρ∞_min(k); ρ∞ ≤ ρ∞_max = ρ0/2 (< ρ0).
   k_s, l  positive: g = exp(θ).
 Every bounded gain is g = exp(log lo + (log hi − log lo)·sigmoid(θ)) with its (possibly
 gain-dependent) bounds [lo, hi]: any θ lands in the feasible set.
@@ -19,13 +21,16 @@ Shapes: θ (p,) with p = len(problem.tune); gains5 (5,) in ``GAINS`` order.
 
 from __future__ import annotations
 
+import functools
 import math
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from ._lazy import _jit, jax, jnp
+from ..core.theorem1 import discretisation_ratio
 from .problem import GAINS, Problem, _Spec
-from .theorem1 import BOUND_EPS, _k_lo, _k_lo_jit, discretisation_ratio
+from .theorem1 import BOUND_EPS, KIND, _k_lo, _k_lo_jit
 
 # k_s and l are only constrained to be positive (g = exp θ, one unit of θ = a factor e);
 # the grid tuner spans these log ranges for them [1/s]:
@@ -51,7 +56,8 @@ def _gains5(theta, spec: _Spec, names: tuple, theorem1: str):
     else:
         k = fx[0]
     if "rho_inf" in th:
-        r_lo = discretisation_ratio(k, spec.limit, spec.dt) * (1.0 + BOUND_EPS)
+        # the ratio is k·h'(0)·dt/ρ∞, so ratio ≤ L ⇔ ρ∞ ≥ ratio(k, L, dt)
+        r_lo = discretisation_ratio(k, spec.limit, spec.dt, KIND) * (1.0 + BOUND_EPS)
         rho_inf = _logbox(th["rho_inf"], r_lo, spec.rho_inf_hi)
     else:
         rho_inf = fx[2]
@@ -59,17 +65,17 @@ def _gains5(theta, spec: _Spec, names: tuple, theorem1: str):
     return jnp.stack([k, ks, rho_inf, kv, l])
 
 
-@_jit(static_argnames=("names", "theorem1"))
+@functools.partial(jax.jit, static_argnames=("names", "theorem1"))
 def _gains5_jit(theta, spec, names, theorem1):
     return _gains5(theta, spec, names, theorem1)
 
 
-@_jit(static_argnames=("names", "theorem1"))
+@functools.partial(jax.jit, static_argnames=("names", "theorem1"))
 def _gains5_rows(thetas, spec, names, theorem1):
     return jax.vmap(lambda th: _gains5(th, spec, names, theorem1))(thetas)
 
 
-@_jit(static_argnames=("names", "theorem1"))
+@functools.partial(jax.jit, static_argnames=("names", "theorem1"))
 def _gains5_jac(theta, spec, names, theorem1):
     f = lambda th: _gains5(th, spec, names, theorem1)  # noqa: E731
     return f(theta), jax.jacfwd(f)(theta)
@@ -100,7 +106,8 @@ def _bounds(problem: Problem, g: dict) -> dict:
             lo = min(float(lo), float(sp.k_hi) * (1 - 1e-6))
             out[name] = (lo, float(sp.k_hi))
         elif name == "rho_inf":
-            lo = discretisation_ratio(g["k"], float(sp.limit), problem.dt) * (1 + BOUND_EPS)
+            lo = discretisation_ratio(g["k"], float(sp.limit), problem.dt, KIND)
+            lo = float(lo) * (1 + BOUND_EPS)
             out[name] = (lo, float(sp.rho_inf_hi))
         else:
             out[name] = GRID_RANGE[name]

@@ -4,19 +4,27 @@ Theorem 1 (17): Δ(F_target) < h_M·k, Δ(F) = F·δ(kv) the velocity-level dist
 (38)-(40) on the impact axis (see ``THEOREM1_MODELS``), so k > k_min(kv) = F_target·δ(kv)/h_M;
 with the −k_s·ξ term of (16) kept (the default "dynamic-ks"), k > k_min(kv, k_s) =
 F_target·δ(kv)/b(k_s·c), ρ∞ ≥ c·k the discretisation bound (``_b_ks``). The discretisation
-limit of the outer loop is ``discretisation_ratio(k, ρ∞, dt)`` = k·π²·dt/(4ρ∞) ≤ L.
+limit of the outer loop is ``core.theorem1.discretisation_ratio(k, ρ∞, dt)`` ≤
+``DISCRETISATION_LIMIT``; h_M is ``core.law.h_max(KIND)``. The tuner's rollouts use the sine
+transformation (``KIND``; ``_b_ks`` is its closed form).
 
-Units: N, m, s; k [m/s], k_s [1/s], ρ∞ [m], kv [N·m·s/rad], δ [m/s per N].
+Units: N, m, s; k [m/s], k_s [1/s], ρ∞ [m], kv [a scale on the robot's K_v pattern], δ [m/s
+per N].
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import TYPE_CHECKING
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
-from ._lazy import _jit, jax, jnp
+from .. import engine
+from ..core import law
+from ..core.theorem1 import discretisation_ratio
 
 if TYPE_CHECKING:
     from .problem import Problem, _Spec
@@ -46,21 +54,7 @@ DEFAULT_THEOREM1 = "dynamic-ks"
 KS_FIXED_POINT_ITERS = 6
 K_OFF_FRACTION = 0.25  # lower end of k's search box when Theorem 1 is off
 BOUND_EPS = 1e-9  # relative slack so that rounding never crosses a ≤ constraint
-
-
-def discretisation_ratio(k, rho_inf, dt):
-    """The outer loop's discretisation ratio k·π²·dt/(4ρ∞) (dimensionless; must stay
-    ≤ L = ``sim.DISCRETISATION_LIMIT``).
-
-    Args: k [m/s], rho_inf [m], dt [s]: floats or arrays of one broadcast shape (traced
-    or host). Returns that shape.
-
-    The tuner's bounds use two exact rearrangements: the ratio is symmetric in ρ∞ and
-    the limit, so ratio ≤ L ⇔ ρ∞ ≥ ``discretisation_ratio(k, L, dt)``; and it is linear
-    in k/ρ∞, so ratio ≤ L ⇔ k ≤ L·ρ∞ / ``discretisation_ratio(1, 1, dt)`` (dividing
-    π²·dt by 4 is exact, so this is bit-equal to 4·L·ρ∞/(π²·dt)).
-    """
-    return k * math.pi**2 * dt / (4.0 * rho_inf)
+KIND = "sine"  # the transformation of the tuner's rollouts (``Config.kind``'s default)
 
 
 def _delta_model(theorem1: str) -> str:
@@ -75,23 +69,23 @@ def _keeps_ks(theorem1: str) -> bool:
 def _b_ks(a):
     """b(a) = max over ζ ∈ [0, 1] of h(ζ) + a·ζ for the sine h; b(0) = h_M = π/4.
 
-    The maximiser solves h'(ζ) = −a: ζ* = arccos(−4a/π²)/π (clipped a hair inside
-    [−1, 1] so the derivative stays finite; clipping only lowers b, i.e. is safe)."""
+    The maximiser solves h'(ζ) = (π²/4)·cos(πζ) = −a: ζ* = arccos(−4a/π²)/π (clipped a hair
+    inside [−1, 1] so the derivative stays finite; clipping only lowers b, i.e. is safe)."""
     c = jnp.clip(-4.0 * a / jnp.pi**2, -1.0 + 1e-9, 1.0)
     z = jnp.arccos(c) / jnp.pi
-    return jnp.pi / 4.0 * jnp.sin(jnp.pi * z) + a * z
+    return law.h(z, KIND) + a * z
 
 
 def _k_lo(spec: _Spec, names: tuple, theorem1: str, kv, ks):
     """Lower end of k's box: Theorem 1 at the target force (see ``THEOREM1_MODELS``)."""
     if theorem1 == "off":
-        delta = _delta_unit(kv * spec.kv_shape, spec, "static")
+        delta = _delta_unit(kv * spec.kv_pattern, spec, "static")
         return K_OFF_FRACTION * spec.f_guard * delta / spec.h_m
-    need = spec.f_guard * _delta_unit(kv * spec.kv_shape, spec, _delta_model(theorem1))
+    need = spec.f_guard * _delta_unit(kv * spec.kv_pattern, spec, _delta_model(theorem1))
     if not _keeps_ks(theorem1):
         return need / spec.h_m * (1.0 + BOUND_EPS)
     if "rho_inf" in names:  # ρ∞ ≥ c·k (discretisation): worst case ρ∞ = c·k
-        c = discretisation_ratio(1.0, spec.limit, spec.dt) * (1.0 + BOUND_EPS)
+        c = discretisation_ratio(1.0, spec.limit, spec.dt, KIND) * (1.0 + BOUND_EPS)
         return need / _b_ks(ks * c) * (1.0 + BOUND_EPS)
     k = need / spec.h_m
     for _ in range(KS_FIXED_POINT_ITERS):
@@ -99,7 +93,7 @@ def _k_lo(spec: _Spec, names: tuple, theorem1: str, kv, ks):
     return k * (1.0 + BOUND_EPS)
 
 
-@_jit(static_argnames=("names", "theorem1"))
+@functools.partial(jax.jit, static_argnames=("names", "theorem1"))
 def _k_lo_jit(spec, names, theorem1, kv, ks):
     return _k_lo(spec, names, theorem1, kv, ks)
 
@@ -119,22 +113,23 @@ def _delta_unit(kv_vec, spec: _Spec, model: str):
     return jnp.max(spec.pulse * jnp.sum(spec.jtn**2 / kv_vec, axis=-1))
 
 
-@_jit(static_argnames=("model",))
-def _delta_program(kv_vec, spec, model):
-    return _delta_unit(kv_vec, spec, model)
-
-
 def _delta_jit(kv_vec, spec, model):
-    """Jitted ``_delta_unit``; ``model`` is normalised first, so that each Δ model
-    compiles once whatever Theorem-1 name a caller passes."""
-    return _delta_program(kv_vec, spec, _delta_model(model))
+    """Jitted ``_delta_unit`` through ``engine.program``; ``model`` is normalised first, so
+    that each Δ model compiles once whatever Theorem-1 name a caller passes. Δ needs no MJX
+    model (the path data are in ``spec``), so the program is keyed on no model/config."""
+    model = _delta_model(model)
+
+    def make():
+        return jax.jit(functools.partial(_delta_unit, model=model))
+
+    return engine.program(None, None, f"tuning.delta.{model}", make)(kv_vec, spec)
 
 
 def predicted_threshold(problem: Problem, g: dict, model: str | None = None) -> float:
     """Theorem 1's threshold [N] for ``model`` (default: the problem's; "off": static):
     F_pred = h_M·k/δ(kv), or k·b(k_s·ρ∞/k)/δ(kv) for the "-ks" models."""
     model = model or ("static" if problem.theorem1 == "off" else problem.theorem1)
-    kv_vec = jnp.asarray(g["kv"] * np.asarray(problem.spec.kv_shape))
+    kv_vec = jnp.asarray(g["kv"] * np.asarray(problem.spec.kv_pattern))
     d = float(_delta_jit(kv_vec, problem.spec, model))
     if _keeps_ks(model):
         return g["k"] * float(_b_ks(g["ks"] * g["rho_inf"] / g["k"])) / d
@@ -149,7 +144,7 @@ def _kv_for_theorem1(problem: Problem, k: float, model=None, factor: float = 1.0
     need = float(sp.h_m) * k / (factor * float(sp.f_guard))
 
     def delta(kv):
-        return float(_delta_jit(jnp.asarray(kv * np.asarray(sp.kv_shape)), sp, model))
+        return float(_delta_jit(jnp.asarray(kv * np.asarray(sp.kv_pattern)), sp, model))
 
     lo, hi = float(sp.kv_lo), float(sp.kv_hi)
     if delta(lo) < need:
