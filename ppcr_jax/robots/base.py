@@ -15,6 +15,7 @@ import mujoco
 import numpy as np
 
 from ..core import law
+from ..core.registry import Registry
 from ..core.types import AXES, MODE_AXES, Impact, Impedance, Params, Task, Wall
 
 __all__ = ["Robot", "StiffnessTest", "get", "load_xml", "names", "register", "unregister"]
@@ -182,37 +183,11 @@ class Robot:
 
 # ------------------------------------------------------------------------------ registry
 
-_REGISTRY: dict[str, Robot] = {}
-
-
-def register(robot: Robot, replace: bool = False) -> Robot:
-    """Add ``robot`` to the registry (``replace=True`` to overwrite a name). Returns it."""
-    if not isinstance(robot, Robot):
-        raise ValueError(f"register needs a robots.Robot, got {type(robot).__name__}")
-    if robot.name in _REGISTRY and not replace:
-        raise ValueError(f"robot {robot.name!r} is already registered (pass replace=True)")
-    _REGISTRY[robot.name] = robot
-    return robot
-
-
-def unregister(name: str) -> None:
-    """Remove robot ``name`` from the registry (no error if absent)."""
-    _REGISTRY.pop(name, None)
-
-
-def names() -> tuple[str, ...]:
-    """The registered robot names, in registration order."""
-    return tuple(_REGISTRY)
-
-
-def get(robot: str | Robot) -> Robot:
-    """The ``Robot`` called ``robot`` (a ``Robot`` is returned as is); ``ValueError``
-    lists the registered names."""
-    if isinstance(robot, Robot):
-        return robot
-    if robot not in _REGISTRY:
-        raise ValueError(f"robot must be one of {', '.join(_REGISTRY)}, got {robot!r}")
-    return _REGISTRY[robot]
+_REGISTRY: Registry[Robot] = Registry("robot", Robot)
+register = _REGISTRY.register
+unregister = _REGISTRY.unregister
+names = _REGISTRY.names
+get = _REGISTRY.get
 
 
 @functools.lru_cache(maxsize=32)

@@ -14,9 +14,9 @@
 from __future__ import annotations
 
 from . import moving_contact, partial_gravity, pulse, push, wall
-from .base import Scenario, get, names, params, register
+from .base import Scenario, get, names, params, register, unregister
 
-__all__ = ["Scenario", "get", "names", "params", "register"]
+__all__ = ["Scenario", "get", "names", "params", "register", "unregister"]
 
 for _m in (pulse, push, wall, partial_gravity, moving_contact):
     register(_m.SCENARIO)

@@ -13,11 +13,12 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..core.registry import Registry
 from ..core.types import MODE_AXES, Params
 from ..robots import Robot
 from ..robots import get as get_robot
 
-__all__ = ["Scenario", "get", "names", "params", "register"]
+__all__ = ["Scenario", "get", "names", "params", "register", "unregister"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,31 +63,11 @@ class Scenario:
         return robot
 
 
-_REGISTRY: dict[str, Scenario] = {}
-
-
-def register(scenario: Scenario, replace: bool = False) -> Scenario:
-    """Add ``scenario`` to the registry (``replace=True`` to overwrite a name)."""
-    if not isinstance(scenario, Scenario):
-        raise ValueError(f"register needs a scenarios.Scenario, got {type(scenario).__name__}")
-    if scenario.name in _REGISTRY and not replace:
-        raise ValueError(f"scenario {scenario.name!r} is already registered (pass replace=True)")
-    _REGISTRY[scenario.name] = scenario
-    return scenario
-
-
-def names() -> tuple[str, ...]:
-    """The registered scenario names."""
-    return tuple(_REGISTRY)
-
-
-def get(name: str | Scenario) -> Scenario:
-    """The ``Scenario`` called ``name``; ``ValueError`` lists the registered names."""
-    if isinstance(name, Scenario):
-        return name
-    if name not in _REGISTRY:
-        raise ValueError(f"scenario must be one of {', '.join(_REGISTRY)}, got {name!r}")
-    return _REGISTRY[name]
+_REGISTRY: Registry[Scenario] = Registry("scenario", Scenario)
+register = _REGISTRY.register
+unregister = _REGISTRY.unregister
+names = _REGISTRY.names
+get = _REGISTRY.get
 
 
 def params(scenario, robot, dtype=None, *, t_on=None, t_off=None) -> Params:
