@@ -1,4 +1,4 @@
-"""Tests of ``ppcr_jax.law`` against the paper's closed forms (sec. 2, 2.2, Theorem 1, Remark 2).
+"""Tests of ``core.law``, ``core.theorem1`` against the paper (sec. 2, 2.2, Theorem 1, Remark 2).
 
 Every reference value is computed here independently (numpy closed forms of (3), (6), (8),
 (13), (24), the cubic's polynomial roots, central finite differences, jax autodiff of the

@@ -1,4 +1,4 @@
-"""Tests of ``ppcr_jax.scalar``: Theorem 1 and Remark 3 of the paper, checked by simulation.
+"""Tests of ``ppcr_jax.core.scalar``: Theorem 1 and Remark 3 of the paper, checked by simulation.
 
 The closed loop is ξ̇ = [−k h(ξ) + d(t)]/ρ(t) − k_s ξ (16). References are the paper's
 statements and closed forms written out here (ζ1, ζ2 of (24) / the cubic's polynomial

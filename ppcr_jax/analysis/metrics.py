@@ -1,4 +1,4 @@
-"""Metrics as pure functions of trajectories (``sim.Obs``) and rollout summaries.
+"""Metrics as pure functions of trajectories (``core.types.Obs``) and rollout summaries.
 
 Definitions (the paper's section 4.1):
 

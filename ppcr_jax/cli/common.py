@@ -9,14 +9,6 @@ import sys
 
 __all__ = ["Parser", "add_gain_args", "apply_gains", "dumps", "parse_kv"]
 
-# The gain flags: CLI name → Params path (``kv`` is handled by ``parse_kv``).
-GAIN_PATHS = {
-    "k": "gains.k",
-    "ks": "gains.k_s",
-    "rho0": "gains.rho0",
-    "rho_inf": "gains.rho_inf",
-    "l": "gains.l",
-}
 KV_HELP = (
     "K_v [N m s/rad]: one number s gives K_v = s * the robot's K_v pattern (arm3: pattern I, "
     "default s = 15; lwr4plus: pattern diag(25,50,25,25,2.5,0.25,0.025), default s = 1); a "
@@ -67,7 +59,7 @@ def parse_kv(text: str, robot):
 
 def apply_gains(params, args, robot):
     """``params`` with the gain flags that were given."""
-    from ..core.types import replace
+    from ..core.types import GAIN_PATHS, replace
 
     upd = {path: getattr(args, a) for a, path in GAIN_PATHS.items() if getattr(args, a) is not None}
     if args.kv is not None:

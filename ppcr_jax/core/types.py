@@ -23,6 +23,7 @@ from . import checks, law
 
 __all__ = [
     "AXES",
+    "GAIN_PATHS",
     "CONTROLLERS",
     "MODE_AXES",
     "FEEDFORWARDS",
@@ -42,6 +43,16 @@ __all__ = [
     "replace",
 ]
 
+# The user-facing gain names (CLI flags, sweep axes, tuner variables) → their ``Params``
+# path. ``kv`` is a scale on the robot's K_v pattern (K_v = kv·pattern), so it is not a
+# path: callers expand it with the robot's pattern.
+GAIN_PATHS = {
+    "k": "gains.k",
+    "ks": "gains.k_s",
+    "rho0": "gains.rho0",
+    "rho_inf": "gains.rho_inf",
+    "l": "gains.l",
+}
 # Named task axes (unit vectors in the world frame).
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 # How a rollout's mode is read: "axis" = |ξ| on the disturbance axis only (the paper's

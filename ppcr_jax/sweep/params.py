@@ -19,19 +19,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..core.types import GAIN_PATHS
 from .spec import SweepSpec
 
 # Where a swept value goes in ``Params`` (kv is a scale on the robot's K_v pattern).
-_PATHS = {
-    "force": "impact.amplitude",
-    "axis": "impact.direction",
-    "k": "gains.k",
-    "ks": "gains.k_s",
-    "rho0": "gains.rho0",
-    "rho_inf": "gains.rho_inf",
-    "l": "gains.l",
-    "kv": "kv",
-}
+_PATHS = {"force": "impact.amplitude", "axis": "impact.direction", "kv": "kv", **GAIN_PATHS}
 
 
 def base_params(spec: SweepSpec, dtype):
@@ -52,7 +44,7 @@ def disturbance_end(spec: SweepSpec, base, s=None):
 
 
 def chunk_params(spec: SweepSpec, base, idx: np.ndarray):
-    """Batched ``sim.Params`` for the flat inner-grid indices ``idx``."""
+    """Batched ``Params`` for the flat inner-grid indices ``idx``."""
     from .. import robots
     from ..core.types import AXES, broadcast, replace
 

@@ -37,7 +37,7 @@ import numpy as np
 from .. import engine
 from ..core import law
 from ..core import theorem1 as core_theorem1
-from ..core.types import Params, broadcast, replace
+from ..core.types import GAIN_PATHS, Params, broadcast, replace
 from .problem import GAINS, Problem
 from .reparam import _as_dict, _fractions
 from .theorem1 import KIND, _b_ks, _delta_jit, _keeps_ks, predicted_threshold
@@ -64,10 +64,6 @@ class _Counter:
     tangents: int = 0
 
 
-# ``Params`` paths of the scalar gains (K_v, a vector, is kv·kv_pattern)
-_PARAM_PATHS = {"k": "gains.k", "ks": "gains.k_s", "rho_inf": "gains.rho_inf", "l": "gains.l"}
-
-
 def gains_params(base: Params, gains: dict, kv_pattern, force=None) -> Params:
     """``base`` with the gains ``gains`` ({name in ``GAINS``: value}; names left out keep
     their value in ``base``) and, if given, the impact amplitude ``force`` [N].
@@ -76,7 +72,7 @@ def gains_params(base: Params, gains: dict, kv_pattern, force=None) -> Params:
     (``core.types.broadcast``); K_v = kv·kv_pattern (the robot's pattern (nv,), so K_v
     (nv,) or (N, nv)). Host or traced arrays alike.
     """
-    upd = {path: gains[name] for name, path in _PARAM_PATHS.items() if name in gains}
+    upd = {path: gains[name] for name, path in GAIN_PATHS.items() if name in gains}
     if "kv" in gains:
         kv = gains["kv"]
         upd["kv"] = kv * kv_pattern if np.ndim(kv) == 0 else kv[:, None] * kv_pattern[None, :]
