@@ -12,7 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ppcr_jax import law, scalar
+from ppcr_jax.core import law, scalar
 from ppcr_jax.core import signals, theorem1
 
 # ------------------------------------------------------------------- constants
