@@ -15,8 +15,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from ppcr_jax.core import law
-from ppcr_jax.core import theorem1
+from ppcr_jax.core import law, theorem1
 
 # ------------------------------------------------------------------------- tolerances
 

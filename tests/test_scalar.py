@@ -12,8 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ppcr_jax.core import law, scalar
-from ppcr_jax.core import signals, theorem1
+from ppcr_jax.core import law, scalar, signals, theorem1
 
 # ------------------------------------------------------------------- constants
 
