@@ -7,7 +7,15 @@ import json
 import math
 import sys
 
-__all__ = ["Parser", "add_gain_args", "apply_gains", "dumps", "parse_kv"]
+__all__ = [
+    "Parser",
+    "add_gain_args",
+    "add_robot_args",
+    "apply_gains",
+    "dumps",
+    "parse_kv",
+    "resolve_robot",
+]
 
 KV_HELP = (
     "K_v [N m s/rad]: one number s gives K_v = s * the robot's K_v pattern (arm3: pattern I, "
@@ -81,3 +89,77 @@ def _strict(x):
 def dumps(obj) -> str:
     """Strict JSON: non-finite floats are written as ``null``."""
     return json.dumps(_strict(obj), allow_nan=False)
+
+
+def add_robot_args(p: argparse.ArgumentParser) -> None:
+    """``--robot NAME`` or ``--urdf PATH --ee LINK`` or ``--mjcf PATH --site NAME``, plus
+    ``--lock`` and ``--q0`` (deg) for a robot file."""
+    from .. import robots
+
+    g = p.add_argument_group("robot: --robot NAME, or a robot file (--urdf/--mjcf)")
+    g.add_argument(
+        "--robot",
+        default=None,
+        help=f"a registered robot: {', '.join(robots.names())} (default arm3; panda and ur5 "
+        'need pip install -e ".[robots]")',
+    )
+    g.add_argument("--urdf", metavar="PATH", default=None, help="your arm's URDF (with --ee)")
+    g.add_argument("--ee", metavar="LINK", default=None, help="end-effector link of --urdf")
+    g.add_argument("--mjcf", metavar="PATH", default=None, help="your arm's MJCF (with --site)")
+    g.add_argument("--site", metavar="NAME", default=None, help="end-effector site of --mjcf")
+    g.add_argument(
+        "--lock",
+        metavar="J1,J2",
+        default=None,
+        help="joints of the robot file to lock at 0 (a URDF's joints off the chain to --ee "
+        "are locked anyway)",
+    )
+    g.add_argument(
+        "--q0",
+        metavar="DEG,...",
+        default=None,
+        help="start configuration of a robot file [deg], one value per joint (default: the "
+        "zero pose, joints whose range excludes 0 at mid-range)",
+    )
+
+
+def resolve_robot(args, dt: float = 1e-3) -> str:
+    """The robot the flags name: a registered one, or a robot file loaded and registered
+    (under its file's stem). Returns its registry name; ``ValueError`` for bad flags."""
+    import numpy as np
+
+    from .. import robots
+
+    files = [f for f in ("urdf", "mjcf") if getattr(args, f) is not None]
+    if args.robot is not None and files:
+        raise ValueError(f"give --robot or --{files[0]}, not both")
+    if len(files) == 2:
+        raise ValueError("give --urdf or --mjcf, not both")
+    extra = {"urdf": "--ee", "mjcf": "--site"}
+    for f, flag in extra.items():
+        if getattr(args, flag[2:]) is not None and f not in files:
+            raise ValueError(f"{flag} goes with --{f}")
+    if not files:
+        for flag in ("lock", "q0"):
+            if getattr(args, flag) is not None:
+                raise ValueError(f"--{flag} goes with a robot file (--urdf or --mjcf)")
+        name = args.robot or "arm3"
+        robots.get(name)  # a clear error for an unknown name or a missing extra
+        return name
+    f = files[0]
+    point = getattr(args, extra[f][2:])
+    if point is None:
+        raise ValueError(f"--{f} needs {extra[f]} NAME (the end-effector)")
+    lock = tuple(x.strip() for x in (args.lock or "").split(",") if x.strip())
+    q0_deg = None
+    if args.q0 is not None:
+        try:
+            q0_deg = np.array([float(x) for x in args.q0.split(",") if x.strip()])
+        except ValueError:
+            raise ValueError(
+                f"--q0 must be a comma list of angles [deg], got {args.q0!r}"
+            ) from None
+    load = robots.from_urdf if f == "urdf" else robots.from_mjcf
+    robot = load(getattr(args, f), point, lock=lock, q0_deg=q0_deg, dt=dt)
+    robots.register(robot, replace=True)
+    return robot.name

@@ -6,11 +6,11 @@ from __future__ import annotations
 import os
 import sys
 
-from .common import add_gain_args, apply_gains, dumps
+from .common import add_gain_args, add_robot_args, apply_gains, dumps, resolve_robot
 
 
 def add_parser(sub) -> None:
-    from .. import robots, scenarios
+    from .. import scenarios
 
     s = sub.add_parser(
         "stiffness",
@@ -22,7 +22,7 @@ def add_parser(sub) -> None:
         "(y-pushes 5:61:5 N at 0.5-0.8 s holding p_d = [-0.431, 0.6, 0.5] m, 1.5 s, "
         "gravity-only feed-forward u = -K_v s_q + G, mode from any axis).",
     )
-    s.add_argument("--robot", default="arm3", help=f"robot: {', '.join(robots.names())}")
+    add_robot_args(s)
     force = [n for n in scenarios.names() if scenarios.get(n).force]
     s.add_argument(
         "--scenario", default="pulse", help=f"a scenario with a force pulse: {', '.join(force)}"
@@ -68,7 +68,7 @@ def cmd_stiffness(args) -> int:
     if args.duration is not None and not args.duration > 0:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     dtype = jnp.float64 if args.precision == "float64" else jnp.float32
-    su = analysis.setup(args.robot, sc, dt=args.dt, dtype=dtype)
+    su = analysis.setup(resolve_robot(args, args.dt), sc, dt=args.dt, dtype=dtype)
     rb = su.robot
     forces = checks.parse_range(args.forces or rb.stiffness.forces, "--forces")
     axis = args.axis or rb.stiffness.axis
@@ -112,6 +112,8 @@ def cmd_stiffness(args) -> int:
         "mode_axes": su.mode_axes,
         "duration_s": duration,
         "kv": np.asarray(params.kv).tolist(),
+        "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
+        "robot_notes": list(rb.notes),
     }
     if args.plot:
         out["figures"] = _figures(args.plot, su, params, res, forces, axis, duration, feedforward)
@@ -168,6 +170,8 @@ def _print(out: dict, res) -> None:
     from .. import analysis
 
     by = "any axis" if out["mode_axes"] == "any" else "the force axis"
+    for line in out["robot_notes"]:
+        print(line)
     print(
         f"{out['robot']}: {out['axis']}-pulses ({out['scenario']}), {out['feedforward']} "
         f"feed-forward, {out['duration_s']:g} s, mode from {by}"

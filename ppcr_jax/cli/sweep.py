@@ -12,6 +12,8 @@ import json
 
 import numpy as np
 
+from .common import add_robot_args, resolve_robot
+
 
 def add_parser(subparsers):
     """Register ``ppcr sweep`` on an argparse subparsers object (sets ``func``)."""
@@ -40,14 +42,14 @@ def add_parser(subparsers):
         "paper's)",
     )
     g.add_argument("--force", default=None, help="F_E [N], e.g. 5:61:1")
-    from .. import robots, scenarios
+    from .. import scenarios
 
     s.add_argument(
         "--scenario",
         default="pulse",
         help=f"{', '.join(scenarios.names())} (each brings its own defaults)",
     )
-    s.add_argument("--robot", default="arm3", help=f"{', '.join(robots.names())}")
+    add_robot_args(s)
     s.add_argument(
         "--feedforward",
         default=None,
@@ -151,7 +153,7 @@ def cmd_sweep(args) -> int:
     if not axes and scenarios.get(args.scenario).force:
         axes["force"] = _parse_range(DEFAULT_FORCES, "--force")
     spec = SweepSpec(
-        robot=args.robot,
+        robot=resolve_robot(args, args.dt),
         scenario=args.scenario,
         duration=args.duration,
         dt=args.dt,

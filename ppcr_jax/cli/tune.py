@@ -7,13 +7,13 @@ import argparse
 import logging
 import sys
 
-from .common import dumps
+from .common import add_robot_args, dumps, resolve_robot
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``ppcr tune`` on an argparse sub-parsers object (func = ``cmd_tune``).
     Imports the library (JAX included) but starts no JAX backend."""
-    from .. import robots, scenarios
+    from .. import scenarios
     from ..tuning.grad import OPTIMIZERS
     from ..tuning.problem import DEFAULT_TUNE, F_REF_DEFAULT, GAINS
     from ..tuning.theorem1 import DEFAULT_THEOREM1, THEOREM1_MODELS
@@ -64,7 +64,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="N",
         help="reference impact of the stiffness [N] (40)",
     )
-    p.add_argument("--robot", default="arm3", help=f"robot: {', '.join(robots.names())}")
+    add_robot_args(p)
     force = [n for n in scenarios.names() if scenarios.get(n).force]
     p.add_argument(
         "--scenario",
@@ -122,7 +122,7 @@ def cmd_tune(args) -> int:
         tune=args.tune,
         f_ref=args.f_ref,
         scenario=args.scenario,
-        robot=args.robot,
+        robot=resolve_robot(args, args.dt),
         dt=args.dt,
         theorem1=args.theorem1,
     )

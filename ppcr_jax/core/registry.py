@@ -15,6 +15,7 @@ class Registry(Generic[T]):
     def __init__(self, kind: str, cls: type):
         self.kind, self.cls = kind, cls
         self._items: dict[str, T] = {}
+        self._factories: dict[str, object] = {}
 
     def register(self, item: T, replace: bool = False) -> T:
         """Add ``item`` (``replace=True`` to overwrite its name). Returns it."""
@@ -28,19 +29,28 @@ class Registry(Generic[T]):
         self._items[item.name] = item
         return item
 
+    def register_factory(self, name: str, factory) -> None:
+        """Register ``name`` to be built by ``factory()`` on its first ``get`` (for entries
+        that need an optional package or work to build); a ``ValueError`` the factory raises
+        (e.g. naming the extra to install) reaches the caller."""
+        self._factories[name] = factory
+
     def unregister(self, name: str) -> None:
         """Remove ``name`` (no error if absent)."""
         self._items.pop(name, None)
+        self._factories.pop(name, None)
 
     def names(self) -> tuple[str, ...]:
-        """The registered names, in registration order."""
-        return tuple(self._items)
+        """The registered names (built and not yet built), in registration order."""
+        return tuple(self._items) + tuple(n for n in self._factories if n not in self._items)
 
     def get(self, item: str | T) -> T:
         """The value called ``item`` (a value of ``cls`` is returned as is); ``ValueError``
         lists the registered names."""
         if isinstance(item, self.cls):
             return item
+        if item not in self._items and item in self._factories:
+            self.register(self._factories[item](), replace=True)
         if item not in self._items:
-            raise ValueError(f"{self.kind} must be one of {', '.join(self._items)}, got {item!r}")
+            raise ValueError(f"{self.kind} must be one of {', '.join(self.names())}, got {item!r}")
         return self._items[item]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import pathlib
+from collections.abc import Callable
 
 import mujoco
 import numpy as np
@@ -18,7 +19,17 @@ from ..core import law
 from ..core.registry import Registry
 from ..core.types import AXES, MODE_AXES, Impact, Impedance, Params, Task, Wall
 
-__all__ = ["Robot", "StiffnessTest", "get", "load_xml", "names", "register", "unregister"]
+__all__ = [
+    "Robot",
+    "StiffnessTest",
+    "check_q0",
+    "get",
+    "load_xml",
+    "names",
+    "register",
+    "register_factory",
+    "unregister",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +64,9 @@ class Robot:
     Attributes:
       name: registry key (``ppcr ... --robot NAME``).
       description: one line for humans.
-      mjcf: path of the MJCF file, or the MJCF text itself (a string containing "<mujoco").
+      mjcf: path of the MJCF file, the MJCF text itself (a string containing "<mujoco"),
+        or a zero-argument callable that returns the ``mujoco.MjModel`` (the URDF and MJCF
+        loaders build the model in memory, at full precision, this way).
       site: end-effector site (the task point p_e).
       q0: start configuration [rad], (nq,); the arm starts at rest.
       gains: the outer-loop gains of (27) as a dict k [m/s], k_s [1/s], rho0 [m],
@@ -67,11 +80,13 @@ class Robot:
       damping: λ of the damped pseudo-inverse J⁺ [m] (0: exact inverse; > 0 for arms
         with more joints than task axes near singularities).
       source: where the numbers come from (one line).
+      notes: lines for the user: defaults the package derived (with their reasons) and
+        what the model has that the law ignores (damping, armature, friction).
     """
 
     name: str
     description: str
-    mjcf: str | pathlib.Path
+    mjcf: str | pathlib.Path | Callable[[], mujoco.MjModel]
     site: str
     q0: tuple
     gains: dict
@@ -82,6 +97,7 @@ class Robot:
     impedance_kp: tuple = (28000.0, 600.0)
     damping: float = 0.0
     source: str = ""
+    notes: tuple = ()
 
     def __post_init__(self):
         missing = set(law.Gains._fields) - set(self.gains)
@@ -107,6 +123,7 @@ class Robot:
         model = _load_checked(self.mjcf, self.site, self.name)
         if model.nq != len(self.q0):
             raise ValueError(f"robot {self.name!r}: q0 has {len(self.q0)} entries, nq = {model.nq}")
+        check_q0(model, self.q0, self.name)
         return model
 
     # -- derived defaults
@@ -185,6 +202,7 @@ class Robot:
 
 _REGISTRY: Registry[Robot] = Registry("robot", Robot)
 register = _REGISTRY.register
+register_factory = _REGISTRY.register_factory
 unregister = _REGISTRY.unregister
 names = _REGISTRY.names
 get = _REGISTRY.get
@@ -196,7 +214,9 @@ def _load_checked(mjcf, site: str, name: str) -> mujoco.MjModel:
     (``engine.make_model`` copies it before changing the timestep)."""
     from .contract import check_contract
 
-    model = load_xml(mjcf, site=site)
+    model = mjcf() if callable(mjcf) else load_xml(mjcf, site=site)
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site) < 0:
+        raise ValueError(f"robot {name!r}: the model has no site named {site!r}")
     check_contract(model, name)
     return model
 
@@ -220,3 +240,20 @@ def load_xml(mjcf: str | pathlib.Path, site: str | None = None) -> mujoco.MjMode
     if site is not None and mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site) < 0:
         raise ValueError(f"{where} has no site named {site!r}")
     return model
+
+
+def check_q0(model: mujoco.MjModel, q0, name: str = "robot") -> None:
+    """Refuse a start configuration outside a joint's range (``ValueError`` naming the
+    joint, its range and the value). Ranges are not enforced in simulation (constraints
+    are off), so a q0 beyond one would start the arm where the real one cannot be."""
+    q0 = np.asarray(q0, dtype=float)
+    for j in range(model.njnt):
+        lim = bool(model.jnt_limited[j]) if hasattr(model, "jnt_limited") else False
+        lo, hi = model.jnt_range[j]
+        if lim and not lo <= q0[model.jnt_qposadr[j]] <= hi:
+            jn = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+            raise ValueError(
+                f"robot {name!r}: q0 of joint {jn!r} = {np.rad2deg(q0[model.jnt_qposadr[j]]):.4g} "
+                f"deg is outside its range [{np.rad2deg(lo):.4g}, {np.rad2deg(hi):.4g}] deg; "
+                "give a q0 inside the joint ranges (ppcr ... --q0 DEG,DEG,...)"
+            )

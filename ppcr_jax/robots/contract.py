@@ -72,12 +72,23 @@ def check_contract(model: mujoco.MjModel, name: str = "robot") -> None:
             "loop integrates the unconstrained acceleration"
         )
     # One motor per joint, in joint order, gear 1, on that joint.
+    A = mujoco.mjtObj.mjOBJ_ACTUATOR
+    driven = {
+        int(model.actuator_trnid[a, 0])
+        for a in range(model.nu)
+        if int(model.actuator_trntype[a]) == int(mujoco.mjtTrn.mjTRN_JOINT)
+    }
+    for j in range(model.njnt):
+        if j not in driven:
+            raise ValueError(
+                f"{where}: joint {_name(model, J, j)!r} has no motor and is not locked; add "
+                f'<motor joint="{_name(model, J, j)}"/> or lock it (lock=[...], --lock)'
+            )
     if model.nu != model.njnt:
         raise ValueError(
-            f"{where}: {model.nu} actuator(s) for {model.njnt} joint(s); one motor per joint "
-            "is needed"
+            f"{where}: {model.nu} actuator(s) for {model.njnt} joint(s); exactly one motor per "
+            "joint is allowed"
         )
-    A = mujoco.mjtObj.mjOBJ_ACTUATOR
     for a in range(model.nu):
         an = _name(model, A, a)
         if int(model.actuator_trntype[a]) != int(mujoco.mjtTrn.mjTRN_JOINT):
@@ -100,3 +111,18 @@ def check_contract(model: mujoco.MjModel, name: str = "robot") -> None:
             raise ValueError(
                 f"{where}: actuator {an!r} limits its control; torque motors must be unlimited"
             )
+    for j in range(model.njnt):
+        if model.jnt_actfrclimited[j]:
+            raise ValueError(
+                f"{where}: joint {_name(model, J, j)!r} limits its actuator force "
+                "(actuatorfrcrange); the law's torques must not be clipped"
+            )
+    if (
+        np.any(np.asarray(model.dof_damping) > 0)
+        and not model.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+    ):
+        raise ValueError(
+            f"{where}: joints have damping, so eulerdamp must be disabled "
+            '(<flag eulerdamp="disable"/>): the engine integrates damping explicitly, as '
+            "MuJoCo does with the flag off"
+        )
