@@ -1,8 +1,8 @@
 #!/usr/bin/env python
 """Closed-loop throughput of the MJX rollout against a MuJoCo-C peer measured in the same run.
 
-For each robot (arm3: 3-DOF, lwr4plus: 7-DOF), dtype (float32, float64) and batch size
-(1, 256, 4096) this measures the batched rollout of ``engine.rollout_batch`` (controller
+For each robot (arm3: 3-DOF, lwr4plus: 7-DOF, panda: 7-DOF from example-robot-data's
+URDF), dtype (float32, float64) and batch size (1, 256, 4096) this measures the batched rollout of ``engine.rollout_batch`` (controller
 "proposed", feedforward "full", ``record="summary"``, the paper's force pulse with
 amplitudes 5..60 N across the batch):
 
@@ -32,7 +32,7 @@ float32, the largest batch) with x64 off, i.e. a program without float64 promoti
 
 Usage::
 
-    python benchmarks/throughput.py [--json] [--quick] [--robots arm3,lwr4plus]
+    python benchmarks/throughput.py [--json] [--quick] [--robots arm3,lwr4plus,panda]
         [--batches 1,256,4096] [--dtypes float32,float64] [--steps N] [--target-s S]
         [--point-timeout S] [--no-sharded] [--float32-x64-off] [--xla-flags FLAGS]
 
@@ -53,7 +53,7 @@ import sys
 import threading
 import time
 
-ROBOTS = ("arm3", "lwr4plus")
+ROBOTS = ("arm3", "lwr4plus", "panda")  # panda needs pip install -e ".[robots]"
 DTYPES = ("float32", "float64")
 DT = 1e-3  # control period [s] (= the models' timestep; the paper's)
 # Control steps per call (the scan length is static: one compile per point). Batch 1 uses
@@ -372,7 +372,7 @@ def _parse(argv):
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quick", action="store_true", help="small step counts (development)")
-    p.add_argument("--robots", default=",".join(ROBOTS), help="comma list (arm3,lwr4plus)")
+    p.add_argument("--robots", default=",".join(ROBOTS), help="comma list (arm3,lwr4plus,panda)")
     p.add_argument("--batches", default="1,256,4096", help="comma list of batch sizes")
     p.add_argument("--dtypes", default=",".join(DTYPES), help="comma list (float32,float64)")
     p.add_argument(

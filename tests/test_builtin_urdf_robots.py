@@ -1,0 +1,66 @@
+"""The real arms built in from ``example-robot-data`` (Franka Panda, UR5) through the command
+line a user runs: ``ppcr stiffness --robot panda|ur5 --json`` shows the two regimes of the
+law with gains derived for the arm (printed with their reasons), and the Panda's URDF given
+as a file (``--urdf … --ee panda_hand --q0 …``) gives the same JSON.
+
+The regimes are checked against the law's own closed forms, not against numbers this code
+produced: the threshold exceeds the design threshold Theorem 1 was sized for (the
+steady-state Δ is conservative for a 0.3 s push), and K_nominal/K_reaction ≥ 10.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from ppcr_jax import robots
+from ppcr_jax.robots import derive, panda
+
+# Two regimes: a funnel an order of magnitude stiffer than the reaction (the issue's bar).
+MIN_REGIME_RATIO = 10.0
+# Each run compiles a 7-DOF (6-DOF) rollout and sweeps 12 pushes: ~20 s on the 2-core VM.
+RUN_TIMEOUT_S = 300
+
+
+def _ppcr(*argv) -> dict:
+    env = dict(os.environ)
+    out = subprocess.run(
+        [sys.executable, "-m", "ppcr_jax.cli", "stiffness", *argv, "--json"],
+        capture_output=True,
+        text=True,
+        timeout=RUN_TIMEOUT_S,
+        env=env,
+    )
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
+@pytest.fixture(scope="module")
+def panda_json():
+    return _ppcr("--robot", "panda")
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5"])
+def test_two_regimes_and_derived_gains(name, panda_json):
+    res = panda_json if name == "panda" else _ppcr("--robot", name)
+    assert not any(r["diverged"] for r in res["rows"])
+    assert res["threshold_N"] > derive.DESIGN_THRESHOLD_N
+    assert res["K_nominal_N_per_m"] / res["K_reaction_N_per_m"] >= MIN_REGIME_RATIO
+    # The derived gains are printed with their reasons and satisfy the limits they name.
+    notes = "\n".join(res["robot_notes"])
+    for word in ("derived defaults", "Theorem 1", "discretisation", "inner-loop"):
+        assert word in notes
+    g = res["gains"]
+    assert g["k"] > 0 and g["rho0"] > g["rho_inf"] > 0
+    assert g["k"] * 3.141592653589793**2 * 1e-3 / (4 * g["rho_inf"]) <= 1.0
+
+
+def test_urdf_file_gives_the_same_json(panda_json):
+    path = robots.example_robot_data(panda.URDF)
+    q0 = ",".join(f"{v:g}" for v in panda.Q0_DEG)
+    res = _ppcr("--urdf", str(path), "--ee", panda.EE, "--q0", q0)
+    assert res == panda_json

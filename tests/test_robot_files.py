@@ -1,0 +1,461 @@
+"""A user's own arm as a robot file (``robots.from_mjcf`` / ``robots.from_urdf``, and the
+CLI's ``--mjcf/--site``, ``--urdf/--ee``): the files are written here, loaded through the
+public API and the ``ppcr`` command line, and compared with references that share no code
+with the loaders — MuJoCo C loading the same MJCF directly, Pinocchio building the same
+URDF, and numpy on ``mj_fullM``. Bad files must be refused with one line naming the fault.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import json
+import math
+import os
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from ppcr_jax import robots
+
+# ---------------------------------------------------------------------------- the files
+
+# A 3-DOF arm (yaw, two pitches) with torque motors, gear 1. The inertias are rotated
+# (fullinertia, quat) so a loader that dropped the inertia frames would not pass. The elbow's
+# range excludes 0, so the default q0 puts it at mid-range: that pose holds the arm bent,
+# where the tip can move along x (the stretched zero pose could not).
+ELBOW_RANGE_RAD = (-2.6, -0.2)
+SHOULDER_PITCH_RANGE_RAD = (-1.8, 1.8)
+MJCF_SITE = "tool"
+MJCF_NAME = "user_arm3"  # the file's stem = the registry name
+MJCF_MOTORS = """
+  <actuator>
+    <motor joint="shoulder_yaw" gear="1"/>
+    <motor joint="shoulder_pitch" gear="1"/>
+    {elbow_motor}
+  </actuator>"""
+MJCF_ARM = """<mujoco model="user_arm3">
+  <compiler angle="radian"/>
+  <worldbody>
+    <body name="base_link">
+      <joint name="shoulder_yaw" type="hinge" axis="0 0 1" range="-2.5 2.5"/>
+      <inertial pos="0 0 0.05" mass="1.2" fullinertia="2e-3 2.5e-3 1.5e-3 1e-4 -2e-4 5e-5"/>
+      <body name="upper" pos="0 0 0.1">
+        <joint name="shoulder_pitch" type="hinge" axis="0 1 0" range="{sp_lo} {sp_hi}"/>
+        <inertial pos="0.15 0.01 0" quat="0.96 0.1 0.2 0.15" mass="0.9"
+                  diaginertia="1.2e-3 6e-3 5e-3"/>
+        <body name="fore" pos="0.3 0 0">
+          <joint name="elbow" type="hinge" axis="0 1 0" range="{el_lo} {el_hi}"/>
+          <inertial pos="0.12 0 0.005" mass="0.6" diaginertia="2e-4 3e-3 3e-3"/>
+          <site name="tool" pos="0.25 0 0"/>
+        </body>
+      </body>
+    </body>
+  </worldbody>{tail}
+</mujoco>
+"""
+
+
+def mjcf_arm(elbow_motor: bool = True, extra: str = "") -> str:
+    """The arm's MJCF; without the elbow's motor, or with ``extra`` elements appended."""
+    motors = MJCF_MOTORS.format(
+        elbow_motor='<motor joint="elbow" gear="1"/>' if elbow_motor else ""
+    )
+    return MJCF_ARM.format(
+        sp_lo=SHOULDER_PITCH_RANGE_RAD[0],
+        sp_hi=SHOULDER_PITCH_RANGE_RAD[1],
+        el_lo=ELBOW_RANGE_RAD[0],
+        el_hi=ELBOW_RANGE_RAD[1],
+        tail=motors + extra,
+    )
+
+
+# A URDF arm: revolute, revolute (unaligned axis), prismatic on the chain to the tool (a fixed
+# joint's link), and a finger's prismatic joint off that chain, which the loader must lock.
+# Every inertial has an rpy-rotated frame and off-diagonal products of inertia.
+URDF_EE = "tool"
+URDF_FINGER = "finger_joint"
+URDF_CHAIN = ("j1", "j2", "j3")
+URDF_LIMITS = {"j1": (-2.0, 2.0), "j2": (-1.5, 1.5), "j3": (-0.1, 0.2)}
+_INERTIA = 'ixx="{a}" iyy="{b}" izz="{c}" ixy="{d}" ixz="{e}" iyz="{f}"'
+
+
+def _link(name: str, mass: float, xyz: str, rpy: str, scale: float) -> str:
+    inertia = _INERTIA.format(
+        a=4e-3 * scale, b=5e-3 * scale, c=3e-3 * scale, d=2e-4 * scale, e=-1e-4 * scale,
+        f=3e-4 * scale,
+    )  # fmt: skip
+    return (
+        f'  <link name="{name}"><inertial><origin xyz="{xyz}" rpy="{rpy}"/>'
+        f'<mass value="{mass}"/><inertia {inertia}/></inertial></link>\n'
+    )
+
+
+def _joint(name, kind, parent, child, xyz, rpy="0 0 0", axis=None, limits=None) -> str:
+    out = f'  <joint name="{name}" type="{kind}"><parent link="{parent}"/><child link="{child}"/>'
+    out += f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+    if axis:
+        out += f'<axis xyz="{axis}"/>'
+    if limits:
+        out += f'<limit lower="{limits[0]}" upper="{limits[1]}" effort="50" velocity="2"/>'
+    return out + "</joint>\n"
+
+
+def urdf_arm(root_joint: str = "") -> str:
+    """The URDF arm; ``root_joint`` is extra URDF text (links/joints) inserted at the top."""
+    return (
+        '<robot name="user_urdf_arm">\n'
+        + root_joint
+        + _link("base_link", 2.0, "0 0 0.03", "0.2 -0.1 0.4", 2.0)
+        + _link("link1", 1.0, "0.01 0.02 0.08", "0.3 -0.2 0.5", 1.0)
+        + _link("link2", 0.8, "0.12 -0.01 0.02", "-0.4 0.1 0.2", 0.8)
+        + _link("link3", 0.5, "0.05 0.01 0.0", "0.1 0.6 -0.3", 0.4)
+        + _link("tool", 0.2, "0.02 0 0.01", "0 0.7 0.2", 0.1)
+        + _link("finger", 0.1, "0 0.01 0", "0.5 0 0.1", 0.05)
+        + _joint("j1", "revolute", "base_link", "link1", "0 0 0.1", "0 0 0.3", "0 0 1",
+                 URDF_LIMITS["j1"])
+        + _joint("j2", "revolute", "link1", "link2", "0 0.05 0.15", "0.1 0 0", "0 0.6 0.8",
+                 URDF_LIMITS["j2"])
+        + _joint("j3", "prismatic", "link2", "link3", "0.3 0 0", "0 0.2 0", "1 0 0",
+                 URDF_LIMITS["j3"])
+        + _joint("tool_mount", "fixed", "link3", "tool", "0.1 0 0", "0 1.2 0")
+        + _joint(URDF_FINGER, "prismatic", "link3", "finger", "0.05 0.02 0", "0 0 0", "0 1 0",
+                 (0.0, 0.04))
+        + "</robot>\n"
+    )  # fmt: skip
+
+
+# ---------------------------------------------------------------------------- tolerances
+
+# Masses and inertias are the file's numbers passed through the same MuJoCo compiler
+# (principal axes by the same eigen-solver): equal up to round-off.
+MODEL_TOL = 1e-12
+# dt·λ_max(M⁻¹K_v) = 0.5 is the derivation's design equation, solved in closed form (one
+# scale): it holds to round-off of a 3×3 eigenproblem.
+INNER_LOOP_TOL = 1e-9
+# M(q) from MuJoCo's CRB and Pinocchio's CRBA: exact algorithms, the same inertials (MuJoCo
+# re-expresses them in principal axes, Pinocchio fuses the fixed joint's link): round-off of
+# O(1e-15) kg·m² in entries of O(0.1); 1e-9 still fails on any frame or mass error.
+PIN_M_TOL = 1e-9
+PIN_X_TOL = 1e-12  # [m] the tool frame's position, forward kinematics in both
+# Design point of the derived gains (derive.DESIGN_THRESHOLD_N, restated: the test's number).
+DESIGN_THRESHOLD_N = 20.0
+# The derivation's own design numbers (derive's docstring): dt·λ_max(M⁻¹K_v) = 0.5,
+# k·π²·dt/(4ρ∞) = 0.5, Δ(F_d) = 0.8·(π/4)·k, ρ0 = 10ρ∞, k_s = 3 1/s.
+INNER_LOOP_TARGET = 0.5
+DISCRETISATION_TARGET = 0.5
+THEOREM1_MARGIN = 0.8
+K_S = 3.0
+DESIGN_REL_TOL = 1e-9  # closed-form design equations: round-off only
+# Two regimes: the funnel's stiffness at least an order of magnitude above the reaction's.
+MIN_REGIME_RATIO = 10.0
+# The nominal-mode stiffness vs the law's quasi-static one, (k_s + kπ²/(4ρ∞))/(nᵀJK_v⁻¹Jᵀn):
+# the 0.3 s push is long against the inner loop (M/K_v ≈ 2 ms at dt·λ = 0.5) but the funnel
+# and J change slightly during it; measured 3.4 % below on this arm. 10 % still fails on a
+# wrong K_v, k or ρ∞ (each enters linearly).
+K_NOMINAL_REL_TOL = 0.10
+STIFFNESS_FORCES = "5,15,30,45"  # [N]: two below, two above the design threshold
+STIFFNESS_DURATION_S = 1.0  # the push is 0.5-0.8 s; 1.0 s covers it and its aftermath
+DT = 1e-3  # [s] the CLI's default control period
+# Timeouts: a stiffness run compiles MJX (~15 s cold on 2 cores); a refusal is an import and
+# a file check (~3 s). Generous for a loaded machine, short enough to catch a hang.
+STIFFNESS_TIMEOUT_S = 300
+REFUSAL_TIMEOUT_S = 120
+N_RANDOM_Q = 5
+SEED = 20240611
+WORKERS = 2  # parallel refusal subprocesses (a 2-core machine)
+
+
+def ppcr(*argv: str, cwd, timeout: float) -> subprocess.CompletedProcess:
+    """``ppcr ARGV`` as a user runs it: a fresh interpreter, ``python -m ppcr_jax.cli``."""
+    return subprocess.run(
+        [sys.executable, "-m", "ppcr_jax.cli", *argv],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=dict(os.environ),
+    )
+
+
+def full_m(model: mujoco.MjModel, q) -> np.ndarray:
+    d = mujoco.MjData(model)
+    d.qpos[:] = np.asarray(q, dtype=float)
+    mujoco.mj_forward(model, d)
+    M = np.zeros((model.nv, model.nv))
+    mujoco.mj_fullM(model, d, M)
+    return M
+
+
+# ---------------------------------------------------------------------------- 1. MJCF
+
+
+@pytest.fixture(scope="module")
+def mjcf_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("mjcf") / f"{MJCF_NAME}.xml"
+    path.write_text(mjcf_arm())
+    return path
+
+
+@pytest.fixture(scope="module")
+def mjcf_robot(mjcf_file):
+    """The arm loaded with ``robots.from_mjcf`` and registered like a built-in one."""
+    robot = robots.from_mjcf(mjcf_file, MJCF_SITE)
+    robots.register(robot, replace=True)
+    yield robot
+    robots.unregister(robot.name)
+
+
+@pytest.fixture(scope="module")
+def stiffness_json(mjcf_file):
+    res = ppcr(
+        "stiffness", "--mjcf", str(mjcf_file), "--site", MJCF_SITE, "--forces",
+        STIFFNESS_FORCES, "--duration", str(STIFFNESS_DURATION_S), "--json",
+        cwd=mjcf_file.parent, timeout=STIFFNESS_TIMEOUT_S,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr
+    assert "Traceback" not in res.stderr
+    return json.loads(res.stdout)
+
+
+def test_mjcf_registers_like_a_builtin(mjcf_robot):
+    assert mjcf_robot.name == MJCF_NAME
+    assert MJCF_NAME in robots.names()
+    assert robots.get(MJCF_NAME) is mjcf_robot
+    model = robots.get(MJCF_NAME).load()  # contract-checked through the registry
+    assert model.nu == model.njnt == 3
+    assert model.opt.timestep == DT
+    assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
+
+
+def test_mjcf_stiffness_cli_two_regimes(stiffness_json, mjcf_robot):
+    out = stiffness_json
+    assert out["robot"] == MJCF_NAME
+    th, kn, kr = out["threshold_N"], out["K_nominal_N_per_m"], out["K_reaction_N_per_m"]
+    report = f"threshold {th} N, K_nominal {kn} N/m, K_reaction {kr} N/m"
+    for v in (th, kn, kr, *out["threshold_bracket_N"]):
+        assert v is not None and math.isfinite(v), report
+    assert kn > 0 and kr > 0, report
+    assert kn / kr >= MIN_REGIME_RATIO, report
+    # Nominal below, reaction above the threshold, on the grid itself.
+    modes = {r["F_N"]: r["mode"] for r in out["rows"]}
+    assert modes[5.0] == modes[15.0] == "nominal", modes
+    assert modes[30.0] == modes[45.0] == "reaction", modes
+    assert not any(r["diverged"] for r in out["rows"])
+    lo, hi = out["threshold_bracket_N"]
+    assert 15.0 <= lo <= hi <= 30.0, report
+    # The derivation is conservative (derive: "the measured threshold lies above F_d").
+    assert th >= DESIGN_THRESHOLD_N, report
+    # The CLI derived the same defaults as the API from the same file.
+    np.testing.assert_allclose(out["kv"], mjcf_robot.kv_vector(), rtol=MODEL_TOL)
+    for f, v in mjcf_robot.gains.items():
+        assert out["gains"][f] == pytest.approx(v, rel=MODEL_TOL), f
+
+
+def test_mjcf_matches_mujoco_c(mjcf_file, mjcf_robot, stiffness_json):
+    ref = mujoco.MjModel.from_xml_path(str(mjcf_file))  # MuJoCo C, the file as it is
+    got = mjcf_robot.load()
+    assert got.nq == ref.nq == 3
+    for field in ("body_mass", "body_inertia", "body_ipos", "body_iquat", "body_pos"):
+        np.testing.assert_allclose(
+            getattr(got, field), getattr(ref, field), rtol=0, atol=MODEL_TOL, err_msg=field
+        )
+    # Default q0: 0, with the elbow (range excludes 0) at the middle of its range.
+    q0 = np.array([0.0, 0.0, 0.5 * sum(ELBOW_RANGE_RAD)])
+    np.testing.assert_array_equal(mjcf_robot.q0, q0)
+    # K_v: dt·λ_max(M⁻¹K_v) = 0.5 at q0, M from MuJoCo C on the raw model, numpy eig.
+    M = full_m(ref, q0)
+    kv = np.asarray(stiffness_json["kv"])  # what the CLI ran with
+    lam = np.linalg.eigvals(np.linalg.solve(M, np.diag(kv))).real.max()
+    assert DT * lam == pytest.approx(INNER_LOOP_TARGET, rel=INNER_LOOP_TOL)
+    np.testing.assert_allclose(kv / kv.max(), np.diag(M) / np.diag(M).max(), rtol=MODEL_TOL)
+    # k, ρ∞, ρ0 from the design equations, with the site Jacobian of the raw model.
+    d = mujoco.MjData(ref)
+    d.qpos[:] = q0
+    mujoco.mj_forward(ref, d)
+    J = np.zeros((3, ref.nv))
+    mujoco.mj_jacSite(ref, d, J, None, mujoco.mj_name2id(ref, mujoco.mjtObj.mjOBJ_SITE, "tool"))
+    mobility = J[0] @ np.linalg.solve(np.diag(kv), J[0])  # nᵀJK_v⁻¹Jᵀn, n = x [m/(N·s)]
+    g = stiffness_json["gains"]
+    assert DESIGN_THRESHOLD_N * mobility == pytest.approx(
+        THEOREM1_MARGIN * (np.pi / 4) * g["k"], rel=DESIGN_REL_TOL
+    )
+    assert g["k"] * np.pi**2 * DT / (4 * g["rho_inf"]) == pytest.approx(
+        DISCRETISATION_TARGET, rel=DESIGN_REL_TOL
+    )
+    assert g["k_s"] == K_S
+    # The measured nominal stiffness is the law's quasi-static one on x.
+    k_static = (g["k_s"] + g["k"] * np.pi**2 / (4 * g["rho_inf"])) / mobility
+    assert stiffness_json["K_nominal_N_per_m"] == pytest.approx(k_static, rel=K_NOMINAL_REL_TOL)
+
+
+# ---------------------------------------------------------------------------- 1. URDF
+
+
+def test_urdf_inertia_matches_pinocchio(tmp_path):
+    pin = pytest.importorskip("pinocchio")
+    text = urdf_arm()
+    path = tmp_path / "user_urdf_arm.urdf"
+    path.write_text(text)
+    robot = robots.from_urdf(path, URDF_EE)
+    model = robot.load()
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(model.njnt)]
+    assert tuple(names) == URDF_CHAIN  # the finger is locked, the fixed joint has no DOF
+    assert any(URDF_FINGER in n and "locked" in n for n in robot.notes), robot.notes
+    # The tool link (behind the fixed joint) keeps its own body and mass.
+    tool = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, URDF_EE)
+    assert tool >= 0 and model.body_mass[tool] == pytest.approx(0.2, abs=MODEL_TOL)
+
+    full = pin.buildModelFromXML(text)
+    ref = pin.buildReducedModel(full, [full.getJointId(URDF_FINGER)], pin.neutral(full))
+    assert tuple(ref.names[1:]) == URDF_CHAIN and ref.nq == model.nq
+    data = ref.createData()
+    fid = ref.getFrameId(URDF_EE)
+    site = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, robot.site)
+    rng = np.random.default_rng(SEED)
+    lo, hi = np.array([URDF_LIMITS[j] for j in URDF_CHAIN]).T
+    for q in rng.uniform(lo, hi, size=(N_RANDOM_Q, len(URDF_CHAIN))):
+        Mp = pin.crba(ref, data, q)
+        Mp = np.triu(Mp) + np.triu(Mp, 1).T  # crba fills the upper triangle
+        np.testing.assert_allclose(robot.inertia(q), Mp, rtol=0, atol=PIN_M_TOL)
+        pin.framesForwardKinematics(ref, data, q)
+        d = mujoco.MjData(model)
+        d.qpos[:] = q
+        mujoco.mj_kinematics(model, d)
+        np.testing.assert_allclose(
+            d.site_xpos[site], data.oMf[fid].translation, rtol=0, atol=PIN_X_TOL
+        )
+
+
+# ---------------------------------------------------------------------------- 2. refusals
+
+FREE_MJCF = """<mujoco><worldbody><body name="a"><freejoint name="drifter"/>
+  <inertial pos="0.1 0 0" mass="1" diaginertia="1e-3 1e-3 1e-3"/>
+  <body name="b" pos="0.2 0 0"><joint name="j2" axis="0 1 0"/>
+    <inertial pos="0.1 0 0" mass="1" diaginertia="1e-3 1e-3 1e-3"/><site name="tip"/></body>
+</body></worldbody><actuator><motor joint="j2"/></actuator></mujoco>
+"""
+TENDON = """
+  <tendon><fixed name="coupler">
+    <joint joint="shoulder_pitch" coef="1"/><joint joint="elbow" coef="-1"/>
+  </fixed></tendon>"""
+_LINK0 = '<link name="{n}"><inertial><mass value="1"/><inertia ixx="1e-3" iyy="1e-3" izz="1e-3"/>'
+FLOAT_ROOT = (
+    '  <link name="world"/>\n'
+    '  <joint name="hover" type="floating"><parent link="world"/><child link="base_link"/>'
+    "</joint>\n"
+)
+# A floating joint between two links of the chain: base_link → float → link1.
+FLOAT_MID = urdf_arm().replace(
+    '<joint name="j1" type="revolute"><parent link="base_link"/>',
+    '<joint name="drift" type="floating"><parent link="base_link"/><child link="mid"/></joint>'
+    '<link name="mid"><inertial><mass value="0.3"/>'
+    '<inertia ixx="1e-3" iyy="1e-3" izz="1e-3" ixy="0" ixz="0" iyz="0"/></inertial></link>'
+    '<joint name="j1" type="revolute"><parent link="mid"/>',
+)
+_DEFECT = "library defect, see the report of tests/test_robot_files.py: "
+
+# id: (file name, file text or None (no file), argv after `stiffness`, words the one line must
+# contain, xfail reason or None). FILE in argv is the file's path.
+REFUSALS = {
+    "urdf-missing": (
+        "gone.urdf", None, ["--urdf", "FILE", "--ee", URDF_EE], ["URDF", "not found", "gone.urdf"],
+        None,
+    ),
+    "mjcf-missing": (
+        "gone.xml", None, ["--mjcf", "FILE", "--site", "tool"], ["MJCF", "not found", "gone.xml"],
+        None,
+    ),
+    "urdf-unknown-ee": (
+        "arm.urdf", urdf_arm(), ["--urdf", "FILE", "--ee", "gripper_tip"],
+        ["no link", "'gripper_tip'"], None,
+    ),
+    "mjcf-freejoint": (
+        "free.xml", FREE_MJCF, ["--mjcf", "FILE", "--site", "tip"], ["'drifter'", "free joint"],
+        None,
+    ),
+    "urdf-floating-root": (
+        "float_root.urdf", urdf_arm(FLOAT_ROOT), ["--urdf", "FILE", "--ee", URDF_EE],
+        ["'hover'", "free joint"], None,
+    ),
+    "urdf-floating-mid-chain": (
+        "float_mid.urdf", FLOAT_MID, ["--urdf", "FILE", "--ee", URDF_EE], ["drift", "free"],
+        _DEFECT + "MuJoCo's compile error 'free joint can only be used on top level' does not "
+        "name the joint",
+    ),
+    "mjcf-tendon": (
+        "tendon.xml", mjcf_arm(extra=TENDON), ["--mjcf", "FILE", "--site", "tool"],
+        ["tendon", "coupler"],
+        _DEFECT + "contract says 'the model has 1 tendon(s)', without the tendon's name",
+    ),
+    "mjcf-tendon-refused": (  # the same file: refused for its tendon, name or not
+        "tendon.xml", mjcf_arm(extra=TENDON), ["--mjcf", "FILE", "--site", "tool"],
+        ["tendon(s)", "not allowed"], None,
+    ),
+    "mjcf-joint-without-motor": (
+        "nomotor.xml", mjcf_arm(elbow_motor=False), ["--mjcf", "FILE", "--site", "tool"],
+        ["'elbow'", "no motor"], None,
+    ),
+    "mjcf-unknown-site": (
+        "arm.xml", mjcf_arm(), ["--mjcf", "FILE", "--site", "flange"],
+        ["no site", "'flange'"], None,
+    ),
+    "mjcf-malformed": (
+        "broken.xml", mjcf_arm().replace("</body>\n    </body>", "</body>", 1),
+        ["--mjcf", "FILE", "--site", "tool"], ["broken.xml", "XML"],
+        _DEFECT + "MuJoCo's XML error has a line break, so the refusal prints two lines",
+    ),
+    "urdf-malformed": (
+        "broken.urdf", urdf_arm().replace("</robot>", ""), ["--urdf", "FILE", "--ee", URDF_EE],
+        ["broken.urdf", "parse"], None,
+    ),
+    "ee-without-urdf": (
+        "unused", None, ["--ee", URDF_EE], ["--ee", "--urdf"], None,
+    ),
+    "q0-outside-range": (
+        "arm.xml", mjcf_arm(), ["--mjcf", "FILE", "--site", "tool", "--q0", "0,120,-80"],
+        ["'shoulder_pitch'", "outside its range", "120"], None,
+    ),
+    "lock-unknown-joint": (
+        "arm.xml", mjcf_arm(), ["--mjcf", "FILE", "--site", "tool", "--lock", "wrist"],
+        ["lock", "wrist"], None,
+    ),
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def refusals(tmp_path_factory):
+    """Every refusal's ``ppcr stiffness ... --json`` run, WORKERS at a time."""
+
+    def run(case):
+        fname, text, argv, _, _ = REFUSALS[case]
+        folder = tmp_path_factory.mktemp(case)
+        if text is not None:
+            (folder / fname).write_text(text)
+        argv = [str(folder / fname) if a == "FILE" else a for a in argv]
+        return ppcr("stiffness", *argv, "--json", cwd=folder, timeout=REFUSAL_TIMEOUT_S)
+
+    with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
+        return dict(zip(REFUSALS, pool.map(run, REFUSALS), strict=True))
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        pytest.param(c, marks=pytest.mark.xfail(strict=True, reason=v[4])) if v[4] else c
+        for c, v in REFUSALS.items()
+    ],
+)
+def test_bad_robot_file_is_one_line(case, refusals):
+    res = refusals[case]
+    words = REFUSALS[case][3]
+    assert "Traceback" not in res.stderr, res.stderr
+    assert res.returncode == 2, res.stderr
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1, res.stderr
+    assert lines[0].startswith("ppcr: error:"), lines[0]
+    for w in words:
+        assert w in lines[0], (w, lines[0])
