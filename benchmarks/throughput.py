@@ -3,8 +3,8 @@
 
 For each robot (arm3: 3-DOF, lwr4plus: 7-DOF, panda: 7-DOF from example-robot-data's
 URDF), dtype (float32, float64) and batch size (1, 256, 4096) this measures the batched
-rollout of ``engine.rollout_batch`` (controller "proposed", feedforward "full", ``record="summary"``, the paper's force pulse with
-amplitudes 5..60 N across the batch):
+rollout of ``engine.rollout_batch`` (controller "proposed", feedforward "full",
+``record="summary"``, the paper's force pulse with amplitudes 5..60 N across the batch):
 
 * env-steps/s = batch × control steps / wall seconds of one call of the compiled program
   (after compilation, ``block_until_ready``; best of the calls made until ``--target-s``
