@@ -64,3 +64,15 @@ def test_urdf_file_gives_the_same_json(panda_json):
     q0 = ",".join(f"{v:g}" for v in panda.Q0_DEG)
     res = _ppcr("--urdf", str(path), "--ee", panda.EE, "--q0", q0)
     assert res == panda_json
+
+
+def test_missing_extra_names_it(monkeypatch):
+    """Without example-robot-data, asking for the Panda says which extra to install."""
+    import importlib.metadata as md
+
+    def absent(name):
+        raise md.PackageNotFoundError(name)
+
+    monkeypatch.setattr(md, "distribution", absent)
+    with pytest.raises(ValueError, match=r'pip install -e "\.\[robots\]"'):
+        panda.build()
