@@ -29,6 +29,8 @@ from ppcr_jax import robots
 ELBOW_RANGE_RAD = (-2.6, -0.2)
 SHOULDER_PITCH_RANGE_RAD = (-1.8, 1.8)
 MJCF_SITE = "tool"
+# The default q0 the loader documents: 0, with the elbow at the middle of its range.
+MJCF_Q0 = (0.0, 0.0, 0.5 * (ELBOW_RANGE_RAD[0] + ELBOW_RANGE_RAD[1]))
 MJCF_NAME = "user_arm3"  # the file's stem = the registry name
 MJCF_MOTORS = """
   <actuator>
@@ -230,7 +232,7 @@ def test_mjcf_registers_like_a_builtin(mjcf_robot):
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
 
 
-def test_mjcf_stiffness_cli_two_regimes(stiffness_json, mjcf_robot):
+def test_mjcf_stiffness_cli_two_regimes(stiffness_json, mjcf_robot, mjcf_file):
     out = stiffness_json
     assert out["robot"] == MJCF_NAME
     th, kn, kr = out["threshold_N"], out["K_nominal_N_per_m"], out["K_reaction_N_per_m"]
@@ -252,9 +254,26 @@ def test_mjcf_stiffness_cli_two_regimes(stiffness_json, mjcf_robot):
     np.testing.assert_allclose(out["kv"], mjcf_robot.kv_vector(), rtol=MODEL_TOL)
     for f, v in mjcf_robot.gains.items():
         assert out["gains"][f] == pytest.approx(v, rel=MODEL_TOL), f
+    # The measured nominal stiffness is the law's quasi-static one on x, from the raw model.
+    _, jx = raw_m_and_jx(mjcf_file, MJCF_Q0)
+    g, kv = out["gains"], np.asarray(out["kv"])
+    k_static = (g["k_s"] + g["k"] * np.pi**2 / (4 * g["rho_inf"])) / (jx @ (jx / kv))
+    assert kn == pytest.approx(k_static, rel=K_NOMINAL_REL_TOL), report
 
 
-def test_mjcf_matches_mujoco_c(mjcf_file, mjcf_robot, stiffness_json):
+def raw_m_and_jx(path, q) -> tuple[np.ndarray, np.ndarray]:
+    """M(q) and the tool site's x-row of J(q) by MuJoCo C on the file as it is (no loader)."""
+    ref = mujoco.MjModel.from_xml_path(str(path))
+    d = mujoco.MjData(ref)
+    d.qpos[:] = q
+    mujoco.mj_forward(ref, d)
+    J = np.zeros((3, ref.nv))
+    sid = mujoco.mj_name2id(ref, mujoco.mjtObj.mjOBJ_SITE, MJCF_SITE)
+    mujoco.mj_jacSite(ref, d, J, None, sid)
+    return full_m(ref, q), J[0]
+
+
+def test_mjcf_matches_mujoco_c(mjcf_file, mjcf_robot):
     ref = mujoco.MjModel.from_xml_path(str(mjcf_file))  # MuJoCo C, the file as it is
     got = mjcf_robot.load()
     assert got.nq == ref.nq == 3
@@ -262,23 +281,16 @@ def test_mjcf_matches_mujoco_c(mjcf_file, mjcf_robot, stiffness_json):
         np.testing.assert_allclose(
             getattr(got, field), getattr(ref, field), rtol=0, atol=MODEL_TOL, err_msg=field
         )
-    # Default q0: 0, with the elbow (range excludes 0) at the middle of its range.
-    q0 = np.array([0.0, 0.0, 0.5 * sum(ELBOW_RANGE_RAD)])
-    np.testing.assert_array_equal(mjcf_robot.q0, q0)
+    np.testing.assert_array_equal(mjcf_robot.q0, MJCF_Q0)
     # K_v: dt·λ_max(M⁻¹K_v) = 0.5 at q0, M from MuJoCo C on the raw model, numpy eig.
-    M = full_m(ref, q0)
-    kv = np.asarray(stiffness_json["kv"])  # what the CLI ran with
+    M, jx = raw_m_and_jx(mjcf_file, MJCF_Q0)
+    kv = mjcf_robot.kv_vector()
     lam = np.linalg.eigvals(np.linalg.solve(M, np.diag(kv))).real.max()
     assert DT * lam == pytest.approx(INNER_LOOP_TARGET, rel=INNER_LOOP_TOL)
     np.testing.assert_allclose(kv / kv.max(), np.diag(M) / np.diag(M).max(), rtol=MODEL_TOL)
-    # k, ρ∞, ρ0 from the design equations, with the site Jacobian of the raw model.
-    d = mujoco.MjData(ref)
-    d.qpos[:] = q0
-    mujoco.mj_forward(ref, d)
-    J = np.zeros((3, ref.nv))
-    mujoco.mj_jacSite(ref, d, J, None, mujoco.mj_name2id(ref, mujoco.mjtObj.mjOBJ_SITE, "tool"))
-    mobility = J[0] @ np.linalg.solve(np.diag(kv), J[0])  # nᵀJK_v⁻¹Jᵀn, n = x [m/(N·s)]
-    g = stiffness_json["gains"]
+    # k and ρ∞ from the design equations, with the site Jacobian of the raw model.
+    mobility = jx @ (jx / kv)  # nᵀJK_v⁻¹Jᵀn, n = x [m/(N·s)]
+    g = mjcf_robot.gains
     assert DESIGN_THRESHOLD_N * mobility == pytest.approx(
         THEOREM1_MARGIN * (np.pi / 4) * g["k"], rel=DESIGN_REL_TOL
     )
@@ -286,9 +298,6 @@ def test_mjcf_matches_mujoco_c(mjcf_file, mjcf_robot, stiffness_json):
         DISCRETISATION_TARGET, rel=DESIGN_REL_TOL
     )
     assert g["k_s"] == K_S
-    # The measured nominal stiffness is the law's quasi-static one on x.
-    k_static = (g["k_s"] + g["k"] * np.pi**2 / (4 * g["rho_inf"])) / mobility
-    assert stiffness_json["K_nominal_N_per_m"] == pytest.approx(k_static, rel=K_NOMINAL_REL_TOL)
 
 
 # ---------------------------------------------------------------------------- 1. URDF
@@ -341,7 +350,6 @@ TENDON = """
   <tendon><fixed name="coupler">
     <joint joint="shoulder_pitch" coef="1"/><joint joint="elbow" coef="-1"/>
   </fixed></tendon>"""
-_LINK0 = '<link name="{n}"><inertial><mass value="1"/><inertia ixx="1e-3" iyy="1e-3" izz="1e-3"/>'
 FLOAT_ROOT = (
     '  <link name="world"/>\n'
     '  <joint name="hover" type="floating"><parent link="world"/><child link="base_link"/>'
@@ -355,7 +363,7 @@ FLOAT_MID = urdf_arm().replace(
     '<inertia ixx="1e-3" iyy="1e-3" izz="1e-3" ixy="0" ixz="0" iyz="0"/></inertial></link>'
     '<joint name="j1" type="revolute"><parent link="mid"/>',
 )
-_DEFECT = "library defect, see the report of tests/test_robot_files.py: "
+_DEFECT = "library defect, not the test: "
 
 # id: (file name, file text or None (no file), argv after `stiffness`, words the one line must
 # contain, xfail reason or None). FILE in argv is the file's path.
@@ -429,16 +437,22 @@ REFUSALS = {
 def refusals(tmp_path_factory):
     """Every refusal's ``ppcr stiffness ... --json`` run, WORKERS at a time."""
 
-    def run(case):
+    def key(case):  # cases that differ only in what they check share one run
         fname, text, argv, _, _ = REFUSALS[case]
+        return fname, text, tuple(argv)
+
+    def run(case):
+        fname, text, argv = key(case)
         folder = tmp_path_factory.mktemp(case)
         if text is not None:
             (folder / fname).write_text(text)
         argv = [str(folder / fname) if a == "FILE" else a for a in argv]
         return ppcr("stiffness", *argv, "--json", cwd=folder, timeout=REFUSAL_TIMEOUT_S)
 
+    first = {key(c): c for c in reversed(list(REFUSALS))}
     with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
-        return dict(zip(REFUSALS, pool.map(run, REFUSALS), strict=True))
+        done = dict(zip(first, pool.map(run, first.values()), strict=True))
+    return {c: done[key(c)] for c in REFUSALS}
 
 
 @pytest.mark.parametrize(
