@@ -76,3 +76,31 @@ def test_missing_extra_names_it(monkeypatch):
     monkeypatch.setattr(md, "distribution", absent)
     with pytest.raises(ValueError, match=r'pip install -e "\.\[robots\]"'):
         panda.build()
+
+
+def test_sweep_runs_on_the_panda(tmp_path):
+    out = subprocess.run(
+        [sys.executable, "-m", "ppcr_jax.cli", "sweep", str(tmp_path / "p.zarr"), "--robot",
+         "panda", "--force", "10,40", "--duration", "1.0", "--no-progress", "--json"],
+        capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    from ppcr_jax import sweep
+
+    ds = sweep.open(tmp_path / "p.zarr")
+    assert ds.mode.values.tolist() == [0, 1]  # 10 N nominal, 40 N reaction (threshold ~26 N)
+    assert not ds.diverged.any() and bool((ds.stiffness > 0).all())
+
+
+@pytest.mark.slow
+def test_tune_runs_on_the_panda():
+    """~90 s: the tuner on the Panda gives finite gains and achieved values."""
+    out = subprocess.run(
+        [sys.executable, "-m", "ppcr_jax.cli", "tune", "--robot", "panda", "--threshold",
+         "30", "--stiffness", "2500", "--json", "--quiet"],
+        capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+    )  # fmt: skip
+    assert out.returncode in (0, 1), out.stderr  # 1: infeasible, still a finite answer
+    res = json.loads(out.stdout)
+    vals = [*res["gains"].values(), *res["achieved"].values()]
+    assert all(isinstance(v, float) and v == v and abs(v) < float("inf") for v in vals)

@@ -363,7 +363,6 @@ FLOAT_MID = urdf_arm().replace(
     '<inertia ixx="1e-3" iyy="1e-3" izz="1e-3" ixy="0" ixz="0" iyz="0"/></inertial></link>'
     '<joint name="j1" type="revolute"><parent link="mid"/>',
 )
-_DEFECT = "library defect, not the test: "
 
 # id: (file name, file text or None (no file), argv after `stiffness`, words the one line must
 # contain, xfail reason or None). FILE in argv is the file's path.
@@ -386,21 +385,15 @@ REFUSALS = {
     ),
     "urdf-floating-root": (
         "float_root.urdf", urdf_arm(FLOAT_ROOT), ["--urdf", "FILE", "--ee", URDF_EE],
-        ["'hover'", "free joint"], None,
+        ["'hover'", "floating joint"], None,
     ),
     "urdf-floating-mid-chain": (
-        "float_mid.urdf", FLOAT_MID, ["--urdf", "FILE", "--ee", URDF_EE], ["drift", "free"],
-        _DEFECT + "MuJoCo's compile error 'free joint can only be used on top level' does not "
-        "name the joint",
+        "float_mid.urdf", FLOAT_MID, ["--urdf", "FILE", "--ee", URDF_EE],
+        ["'drift'", "floating joint"], None,
     ),
     "mjcf-tendon": (
         "tendon.xml", mjcf_arm(extra=TENDON), ["--mjcf", "FILE", "--site", "tool"],
-        ["tendon", "coupler"],
-        _DEFECT + "contract says 'the model has 1 tendon(s)', without the tendon's name",
-    ),
-    "mjcf-tendon-refused": (  # the same file: refused for its tendon, name or not
-        "tendon.xml", mjcf_arm(extra=TENDON), ["--mjcf", "FILE", "--site", "tool"],
-        ["tendon(s)", "not allowed"], None,
+        ["tendon 'coupler'", "not allowed"], None,
     ),
     "mjcf-joint-without-motor": (
         "nomotor.xml", mjcf_arm(elbow_motor=False), ["--mjcf", "FILE", "--site", "tool"],
@@ -412,8 +405,7 @@ REFUSALS = {
     ),
     "mjcf-malformed": (
         "broken.xml", mjcf_arm().replace("</body>\n    </body>", "</body>", 1),
-        ["--mjcf", "FILE", "--site", "tool"], ["broken.xml", "XML"],
-        _DEFECT + "MuJoCo's XML error has a line break, so the refusal prints two lines",
+        ["--mjcf", "FILE", "--site", "tool"], ["broken.xml", "XML"], None,
     ),
     "urdf-malformed": (
         "broken.urdf", urdf_arm().replace("</robot>", ""), ["--urdf", "FILE", "--ee", URDF_EE],

@@ -54,12 +54,12 @@ def check_contract(model: mujoco.MjModel, name: str = "robot") -> None:
                 f"{_name(model, J, j - 1)!r}; a single serial chain is allowed (no branches)"
             )
     if model.ntendon:
-        raise ValueError(
-            f"{where}: the model has {model.ntendon} tendon(s); tendons are not allowed"
-        )
+        tn = _name(model, mujoco.mjtObj.mjOBJ_TENDON, 0)
+        raise ValueError(f"{where}: tendon {tn!r}: tendons are not allowed (a serial chain only)")
     if model.neq:
+        en = _name(model, mujoco.mjtObj.mjOBJ_EQUALITY, 0)
         raise ValueError(
-            f"{where}: the model has {model.neq} equality constraint(s); none are allowed"
+            f"{where}: equality constraint {en!r}: equality constraints are not allowed"
         )
     if model.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
         raise ValueError(

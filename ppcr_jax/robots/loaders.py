@@ -83,11 +83,16 @@ def _set_options(spec: mujoco.MjSpec, dt: float) -> None:
     )
 
 
+def _one_line(exc: Exception) -> str:
+    """MuJoCo's message on one line (its XML errors span several)."""
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
 def _compile(spec: mujoco.MjSpec, where: str) -> mujoco.MjModel:
     try:
         return spec.compile()
     except Exception as exc:  # MuJoCo's compiler error, one line
-        msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        msg = _one_line(exc)
         raise ValueError(f"cannot compile {where}: {msg}") from None
 
 
@@ -186,6 +191,12 @@ def from_urdf(
         j = parent_of[link]
         chain.add(j.get("name"))
         link = j.find("parent").get("link")
+    for n in sorted(chain):
+        if joints[n].get("type") in ("floating", "planar"):
+            raise ValueError(
+                f"URDF {path}: joint {n!r} is a {joints[n].get('type')} joint; a fixed-base "
+                "serial chain of revolute/continuous/prismatic joints is needed"
+            )
     auto = [n for n, j in joints.items() if j.get("type") in _ACTUATED and n not in chain]
     locked = sorted(set(auto) | set(lock))
     for n in locked:
@@ -203,7 +214,7 @@ def from_urdf(
     try:
         spec = mujoco.MjSpec.from_string(ET.tostring(root, encoding="unicode"))
     except Exception as exc:
-        raise ValueError(f"cannot import URDF {path}: {str(exc).strip()}") from None
+        raise ValueError(f"cannot import URDF {path}: {_one_line(exc)}") from None
     _set_options(spec, dt)
     for jn in [j.name for j in spec.joints]:
         spec.joint(jn).actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
@@ -251,7 +262,7 @@ def from_mjcf(
     try:
         spec = mujoco.MjSpec.from_file(str(path))
     except Exception as exc:
-        raise ValueError(f"cannot load MJCF {path}: {str(exc).strip()}") from None
+        raise ValueError(f"cannot load MJCF {path}: {_one_line(exc)}") from None
     names = [j.name for j in spec.joints]
     unknown = [n for n in lock if n not in names]
     if unknown:
