@@ -301,7 +301,7 @@ def test_cli_stiffness_threshold_separates_fresh_rollouts(stiffness_json, model)
 @pytest.mark.parametrize(
     "argv",
     [
-        ["--robot", "ur5"],
+        ["--robot", "kr210"],  # not a registered robot
         ["--robot", "lwr4plus", "--axis", "w"],
         ["--robot", "lwr4plus", "--kv", "1,2"],
         ["--robot", "lwr4plus", "--kv", "a"],

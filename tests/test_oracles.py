@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
+from pinocchio_terms import pinocchio_terms
 
 from ppcr_jax import engine, robots
 from ppcr_jax.core import types
@@ -114,24 +115,7 @@ def terms(request, mj_models):
     mjc_terms = {k: np.stack([t[k] for t in per_state]) for k in per_state[0]}
 
     pm = pin.buildModelFromMJCF(str(robots.get(name).mjcf))
-    pd = pm.createData()
-    fid = pm.getFrameId(site)
-    out = {k: [] for k in mjc_terms}
-    for qi, qdi, vi in zip(q, qd, v, strict=True):
-        Mp = pin.crba(pm, pd, qi)
-        Mp = np.triu(Mp) + np.triu(Mp, 1).T  # Pinocchio fills the upper triangle only
-        out["M"].append(Mp)
-        out["c_qr"].append(pin.computeCoriolisMatrix(pm, pd, qi, qdi) @ vi)
-        out["G"].append(pin.computeGeneralizedGravity(pm, pd, qi).copy())
-        pin.forwardKinematics(pm, pd, qi, qdi)
-        pin.computeJointJacobians(pm, pd, qi)
-        pin.computeJointJacobiansTimeVariation(pm, pd, qi, qdi)
-        pin.updateFramePlacements(pm, pd)
-        out["p"].append(pd.oMf[fid].translation.copy())
-        lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        out["J"].append(pin.getFrameJacobian(pm, pd, fid, lwa)[:3].copy())
-        out["jdot_v"].append(pin.getFrameJacobianTimeVariation(pm, pd, fid, lwa)[:3] @ vi)
-    pin_terms = {k: np.stack(x) for k, x in out.items()}
+    pin_terms = pinocchio_terms(pm, site, q, qd, v)
     mjx_terms["jdot_v_jvp"] = jdot_jvp
     mjc_terms["jdot_v_jvp"] = mjc_terms["jdot_v"]
     pin_terms["jdot_v_jvp"] = pin_terms["jdot_v"]

@@ -14,6 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin
 import pytest
+from pinocchio_terms import pinocchio_terms
 
 from ppcr_jax import engine, robots
 from ppcr_jax.core import types
@@ -70,23 +71,7 @@ def terms(request):
     per = [orc.terms(*x) for x in zip(q, qd, v, strict=True)]
     mjc_t = {k: np.stack([t[k] for t in per]) for k in per[0]}
     pm = _pinocchio(name)
-    pd = pm.createData()
-    fid = pm.getFrameId(robot.site)
-    lwa = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-    out = {k: [] for k in mjc_t}
-    for qi, qdi, vi in zip(q, qd, v, strict=True):
-        Mp = pin.crba(pm, pd, qi)
-        out["M"].append(np.triu(Mp) + np.triu(Mp, 1).T)
-        out["c_qr"].append(pin.computeCoriolisMatrix(pm, pd, qi, qdi) @ vi)
-        out["G"].append(pin.computeGeneralizedGravity(pm, pd, qi).copy())
-        pin.forwardKinematics(pm, pd, qi, qdi)
-        pin.computeJointJacobians(pm, pd, qi)
-        pin.computeJointJacobiansTimeVariation(pm, pd, qi, qdi)
-        pin.updateFramePlacements(pm, pd)
-        out["p"].append(pd.oMf[fid].translation.copy())
-        out["J"].append(pin.getFrameJacobian(pm, pd, fid, lwa)[:3].copy())
-        out["jdot_v"].append(pin.getFrameJacobianTimeVariation(pm, pd, fid, lwa)[:3] @ vi)
-    pin_t = {k: np.stack(x) for k, x in out.items()}
+    pin_t = pinocchio_terms(pm, robot.site, q, qd, v)
     return dict(name=name, mjm=mjm, pm=pm, mjx=mjx_t, mjc=mjc_t, pin=pin_t)
 
 
