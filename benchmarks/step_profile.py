@@ -71,7 +71,7 @@ def main(argv=None) -> int:
     site = robots.get(a.robot).site
     sid = model.site_id(m, site)
     bid = int(np.asarray(m.site_bodyid)[sid])
-    params = robots.get("arm3").params(a.robot, dtype)
+    params = robots.get(a.robot).params(dtype)
     cfg = types.Config(n_steps=1, site=site)
     rng = np.random.default_rng(0)
     q = jnp.asarray(np.asarray(params.q0) + 0.05 * rng.standard_normal((a.batch, mjm.nq)), dtype)

@@ -4,7 +4,7 @@
 Runs ``ppcr sweep`` in a fresh process (persistent compilation cache off, so compile time
 counts) on 64 forces × 8 k × 8 k_s (the paper's arm3, pulse scenario, 3 s at 1 kHz:
 12.3 M env-steps) and prints the wall seconds, the sweep's own env-steps/s, the child's
-peak resident memory and the ratios against issue 5's targets (≤ 60 s; memory under the
+peak resident memory and the ratios against the project's targets (≤ 60 s; memory under the
 ``--max-memory`` budget).
 
 Usage::
@@ -23,7 +23,7 @@ import sys
 import tempfile
 import time
 
-TARGET_S = 60.0  # issue 5: the 4,096-rollout × 3 s sweep, compile included
+TARGET_S = 60.0  # target: the 4,096-rollout × 3 s sweep, compile included
 BUDGET = "4GiB"  # the sweep's default --max-memory
 GRID = ["--force", "5:69:1", "--k", "0.2:0.36:0.02", "--ks", "2:10:1"]  # 64 × 8 × 8
 

@@ -27,7 +27,7 @@ or runs far too long is reported (``error``, ``env_steps_per_s: null``) instead 
 stalling the run: the first timed call has ``--point-timeout`` seconds.
 
 x64 is on in every child (float64 needs it); float32 points pass ``dtype=jnp.float32`` to
-``make_model``/``default_params``. ``--float32-x64-off`` adds one reference point (arm3,
+``engine.make_model``/``Robot.params``. ``--float32-x64-off`` adds one reference point (arm3,
 float32, the largest batch) with x64 off, i.e. a program without float64 promotions.
 
 Usage::
@@ -202,7 +202,7 @@ def _point_child(args):
         shard = NamedSharding(mesh, PartitionSpec("batch"))
         repl = NamedSharding(mesh, PartitionSpec())
         *rest, params = fargs
-        rest = [jax.device_put(x, repl) for x in rest]  # (older sim: the traced model)
+        rest = [jax.device_put(x, repl) for x in rest]  # (the model is replicated too)
         params = jax.tree_util.tree_map(lambda x: jax.device_put(x, shard), params)
         fargs = (*rest, params)
 

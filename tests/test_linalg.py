@@ -1,4 +1,4 @@
-"""The unrolled small linear algebra of ``sim`` (Cholesky, its solve, the closed-form
+"""The unrolled small linear algebra of ``engine.linalg`` (Cholesky, its solve, the closed-form
 3 × 3 symmetric eigenvalues, the damped pseudo-inverse) against numpy's LAPACK."""
 
 import jax

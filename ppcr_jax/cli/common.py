@@ -19,8 +19,9 @@ __all__ = [
 
 KV_HELP = (
     "K_v [N m s/rad]: one number s gives K_v = s * the robot's K_v pattern (arm3: pattern I, "
-    "default s = 15; lwr4plus: pattern diag(25,50,25,25,2.5,0.25,0.025), default s = 1); a "
-    "comma list of one value per joint gives diag(list)"
+    "default s = 15; lwr4plus: pattern diag(25,50,25,25,2.5,0.25,0.025), default s = 1; "
+    "other robots: pattern and default scale in the robot notes); a comma list of one value "
+    "per joint gives diag(list)"
 )
 
 

@@ -13,7 +13,7 @@ def add_parser(sub) -> None:
     r.add_argument(
         "--quick",
         action="store_true",
-        help="coarse grids; LWR4+ with the gravity-only feed-forward alone (about 2-3 min)",
+        help="coarse grids; LWR4+ with the gravity-only feed-forward alone (about 1-3 min)",
     )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=cmd_reproduce)

@@ -177,7 +177,7 @@ def check_inner_loop(kv, M, dt, limit: float = INNER_LOOP_LIMIT) -> None:
         kv = np.asarray(kv, dtype=float)
         ok = kv * limit / r
         raise ValueError(
-            f"kv = {np.array2string(kv, precision=4, separator=', ')} N m s/rad is too "
+            f"K_v = diag({np.array2string(kv, precision=4, separator=', ')}) N m s/rad is too "
             f"stiff for dt = {dt:g} s: dt*lambda_max(M^-1 K_v) = {r:.3g} > {limit:g}, so "
             f"the explicit inner loop diverges; use K_v <= "
             f"{np.array2string(ok, precision=4, separator=', ')} (a scale <= "

@@ -214,7 +214,7 @@ def rollout(m, params: Params, cfg: Config) -> Rollout:
 
     Args:
       m: ``mjx.Model`` from ``make_model`` (its ``opt.timestep`` is the physics step).
-      params: ``Params`` (unbatched leaves; see ``default_params``).
+      params: ``Params`` (unbatched leaves; e.g. ``robots.get(name).params()``).
       cfg: ``Config`` (static).
     Returns:
       ``Rollout``: ``obs`` stacked over ``cfg.n_steps`` control periods (or None) and

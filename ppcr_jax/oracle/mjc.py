@@ -235,7 +235,7 @@ def rollout(
     """Simulate the closed loop of ``engine.rollout`` with MuJoCo C and a numpy controller.
 
     Args:
-      mj_model: MuJoCo C model (e.g. ``robots.load("arm3")``); not modified (copied when
+      mj_model: MuJoCo C model (e.g. ``robots.get("arm3").load()``); not modified (copied when
         ``dt`` is given). The physics step is ``opt.timestep`` (or ``dt/substeps``).
       params: ``core.types.Params`` with unbatched leaves (JAX or numpy; read as float64).
       n_steps: number of control periods.

@@ -59,7 +59,7 @@ def run(out="ppcr-reproduction", quick: bool = False, progress: bool = True) -> 
 
     Args:
       out: output folder (created). quick: small grids and the LWR4+ with the
-        gravity-only feed-forward alone (≈ 2-3 min with cold caches).
+        gravity-only feed-forward alone (≈ 1-3 min, cold caches).
       progress: show a progress bar on stderr.
     Returns:
       the metrics dict (also in ``out/metrics.json``); the LWR4+ keys start ``lwr.``;

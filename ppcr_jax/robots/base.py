@@ -244,16 +244,19 @@ def load_xml(mjcf: str | pathlib.Path, site: str | None = None) -> mujoco.MjMode
 
 def check_q0(model: mujoco.MjModel, q0, name: str = "robot") -> None:
     """Refuse a start configuration outside a joint's range (``ValueError`` naming the
-    joint, its range and the value). Ranges are not enforced in simulation (constraints
-    are off), so a q0 beyond one would start the arm where the real one cannot be."""
+    joint, its range and the value; deg for hinge joints, m for slide joints). Ranges are
+    not enforced in simulation (constraints are off), so a q0 beyond one would start the
+    arm where the real one cannot be."""
     q0 = np.asarray(q0, dtype=float)
     for j in range(model.njnt):
-        lim = bool(model.jnt_limited[j]) if hasattr(model, "jnt_limited") else False
         lo, hi = model.jnt_range[j]
-        if lim and not lo <= q0[model.jnt_qposadr[j]] <= hi:
+        v = q0[model.jnt_qposadr[j]]
+        if model.jnt_limited[j] and not lo <= v <= hi:
+            hinge = int(model.jnt_type[j]) == int(mujoco.mjtJoint.mjJNT_HINGE)
+            f, unit = (np.rad2deg, "deg") if hinge else ((lambda x: x), "m")
             jn = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
             raise ValueError(
-                f"robot {name!r}: q0 of joint {jn!r} = {np.rad2deg(q0[model.jnt_qposadr[j]]):.4g} "
-                f"deg is outside its range [{np.rad2deg(lo):.4g}, {np.rad2deg(hi):.4g}] deg; "
-                "give a q0 inside the joint ranges (ppcr ... --q0 DEG,DEG,...)"
+                f"robot {name!r}: q0 of joint {jn!r} = {f(v):.4g} {unit} is outside its range "
+                f"[{f(lo):.4g}, {f(hi):.4g}] {unit}; give a q0 inside the joint ranges "
+                "(ppcr ... --q0 DEG,DEG,...)"
             )

@@ -97,12 +97,17 @@ def _compile(spec: mujoco.MjSpec, where: str) -> mujoco.MjModel:
 
 
 def _q0(model: mujoco.MjModel, q0, q0_deg) -> tuple[np.ndarray, tuple[str, ...]]:
-    """The start configuration: given (rad or deg), else the zero pose with every joint
-    whose range excludes 0 at its range's midpoint."""
+    """The start configuration: given (q0 in rad/m, or q0_deg in deg for hinge joints and m
+    for slide joints), else the zero pose with every joint whose range excludes 0 at its
+    range's midpoint."""
     if q0 is not None and q0_deg is not None:
         raise ValueError("give q0 [rad] or q0_deg [deg], not both")
     if q0_deg is not None:
-        q0 = np.deg2rad(np.asarray(q0_deg, dtype=float))
+        q0 = np.asarray(q0_deg, dtype=float).reshape(-1)
+        if q0.size != model.nq:
+            raise ValueError(f"q0 needs {model.nq} values (one per joint), got {q0.size}")
+        hinge = np.asarray(model.jnt_type) == int(mujoco.mjtJoint.mjJNT_HINGE)
+        q0 = np.where(hinge, np.deg2rad(q0), q0)
     if q0 is not None:
         q0 = np.asarray(q0, dtype=float).reshape(-1)
         if q0.size != model.nq:

@@ -26,7 +26,7 @@ Modules (each documents its part)::
 The library never changes JAX's configuration: float64 sweeps need x64 enabled by the
 caller (the CLI does), and the device count of a CPU is fixed before JAX starts (the CLI's
 ``--devices N`` sets ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` first).
-Importing this package imports no JAX.
+Importing this package imports JAX but starts no backend (``--devices`` still acts).
 """
 
 from .dataset import open, plot

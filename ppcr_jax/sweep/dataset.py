@@ -30,7 +30,7 @@ def open(out):  # noqa: A001 — ``sweep.open(OUT)`` is the documented entry poi
     out = pathlib.Path(out)
     cfg = store.read_config(out)
     root = zarr.open_group(str(out), mode="r")
-    spec = SweepSpec.from_dict(cfg["spec"])
+    spec = SweepSpec.from_dict(cfg["spec"], validate=False)
     dims = spec.dims
     inner = spec.inner_dims
     lead = ("controller",) if "controller" in spec.axes else ()

@@ -205,7 +205,7 @@ class SweepSpec:
         self._check_gains()
 
     def _check_gains(self):
-        from .. import robots
+        from .. import robots, scenarios
         from ..core import theorem1
 
         rb = robots.get(self.robot)
@@ -226,7 +226,8 @@ class SweepSpec:
         if "proposed" in self.controllers:
             theorem1.check_discretisation(hi["k"], lo["rho_inf"], self.dt)
         kv_max = float(np.max(self.axes["kv"])) if "kv" in self.axes else rb.kv
-        theorem1.check_inner_loop(rb.kv_vector(kv_max), rb.inertia(rb.q0), self.dt)
+        q0 = np.asarray(scenarios.params(self.scenario, rb).q0)  # where this scenario starts
+        theorem1.check_inner_loop(rb.kv_vector(kv_max), rb.inertia(q0), self.dt)
 
     # -- derived
     @property
@@ -277,10 +278,21 @@ class SweepSpec:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> SweepSpec:
+    def from_dict(cls, d: dict, validate: bool = True) -> SweepSpec:
+        """The spec of ``to_dict``. ``validate=False`` only restores the recorded values
+        (reading a store needs no robot: one loaded from a file in the process that ran the
+        sweep is not registered in a later one)."""
         d = dict(d)
         d["axes"] = {n: v for n, v in d["axes"]}
-        return cls(**d)
+        if validate:
+            return cls(**d)
+        spec = object.__new__(cls)
+        for f in dataclasses.fields(cls):
+            value = d.get(f.name, f.default)
+            if f.name == "axes":
+                value = {n: _canonical_axis(n, v) for n, v in value.items()}
+            object.__setattr__(spec, f.name, value)
+        return spec
 
     def __eq__(self, other):
         if not isinstance(other, SweepSpec):

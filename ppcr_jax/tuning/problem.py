@@ -62,7 +62,10 @@ F_REF_DEFAULT = 40.0
 # so the target threshold must stay 10 % below F_ref.
 REACTION_MARGIN = 0.1
 RHO_INF_MAX_FRACTION = 0.5  # ρ∞ ≤ ρ0/2 keeps ρ0 > ρ∞ with room for the funnel to shrink
-KV_MIN = 1.0  # lower end of kv's box when kv is tuned [scale of the K_v pattern]
+# Lower end of kv's box when kv is tuned, as a fraction of the robot's default scale
+# (arm3: 15 × 1/15 = 1, i.e. K_v ≥ 1·I; the LWR4+: 1/15 of the paper's K_v), and never
+# above half the inner-loop bound.
+KV_MIN_FRACTION = 1.0 / 15.0
 # The tuner's rollouts end this long after the pulse (or at the scenario's horizon if that
 # is sooner): max|e| and max|ξ| peak by t_off + 0.1 s in every case seen.
 HORIZON_AFTER_PULSE_S = 0.3
@@ -321,7 +324,7 @@ def make_problem(
         rho0=rho0,
         rho_inf_hi=rho_inf_hi,
         k_hi=k_hi,
-        kv_lo=KV_MIN,
+        kv_lo=min(KV_MIN_FRACTION * rb.kv, 0.5 * kv_hi),
         kv_hi=kv_hi,
         fixed=fixed,
         kv_pattern=kv_pattern,

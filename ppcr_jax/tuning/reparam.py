@@ -3,8 +3,9 @@
 Constraints, enforced by construction (never a penalty), in the order kv → k → ρ∞:
   kv  a scale on the robot's K_v pattern, K_v = kv·``Robot.kv_pattern`` (arm3: pattern I,
       paper kv = 15; LWR4+: pattern diag(25, 50, 25, 25, 2.5, 0.25, 0.025), paper kv = 1),
-      KV_MIN ≤ kv ≤ kv_max: the inner loop is explicit in K_v (the torque is computed
-      from the velocity at the start of the period), so dt·λ_max(M⁻¹K_v) along the path
+      kv_min ≤ kv ≤ kv_max (kv_min = KV_MIN_FRACTION of the robot's default scale): the
+      inner loop is explicit in K_v (the torque is computed from the velocity at the start
+      of the period), so dt·λ_max(M⁻¹K_v) along the path
       must stay ≤ ``core.theorem1.INNER_LOOP_LIMIT`` (kv_max ≈ 18 for arm3 at 1 kHz;
       measured: kv = 25 chatters, kv ≥ 60 diverges).
   k   Theorem 1 (``theorem1``): k > k_min(kv) (or k_min(kv, k_s) for the "-ks" models),
