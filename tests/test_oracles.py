@@ -260,3 +260,35 @@ def test_closed_loop_lwr4plus_hold_and_push(mj_models, n_steps, t_on, t_off):
     before = ref["t"] < t_on - 0.05
     if before.any():
         assert np.max(np.abs(ref["xi"][before])) < 0.1
+
+
+# The moving contact (section 4.2): the LWR4+ runs into a person's back, a spring-mass body
+# that is pushed away and walks off after the contact. 1.5 s covers the first contact
+# (≈ 0.95 s), the push of the mass and the retreat.
+MOVING_STEPS = 1500
+# Contact force: same round-off as the positions; relative to the peak force (≈ 150 N).
+FORCE_REL_TOL = 1e-6
+
+
+def test_closed_loop_lwr4plus_moving_contact(mj_models):
+    from ppcr_jax import scenarios
+
+    mjm = mj_models["lwr4plus"]
+    p = scenarios.params("moving_contact", "lwr4plus", jnp.float64)
+    site = ROBOT_SITES["lwr4plus"]
+    m = engine.make_model(mjm, jnp.float64)
+    obs = engine.rollout(m, p, types.Config(n_steps=MOVING_STEPS, site=site)).obs
+    ref = mjc.rollout(mjm, p, MOVING_STEPS, site=site)
+    assert not ref["diverged"]
+    dp = _max_diff(obs, ref, "p")
+    f_peak = float(np.max(np.linalg.norm(ref["force"], axis=1)))
+    df = _max_diff(obs, ref, "force") / f_peak
+    ds = _max_diff(obs, ref, "surface")
+    print(
+        f"lwr4plus moving contact: max |dp| = {dp:.3g} m, |dF|/F_peak = {df:.3g}, |ds| = {ds:.3g}"
+    )
+    assert dp <= CLOSED_LOOP_TOL_M
+    assert df <= FORCE_REL_TOL
+    assert ds <= CLOSED_LOOP_TOL_M
+    # The contact happened, pushed the body and the body walked away (the surface moved).
+    assert f_peak > 10.0 and np.max(ref["surface"]) > 1e-3

@@ -206,8 +206,9 @@ class Oracle:
         return dict(p=p, J=J, M=M, c_qr=c, G=G, jdot_v=jd)
 
 
-def _external_force(t, p, P):
-    """Impact pulse + wall spring at time t [s] and site position p (3,) [m] → (3,) [N]."""
+def _external_force(t, p, P, surface=0.0):
+    """Impact pulse + wall spring at time t [s] and site position p (3,) [m] → (3,) [N];
+    ``surface`` [m] is how far the wall's surface has moved away along −normal."""
     imp, wall = P.impact, P.wall
     s = float(imp.steepness)
     mag = (
@@ -217,9 +218,23 @@ def _external_force(t, p, P):
     )
     F = mag * imp.direction
     if wall.t_on <= t < wall.t_off:
-        depth = max(float(np.dot(wall.point - p, wall.normal)), 0.0)
+        depth = max(float(np.dot(wall.point - surface * wall.normal - p, wall.normal)), 0.0)
         F = F + wall.stiffness * depth * wall.normal
     return F
+
+
+def _surface(state, F, t, t_contact, wall, h):
+    """The body behind the wall over one physics step h [s] (semi-implicit Euler): it is
+    pushed by the robot's force on it, m·s̈ = F·n (mass 0: fixed), and walks away at
+    ``retreat_speed`` from ``retreat_delay`` after the first contact. state = (s, ṡ)."""
+    s, sd = state
+    mass = float(wall.mass)
+    acc = float(np.dot(F, wall.normal)) / mass if mass > 0 else 0.0
+    if t >= t_contact + float(wall.retreat_delay):
+        sd = float(wall.retreat_speed)
+    else:
+        sd = sd + h * acc
+    return s + h * sd, sd
 
 
 def rollout(
@@ -249,7 +264,8 @@ def rollout(
     Returns:
       dict of numpy arrays, leading axis n_steps, recorded at the start of each period:
       t (n,) [s]; p, pd, e, xi, rho, force (n, 3) [m, m, m, –, m, N]; u (n, nv) [N·m];
-      q (n, nq) [rad]; qd (n, nv) [rad/s]; manip (n,) √det(JJᵀ); and ``diverged`` (bool
+      q (n, nq) [rad]; qd (n, nv) [rad/s]; manip (n,) √det(JJᵀ); surface (n,) how far the
+      wall's surface has moved away [m]; and ``diverged`` (bool
       scalar array: state went non-finite or |q̇| ≥ MAX_JOINT_SPEED, then frozen as the engine does).
     """
     if controller not in CONTROLLERS:
@@ -291,20 +307,24 @@ def rollout(
         "q": np.zeros((n_steps, m.nq)),
         "qd": np.zeros((n_steps, nv)),
         "manip": np.zeros(n_steps),
+        "surface": np.zeros(n_steps),
     }
     mujoco.mj_resetData(m, d)
     d.qpos[:] = P.q0
     t_contact = np.inf
     diverged = False
+    env = (0.0, 0.0)  # the wall's surface: (s [m], ṡ [m/s])
 
     for i in range(n_steps):
         t = i * period
         orc.stages()
         q, qd = d.qpos.copy(), d.qvel.copy()
         p, J = orc.site()
-        F = _external_force(t, p, P)
+        F = _external_force(t, p, P, env[0])
         if t_contact == np.inf and np.linalg.norm(F) > imp.contact_threshold:
             t_contact = t
+        surface = env[0]
+        env = _surface(env, F, t, t_contact, P.wall, h)
         pd, pd_dot, pd_ddot = _quintic(t, p0, pf, T)
         e = p - pd
         e_dot = J @ qd - pd_dot
@@ -348,6 +368,7 @@ def rollout(
         out["q"][i] = q
         out["qd"][i] = qd
         out["manip"][i] = np.sqrt(max(np.linalg.det(J @ J.T), 0.0))
+        out["surface"][i] = surface
 
         d.ctrl[:] = u
         d.qfrc_applied[:] = J.T @ F
@@ -356,7 +377,9 @@ def rollout(
             tj = t + j * h
             orc.stages()
             pj, Jj = orc.site()
-            d.qfrc_applied[:] = Jj.T @ _external_force(tj, pj, P)
+            Fj = _external_force(tj, pj, P, env[0])
+            env = _surface(env, Fj, tj, t_contact, P.wall, h)
+            d.qfrc_applied[:] = Jj.T @ Fj
             mujoco.mj_step(m, d)
         # (NaN compares False, so the max test also catches a non-finite q̇.)
         ok = not diverged and np.abs(d.qvel).max() < MAX_JOINT_SPEED and np.isfinite(d.qpos).all()
