@@ -129,8 +129,25 @@ def _q0(model: mujoco.MjModel, q0, q0_deg) -> tuple[np.ndarray, tuple[str, ...]]
 
 
 def _finish(
-    model, *, name, description, site, q0, q0_deg, dt, design_threshold, axis, source, notes
+    model,
+    kind: str,
+    path,
+    site: str,
+    notes,
+    *,
+    name,
+    description,
+    q0,
+    q0_deg,
+    dt,
+    design_threshold,
+    axis,
 ) -> Robot:
+    """The ``Robot`` of a loaded file (``kind`` "URDF" | "MJCF"): contract, q0, derived
+    defaults; name and description default to the file's."""
+    name = name or path.stem
+    description = description or f"{path.name} ({kind}, end-effector {site})"
+    source = f"{kind} {path}"
     check_contract(model, name)
     q, q_notes = _q0(model, q0, q0_deg)
     check_q0(model, q, name)
@@ -233,16 +250,17 @@ def from_urdf(
     )
     return _finish(
         model,
-        name=name or path.stem,
-        description=description or f"{path.name} (URDF, end-effector {ee})",
-        site=ee,
+        "URDF",
+        path,
+        ee,
+        notes,
+        name=name,
+        description=description,
         q0=q0,
         q0_deg=q0_deg,
         dt=dt,
         design_threshold=design_threshold,
         axis=axis,
-        source=f"URDF {path}",
-        notes=notes,
     )
 
 
@@ -285,14 +303,15 @@ def from_mjcf(
     notes = (f"locked (removed at 0): {', '.join(lock)}",) if lock else ()
     return _finish(
         model,
-        name=name or path.stem,
-        description=description or f"{path.name} (MJCF, site {site})",
-        site=site,
+        "MJCF",
+        path,
+        site,
+        notes,
+        name=name,
+        description=description,
         q0=q0,
         q0_deg=q0_deg,
         dt=dt,
         design_threshold=design_threshold,
         axis=axis,
-        source=f"MJCF {path}",
-        notes=notes,
     )
