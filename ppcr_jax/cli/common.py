@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-import math
 import sys
 
 __all__ = [
@@ -76,20 +74,11 @@ def apply_gains(params, args, robot):
     return replace(params, **upd) if upd else params
 
 
-def _strict(x):
-    """NaN/inf → None (strict JSON has neither)."""
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, dict):
-        return {k: _strict(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_strict(v) for v in x]
-    return x
-
-
 def dumps(obj) -> str:
-    """Strict JSON: non-finite floats are written as ``null``."""
-    return json.dumps(_strict(obj), allow_nan=False)
+    """Strict JSON: non-finite floats are written as ``null`` (``core.jsonio``)."""
+    from ..core import jsonio
+
+    return jsonio.dumps(obj)
 
 
 def add_robot_args(p: argparse.ArgumentParser) -> None:

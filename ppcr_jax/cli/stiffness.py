@@ -25,11 +25,13 @@ def add_parser(sub) -> None:
     add_robot_args(s)
     force = [n for n in scenarios.names() if scenarios.get(n).force]
     s.add_argument(
-        "--scenario", default="pulse", help=f"a scenario with a force pulse: {', '.join(force)}"
+        "--scenario",
+        default=None,
+        help=f"a scenario with a force pulse: {', '.join(force)} (default pulse, or --gains')",
     )
     s.add_argument("--forces", default=None, help="start:stop:step or list [N] (robot's default)")
     s.add_argument("--axis", default=None, help="x, y or z (robot's default: arm3 x, lwr4plus y)")
-    s.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
+    s.add_argument("--dt", type=float, default=None, help="control period [s] (0.001, or --gains')")
     s.add_argument(
         "--duration", type=float, default=None, help="simulated time [s] (arm3 3, lwr4plus 1.5)"
     )
@@ -42,6 +44,13 @@ def add_parser(sub) -> None:
     )
     s.add_argument("--precision", choices=("float64", "float32"), default="float64")
     add_gain_args(s, "arm3 section 4.1, lwr4plus section 4.2")
+    s.add_argument(
+        "--gains",
+        metavar="FILE",
+        default=None,
+        help="a gains file of ppcr tune --save: its robot, dt, scenario and gains (flags given "
+        "here override them)",
+    )
     s.add_argument("--json", action="store_true", help="print one JSON object (NaN as null)")
     s.add_argument("--plot", metavar="DIR", default=None, help="write Figs. 4-6 as PNG")
     s.set_defaults(func=cmd_stiffness)
@@ -58,6 +67,10 @@ def cmd_stiffness(args) -> int:
     from ..core import checks
     from ..core.types import AXES
 
+    if args.gains is not None:
+        _apply_gains_file(args)
+    args.scenario = args.scenario or "pulse"
+    args.dt = 1e-3 if args.dt is None else args.dt
     sc = scenarios.get(args.scenario)
     if not sc.force:
         raise ValueError(f"--scenario must have a force pulse, got {args.scenario!r}")
@@ -122,6 +135,38 @@ def cmd_stiffness(args) -> int:
     else:
         _print(out, res)
     return 0
+
+
+def _apply_gains_file(args) -> None:
+    """Fill the flags not given from a ``ppcr tune --save`` file (robot, dt, scenario,
+    gains; kv as the scale on the robot's pattern)."""
+    from ..tuning.safety import load_gains
+
+    d = load_gains(args.gains)
+    if all(getattr(args, f) is None for f in ("robot", "urdf", "mjcf")):
+        src = d.get("robot_file")
+        if src:
+            for key in ("urdf", "ee", "mjcf", "site", "lock", "q0"):
+                if key in src and getattr(args, key) is None:
+                    setattr(args, key, src[key])
+        else:
+            args.robot = d["robot"]
+    if args.dt is None:
+        args.dt = float(d["dt"])
+    if args.scenario is None:
+        args.scenario = d["scenario"]
+    g = d["gains"]
+    for flag, key in (
+        ("k", "k"),
+        ("ks", "ks"),
+        ("rho0", "rho0"),
+        ("rho_inf", "rho_inf"),
+        ("l", "l"),
+    ):
+        if getattr(args, flag) is None:
+            setattr(args, flag, float(g[key]))
+    if args.kv is None:
+        args.kv = repr(float(g["kv"]))
 
 
 def _figures(folder, su, params, res, forces, axis, duration, feedforward) -> list[str]:

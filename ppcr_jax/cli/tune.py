@@ -79,6 +79,57 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"Theorem-1 disturbance model: {', '.join(THEOREM1_MODELS)}",
     )
     p.add_argument("--max-iter", type=int, default=40, help="gradient iterations (40)")
+    from ..core.iso15066 import REGIONS
+    from ..scenarios.collision import CONTACTS, DEFAULT_CONTACT, DEPTH_M
+
+    s = p.add_argument_group(
+        "safety (ISO/TS 15066 Annex A): the arm's path runs into a body region "
+        f"(spring K, mass m_H; the path asks for {DEPTH_M:g} m of penetration)"
+    )
+    s.add_argument(
+        "--region",
+        default=None,
+        help=f"body region: {', '.join(REGIONS)}; adds peak transient <= F_T and "
+        "quasi-static <= F_qs to the targets (needs --speed or --maximize speed)",
+    )
+    s.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="M_PER_S",
+        help="peak speed of the path into the body [m/s]",
+    )
+    s.add_argument(
+        "--contact",
+        default=DEFAULT_CONTACT,
+        help=f"{' or '.join(CONTACTS)}: body backed by a rigid surface (quasi-static, "
+        "default) or pushed away (transient)",
+    )
+    s.add_argument(
+        "--maximize",
+        default=None,
+        metavar="speed",
+        help="'speed': the largest path speed whose collision stays inside the limits",
+    )
+    s.add_argument(
+        "--report",
+        metavar="DIR",
+        default=None,
+        help="write safety.md, safety.json and safety_force.png (speed table per region)",
+    )
+    s.add_argument(
+        "--regions",
+        default=None,
+        metavar="R1,R2",
+        help="regions of the report's speed table (default: --region, lower_arm, chest, back)",
+    )
+    p.add_argument(
+        "--save",
+        metavar="FILE",
+        default=None,
+        help="write the tuned gains, robot, dt, scenario, targets, achieved values and every "
+        "constraint's margin as JSON (ppcr stiffness --gains FILE re-simulates them)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no per-iteration log on stderr")
     p.set_defaults(func=cmd_tune)
@@ -110,6 +161,7 @@ def cmd_tune(args) -> int:
         raise ValueError(f"--method must be one of {', '.join(METHODS)}, got {args.method!r}")
     if args.max_iter < 0:
         raise ValueError(f"--max-iter must be >= 0, got {args.max_iter}")
+    safety = _check_safety_args(args)
     if not args.quiet and not any(isinstance(h, _StderrHandler) for h in log.handlers):
         handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("ppcr tune: %(message)s"))
@@ -132,7 +184,11 @@ def cmd_tune(args) -> int:
             f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {args.optimizer!r}"
         )
     kw = {"max_iter": args.max_iter, "optimizer": args.optimizer} if args.method == "grad" else {}
+    if safety:
+        return _tune_safe(args, problem, m, kw)
     res = tune(m, problem, args.method, **kw)
+    if args.save:
+        _save(args, problem, res.to_dict())
     if args.json:
         print(dumps(res.to_dict()))
         return 0 if res.feasible else 1
@@ -154,3 +210,109 @@ def cmd_tune(args) -> int:
         print(f"binding: {c['name']}: {c['message']}")
     print(f"{res.iterations} iterations, {res.rollouts} rollouts, {res.seconds:.1f} s")
     return 0 if res.feasible else 1
+
+
+def _check_safety_args(args) -> bool:
+    """Validate the safety flags before any work; True when a region is given."""
+    from ..core import iso15066
+    from ..scenarios import collision
+
+    given = [f for f in ("speed", "maximize", "report", "regions") if getattr(args, f) is not None]
+    if args.region is None:
+        if given:
+            raise ValueError(f"--{given[0]} goes with --region")
+        return False
+    iso15066.region(args.region)
+    collision.check_contact(args.contact)
+    if args.maximize is not None and args.maximize != "speed":
+        raise ValueError(f"--maximize must be 'speed', got {args.maximize!r}")
+    if args.speed is not None:
+        collision.check_speed(args.speed)
+    if args.speed is None and args.maximize is None:
+        raise ValueError("--region needs --speed V or --maximize speed")
+    if args.regions is not None:
+        names = [r.strip() for r in args.regions.split(",") if r.strip()]
+        if not names:
+            raise ValueError("--regions must name at least one region")
+        for r in names:
+            iso15066.region(r)
+        args.regions = names
+    return True
+
+
+def _robot_source(args):
+    import os
+
+    for f, point in (("urdf", "ee"), ("mjcf", "site")):
+        if getattr(args, f) is not None:
+            return {
+                f: os.path.abspath(getattr(args, f)),
+                point: getattr(args, point),
+                "lock": args.lock,
+                "q0": args.q0,
+            }
+    return None
+
+
+def _save(args, problem, result: dict) -> None:
+    from ..tuning.safety import save_gains
+
+    path = save_gains(args.save, problem, result, _robot_source(args))
+    if not args.json:
+        print(f"wrote {path}")
+
+
+def _tune_safe(args, problem, m, kw) -> int:
+    from ..tuning.safety import REPORT_REGIONS, safety_report, tune_safe
+
+    sres = tune_safe(
+        m,
+        problem,
+        args.region,
+        speed=args.speed,
+        contact=args.contact,
+        maximize=args.maximize == "speed",
+        method=args.method,
+        **kw,
+    )
+    out = sres.to_dict()
+    if args.report:
+        regions = args.regions or [args.region] + [r for r in REPORT_REGIONS[1:]]
+        out = safety_report(args.report, sres, problem, m, regions)
+    if args.save:
+        _save(args, problem, out)
+    if args.json:
+        print(dumps(out))
+        return 0 if sres.feasible else 1
+    res, s = sres.result, out["safety"]
+    g = res.gains
+    print(
+        f"{problem.robot.name} / {problem.scenario} + {s['contact']} {s['region_name'].lower()}: "
+        f"{'FEASIBLE' if sres.feasible else 'INFEASIBLE'}"
+    )
+    print("gains: " + ", ".join(f"{k} = {v:.6g}" for k, v in g.items()))
+    a, t = res.achieved, out["targets"]
+    print(
+        f"threshold {a['threshold_N']:.3f} N (target {t['threshold_N']:g}); K at "
+        f"{t['f_ref_N']:g} N {a['K_reaction_N_per_m']:.1f} N/m (target "
+        f"{t['K_reaction_N_per_m']:g})"
+    )
+    lim = f"F_T = {s['F_T_N']} N, F_qs = {s['F_qs_N']:g} N"
+    c = s["collision"]
+    if c is not None:
+        print(
+            f"collision at {s['speed_m_per_s']:g} m/s: peak transient "
+            f"{c['peak_transient_N']:.1f} N, quasi-static {c['quasi_static_N']:.1f} N ({lim})"
+        )
+    if s["v_max_m_per_s"] is not None:
+        print(f"largest speed inside the limits: {s['v_max_m_per_s']:.3g} m/s ({lim})")
+    for r in out.get("speed_table", []):
+        print(
+            f"  {r['region']:>10}: rigid formula {r['v_rigid_m_per_s']:.3g} m/s, stiff "
+            f"impedance {r['v_impedance_m_per_s']:.3g} m/s, tuned {r['v_tuned_m_per_s']:.3g} m/s"
+        )
+    for c in out["binding_constraints"]:
+        print(f"binding: {c['name']}: {c['message']}")
+    if args.report:
+        print(f"wrote {args.report}/safety.md, safety.json, safety_force.png")
+    return 0 if sres.feasible else 1

@@ -5,6 +5,7 @@
 ``wall``             the spring wall crossing the path (Fig. 8)
 ``partial_gravity``  the controller's gravity model 0.6·G (Fig. 7)
 ``moving_contact``   the LWR4+ path into a person's back (section 4.2)
+``collision``        any arm's path into an ISO/TS 15066 body region (clamped or free)
 
     from ppcr_jax import scenarios
     p = scenarios.params("push", "lwr4plus", jnp.float64)
@@ -13,10 +14,10 @@
 
 from __future__ import annotations
 
-from . import moving_contact, partial_gravity, pulse, push, wall
+from . import collision, moving_contact, partial_gravity, pulse, push, wall
 from .base import Scenario, get, names, params, register, unregister
 
 __all__ = ["Scenario", "get", "names", "params", "register", "unregister"]
 
-for _m in (pulse, push, wall, partial_gravity, moving_contact):
+for _m in (pulse, push, wall, partial_gravity, moving_contact, collision):
     register(_m.SCENARIO)

@@ -1,0 +1,567 @@
+"""Safety targets: tune so that a collision with an ISO/TS 15066 body region stays inside
+its limits, and find the speed up to which it does.
+
+``tune_safe`` runs the threshold/stiffness tuner (``frontend.tune``), then collides the
+tuned gains with the region at the requested speed (``analysis.safety.collide``, the
+``collision`` scenario). If the peak transient force exceeds F_T or the quasi-static one
+F_qs, the reaction stiffness is what moves them (measured on the Panda at 0.1 m/s,
+clamped hand: k ×½ or ρ∞ ×1.5 change the quasi-static force by < 0.4 %, k_s ×⅓ cuts it
+4.5×, K_v ×½ 1.8×; both also set K), so the stiffness target is lowered by the measured
+excess and the tuner runs again, up to ``MAX_ROUNDS`` times. The result is feasible only
+if every target holds: threshold, stiffness, and the region's limits; otherwise the last
+point is the closest one and the binding constraint is named.
+
+Before any simulation the speed is checked against the arm's reflected inertia
+(``prior``): a rigid robot of effective mass m_R hitting the body at V already gives
+F = V·√(μ_c K) (μ_c = m_R clamped, (1/m_H + 1/m_R)⁻¹ free) — no gains can brake the arm
+within the contact's first quarter period (≈ 10 ms for a hand), so a region whose F_T is
+below it is infeasible at that speed, and the closest point is V = F_T/√(μ_c K).
+
+``safety_report`` writes ``safety.md``, ``safety.json`` and ``safety_force.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+
+import jax.numpy as jnp
+import numpy as np
+
+from .. import analysis
+from ..analysis import safety as asafety
+from ..core import iso15066, jsonio
+from ..scenarios import collision
+from .evaluate import gains_params
+from .frontend import tune
+from .problem import GAINS, Problem, make_problem
+
+__all__ = [
+    "MAX_ROUNDS",
+    "SafetyResult",
+    "inertia_bound",
+    "nominal_stiffness",
+    "save_gains",
+    "load_gains",
+    "safety_report",
+    "tune_safe",
+]
+
+MAX_ROUNDS = 4
+# Each round aims this far inside the violated limit (the forces are not exactly
+# proportional to K: measured 0.7-1.0 power on the Panda).
+ROUND_MARGIN = 0.9
+GAINS_FORMAT = "ppcr-gains/1"
+REPORT_REGIONS = ("hand", "lower_arm", "chest", "back")
+
+
+@dataclasses.dataclass
+class SafetyResult:
+    """Outcome of ``tune_safe``.
+
+    result: the last ``TuneResult`` (its targets are the round's; ``targets`` here are
+    the user's); region, contact; speed [m/s] or None; collision: the collision metrics
+    at ``speed`` (dict) or None; v_max [m/s] and at_v_max (when ``maximize``); feasible;
+    binding_constraints (list of {name, message, detail}); rounds (list of dicts);
+    prior (list of violated a-priori constraints).
+    """
+
+    result: object
+    targets: dict
+    region: str
+    contact: str
+    speed: float | None
+    collision: dict | None
+    v_max: float | None
+    at_v_max: dict | None
+    feasible: bool
+    binding_constraints: list
+    rounds: list
+    prior: list
+    m_R_kg: float
+
+    def to_dict(self) -> dict:
+        d = self.result.to_dict()
+        reg = iso15066.region(self.region)
+        d.update(
+            targets=self.targets,
+            feasible=self.feasible,
+            binding_constraint=(
+                self.binding_constraints[0]["name"] if self.binding_constraints else None
+            ),
+            binding_constraints=self.binding_constraints,
+            safety={
+                "region": self.region,
+                "region_name": reg.name,
+                "F_T_N": reg.F_T,
+                "F_qs_N": reg.F_qs,
+                "K_N_per_m": reg.K,
+                "m_H_kg": reg.m_H,
+                "m_R_kg": self.m_R_kg,
+                "contact": self.contact,
+                "depth_m": collision.DEPTH_M,
+                "speed_m_per_s": self.speed,
+                "collision": self.collision,
+                "v_max_m_per_s": self.v_max,
+                "at_v_max": self.at_v_max,
+                "rounds": self.rounds,
+                "prior": self.prior,
+            },
+        )
+        return d
+
+
+def inertia_bound(robot, region: str, contact: str) -> tuple[float, float]:
+    """(m_R [kg], μ_c [kg]) at the collision's contact configuration along its motion:
+    the peak force of a rigid arm at speed V is V·√(μ_c·K)."""
+    g = collision.geometry(robot)
+    m_R = asafety.reflected_mass(robot, g.q_contact, g.direction)
+    reg = iso15066.region(region)
+    mu = m_R if contact == "clamped" else iso15066.reduced_mass(reg.m_H, m_R)
+    return m_R, mu
+
+
+def _prior(robot, region: str, contact: str, speed) -> tuple[list, float]:
+    reg = iso15066.region(region)
+    m_R, mu = inertia_bound(robot, region, contact)
+    out = []
+    if reg.F_T is None:
+        out.append(
+            {
+                "name": "region_not_permissible",
+                "message": f"ISO/TS 15066 A.3.2: transient contact with the {reg.name.lower()} "
+                "is not permissible at any speed",
+                "detail": {"region": region},
+            }
+        )
+    elif speed is not None:
+        F_inertia = speed * math.sqrt(mu * reg.K)
+        if F_inertia > reg.F_T:
+            v_ok = reg.F_T / math.sqrt(mu * reg.K)
+            out.append(
+                {
+                    "name": "region_transient_inertia",
+                    "message": f"at {speed:g} m/s the arm's reflected mass alone (m_R = "
+                    f"{m_R:.3g} kg, mu = {mu:.3g} kg, {contact}) gives {F_inertia:.4g} N > "
+                    f"F_T = {reg.F_T:g} N for any gains; closest point: {v_ok:.4g} m/s",
+                    "detail": {
+                        "F_inertia_N": F_inertia,
+                        "F_T_N": reg.F_T,
+                        "m_R_kg": m_R,
+                        "mu_kg": mu,
+                        "closest_speed_m_per_s": v_ok,
+                    },
+                }
+            )
+    return out, m_R
+
+
+def _base(problem: Problem, gains: dict):
+    rb = problem.robot
+    g = {k: v for k, v in gains.items() if k in GAINS or k == "rho0"}
+    return gains_params(rb.params(jnp.float64), g, np.asarray(rb.kv_pattern, dtype=float))
+
+
+def _violation(reg, row) -> tuple[float, str | None]:
+    """Largest ratio force/limit (> 1: violated) and which limit."""
+    if row is None or row.get("diverged") or row.get("t_contact") is None:
+        return math.inf, "region_collision_failed"
+    r_t = row["peak_transient_N"] / reg.F_T
+    r_q = row["quasi_static_N"] / reg.F_qs
+    return (r_t, "region_transient") if r_t >= r_q else (r_q, "region_quasi_static")
+
+
+def tune_safe(
+    m,
+    problem: Problem,
+    region: str,
+    *,
+    speed: float | None = None,
+    contact: str = collision.DEFAULT_CONTACT,
+    maximize: bool = False,
+    method: str = "grad",
+    max_rounds: int = MAX_ROUNDS,
+    **kwargs,
+) -> SafetyResult:
+    """Tune ``problem`` (threshold and stiffness targets) so that, in addition, the
+    collision with ``region`` at ``speed`` V [m/s] stays inside F_T and F_qs; with
+    ``maximize`` also return the largest speed for the final gains. ``kwargs`` go to the
+    tuner (``frontend.tune``). See the module docstring for the rounds and the prior."""
+    reg = iso15066.region(region)
+    collision.check_contact(contact)
+    if speed is not None:
+        (speed,) = collision.check_speed(speed)
+        speed = float(speed)
+        if speed < asafety.SPEED_MIN:
+            raise ValueError(f"--speed must be >= {asafety.SPEED_MIN:g} m/s, got {speed:g}")
+    if speed is None and not maximize:
+        raise ValueError("--region needs --speed V or --maximize speed")
+    prior, m_R = _prior(problem.robot, region, contact, speed)
+    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward)
+    targets = dict(problem.targets)
+    prob, rounds, res, row = problem, [], None, None
+    # the speed the rounds check: the requested one, or the closest one the prior allows
+    v_check = speed
+    for p in prior:
+        v_check = p["detail"].get("closest_speed_m_per_s", v_check)
+    for rnd in range(max(1, max_rounds)):
+        res = tune(m, prob, method, **kwargs)
+        if v_check is None or reg.F_T is None:
+            break
+        row = asafety.collide(
+            m, prob.robot, _base(prob, res.gains), [v_check], region, contact, **kw
+        )
+        row = row.row(0)
+        ratio, which = _violation(reg, row)
+        rounds.append(
+            {
+                "round": rnd,
+                "stiffness_target_N_per_m": prob.stiffness_N_per_m,
+                "achieved": res.achieved,
+                "gains": res.gains,
+                "speed_m_per_s": v_check,
+                "peak_transient_N": row.get("peak_transient_N"),
+                "quasi_static_N": row.get("quasi_static_N"),
+                "violation_ratio": ratio,
+            }
+        )
+        if ratio <= 1.0 or not math.isfinite(ratio):
+            break
+        K_now = res.achieved["K_reaction_N_per_m"]
+        if not (K_now and math.isfinite(K_now)):
+            break
+        K_new = K_now * ROUND_MARGIN / ratio
+        prob = make_problem(
+            prob.threshold_N,
+            K_new,
+            tune=prob.tune,
+            f_ref=prob.f_ref_N,
+            scenario=prob.scenario,
+            robot=prob.robot,
+            dt=prob.dt,
+            theorem1=prob.theorem1,
+        )
+    binding = list(prior)
+    if row is not None:
+        ratio, which = _violation(reg, row)
+        if ratio > 1.0:
+            lim = reg.F_T if which == "region_transient" else reg.F_qs
+            got = row.get("peak_transient_N" if which == "region_transient" else "quasi_static_N")
+            binding.append(
+                {
+                    "name": which,
+                    "message": f"{which.split('_', 1)[1].replace('_', '-')} force {got} N > "
+                    f"{lim:g} N ({reg.name}, {contact}, {v_check:g} m/s) after "
+                    f"{len(rounds)} round(s) of lowering the stiffness target",
+                    "detail": {"force_N": got, "limit_N": lim},
+                }
+            )
+    # the user's own targets (the last round may have lowered the stiffness)
+    a = res.achieved
+    from .result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N
+
+    if abs(a["threshold_N"] - targets["threshold_N"]) > ACCEPT_THRESHOLD_N:
+        binding.extend(res.binding_constraints or [_target("threshold", a, targets)])
+    if abs(a["K_reaction_N_per_m"] / targets["K_reaction_N_per_m"] - 1) > ACCEPT_STIFFNESS_REL:
+        if prob is not problem:
+            binding.append(
+                {
+                    "name": "region_vs_stiffness",
+                    "message": f"the region's limits need K <= "
+                    f"{a['K_reaction_N_per_m']:.4g} N/m (target "
+                    f"{targets['K_reaction_N_per_m']:g} N/m): the closest point has that",
+                    "detail": {"K_N_per_m": a["K_reaction_N_per_m"]},
+                }
+            )
+        else:
+            binding.extend(res.binding_constraints or [_target("stiffness", a, targets)])
+    v_max = at = None
+    if maximize:
+        v_max, at = asafety.max_speed(m, prob.robot, _base(prob, res.gains), region, contact, **kw)
+        if speed is None and v_max == 0.0:
+            binding.append(
+                {
+                    "name": "region_no_speed",
+                    "message": f"no speed >= {asafety.SPEED_MIN:g} m/s keeps the collision with "
+                    f"the {reg.name.lower()} inside its limits with these gains",
+                    "detail": at or {},
+                }
+            )
+    return SafetyResult(
+        result=res,
+        targets=targets,
+        region=region,
+        contact=contact,
+        speed=speed,
+        collision=row,
+        v_max=v_max,
+        at_v_max=at,
+        feasible=not binding,
+        binding_constraints=binding,
+        rounds=rounds,
+        prior=prior,
+        m_R_kg=m_R,
+    )
+
+
+def _target(which, achieved, targets):
+    key = "threshold_N" if which == "threshold" else "K_reaction_N_per_m"
+    return {
+        "name": f"{which}_target",
+        "message": f"{which} {achieved[key]:.4g} misses the target {targets[key]:g}",
+        "detail": {"achieved": achieved[key], "target": targets[key]},
+    }
+
+
+def nominal_stiffness(problem: Problem, gains: dict, m=None) -> float:
+    """K_nominal [N/m]: the median of F/max|e| at F = ¼ and ½ of the threshold on the
+    tuning scenario (two rollouts): the stiffness the comparison's stiff impedance gets."""
+    su = analysis.setup(problem.robot, problem.scenario, problem.dt, jnp.float64)
+    params = gains_params(
+        su.params,
+        {k: v for k, v in gains.items() if k in GAINS or k == "rho0"},
+        np.asarray(problem.robot.kv_pattern, dtype=float),
+    )
+    r = analysis.stiffness_curve(
+        su.m if m is None else m,
+        params,
+        np.array([0.25, 0.5]) * problem.threshold_N,
+        problem.robot.stiffness.axis,
+        site=su.site,
+        duration=su.duration,
+        feedforward=su.feedforward,
+        mode_axes=su.mode_axes,
+    )
+    return float(r.K_nominal_N_per_m)
+
+
+# ---------------------------------------------------------------------- gains files
+
+
+def margins(checks: dict) -> dict:
+    """Every constraint's margin from ``check_gains``'s dict: (limit − value)/limit."""
+    out = {}
+    for name, c in checks.items():
+        if not isinstance(c, dict):
+            continue
+        if "ratio" in c and "limit" in c:
+            out[name] = {
+                "value": c["ratio"],
+                "limit": c["limit"],
+                "margin": 1 - c["ratio"] / c["limit"],
+            }
+        elif "delta_at_target_m_per_s" in c:
+            v, b = c["delta_at_target_m_per_s"], c["bound_m_per_s"]
+            out[name] = {"value": v, "limit": b, "margin": 1 - v / b}
+        elif "rho0_min_m" in c:
+            v, b = c["rho0_min_m"], c["rho0_m"]
+            out[name] = {"value": v, "limit": b, "margin": 1 - v / b}
+    return out
+
+
+def save_gains(path, problem: Problem, result_dict: dict, robot_source: dict | None = None):
+    """Write the tuned gains with the robot, dt, scenario, targets, achieved values and
+    every constraint's margin (``margins``) as JSON (``load_gains`` reads it)."""
+    d = {
+        "format": GAINS_FORMAT,
+        "robot": problem.robot.name,
+        "robot_file": robot_source,
+        "dt": problem.dt,
+        "scenario": problem.scenario,
+        "gains": result_dict["gains"],
+        "kv_vector": (
+            float(result_dict["gains"]["kv"]) * np.asarray(problem.robot.kv_pattern)
+        ).tolist(),
+        "targets": result_dict["targets"],
+        "achieved": result_dict["achieved"],
+        "feasible": result_dict["feasible"],
+        "binding_constraints": result_dict.get("binding_constraints", []),
+        "margins": margins(result_dict.get("checks", {})),
+        "safety": result_dict.get("safety"),
+    }
+    with open(path, "w") as f:
+        f.write(jsonio.dumps(d, indent=1) + "\n")
+    return str(path)
+
+
+def load_gains(path) -> dict:
+    """Read a gains file written by ``save_gains``; ``ValueError`` naming the file."""
+    try:
+        with open(path) as f:
+            d = json.load(f)
+    except OSError as exc:
+        raise ValueError(f"--gains: cannot read {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--gains: {path} is not JSON ({exc.msg}, line {exc.lineno})") from None
+    if not isinstance(d, dict) or d.get("format") != GAINS_FORMAT:
+        raise ValueError(f"--gains: {path} is not a ppcr gains file (format {GAINS_FORMAT!r})")
+    g = d.get("gains")
+    if not isinstance(g, dict) or not all(
+        isinstance(g.get(k), int | float) and math.isfinite(g[k])
+        for k in ("k", "ks", "rho_inf", "kv", "l", "rho0")
+    ):
+        raise ValueError(f"--gains: {path} has no finite k, ks, rho_inf, kv, l, rho0")
+    return d
+
+
+def safety_report(folder, sres: SafetyResult, problem: Problem, m, regions=REPORT_REGIONS) -> dict:
+    """Write ``safety.md``, ``safety.json`` and ``safety_force.png`` into ``folder``.
+
+    The table has one row per region (``regions``, the tuned one first): Annex A's
+    rigid-robot speed (m_R from Λ at the contact configuration, μ with the region's m_H),
+    and the simulated limit speeds of the stiff impedance (K_p = the tuned gains' nominal
+    stiffness, ``nominal_stiffness``) and of the tuned gains on the same collision
+    scenario. The figure shows ‖F‖(t) at the tuned gains' limit speed for the tuned
+    region, both controllers, with F_T and F_qs. Returns the JSON object."""
+    from ..analysis import plotting
+
+    os.makedirs(folder, exist_ok=True)
+    res = sres.result
+    base = _base(problem, res.gains)
+    K_nom = nominal_stiffness(problem, res.gains, m)
+    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward)
+    order = [sres.region] + [r for r in regions if r != sres.region]
+    table = asafety.speed_table(m, problem.robot, base, order, sres.contact, kp_nominal=K_nom, **kw)
+    reg = iso15066.region(sres.region)
+    v_fig = table[0]["v_tuned_m_per_s"] or sres.speed or asafety.SPEED_MIN
+    v_fig = max(v_fig, asafety.SPEED_MIN)
+    _, t, f_tuned = asafety.collide(
+        m, problem.robot, base, [v_fig], sres.region, sres.contact, traces=True, **kw
+    )
+    _, _, f_imp = asafety.collide(
+        m,
+        problem.robot,
+        base,
+        [v_fig],
+        sres.region,
+        sres.contact,
+        controller="impedance",
+        kp=K_nom,
+        traces=True,
+        **kw,
+    )
+    fig, ax = plotting.subplots(figsize=(7.5, 4.2))
+    on = np.flatnonzero(np.maximum(f_tuned[0], f_imp[0]) > asafety.CONTACT_FORCE_N)
+    t0 = t[on[0]] if on.size else 0.0
+    win = (t >= t0 - 0.05) & (t <= t0 + collision.HOLD_S + 0.3)
+    floor = 0.1  # [N]: the log axis starts here
+    for f, color, label in (
+        (f_imp[0], "tab:red", f"stiff impedance, K_p = {K_nom:,.0f} N/m"),
+        (f_tuned[0], "tab:blue", "tuned PMPCR"),
+    ):
+        ax.plot(t[win] - t0, np.maximum(f[win], floor), color=color, label=label)
+    if reg.F_T is not None:
+        ax.axhline(reg.F_T, color="k", ls="--", lw=0.8, label=f"F_T = {reg.F_T:g} N")
+    ax.axhline(reg.F_qs, color="k", ls=":", lw=0.8, label=f"F_qs = {reg.F_qs:g} N")
+    ax.axvline(collision.TRANSIENT_S, color="0.5", lw=0.6)
+    ax.set_yscale("log")
+    ax.set_ylim(floor, 2.0 * max(float(np.max(f_imp)), float(np.max(f_tuned)), reg.F_qs))
+    ax.set_xlabel("time since first contact [s] (grey: end of the transient phase)")
+    ax.set_ylabel("contact force |F| [N]")
+    ax.set_title(
+        f"{problem.robot.name}: {sres.contact} {reg.name.lower()} at {v_fig:.3g} m/s "
+        "(the tuned gains' limit speed)",
+        fontsize=10,
+    )
+    ax.legend(loc="upper right", fontsize=8)
+    fig_path = plotting.save(fig, os.path.join(folder, "safety_force.png"))
+    out = sres.to_dict()
+    out["speed_table"] = table
+    out["K_nominal_N_per_m"] = K_nom
+    out["figure"] = str(fig_path)
+    out["figure_speed_m_per_s"] = v_fig
+    with open(os.path.join(folder, "safety.json"), "w") as f:
+        f.write(jsonio.dumps(out, indent=1) + "\n")
+    with open(os.path.join(folder, "safety.md"), "w") as f:
+        f.write(_markdown(out, problem))
+    return out
+
+
+def _fmt(x, spec=".3g"):
+    return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, spec)
+
+
+def _markdown(out: dict, problem: Problem) -> str:
+    s, g, a, t = out["safety"], out["gains"], out["achieved"], out["targets"]
+    lines = [
+        f"# Collision safety: {problem.robot.name}, {s['region_name'].lower()} ({s['contact']})",
+        "",
+        f"Result: **{'FEASIBLE' if out['feasible'] else 'INFEASIBLE'}**"
+        + (f" (binding: {out['binding_constraint']})" if out["binding_constraint"] else ""),
+        "",
+        "## Gains",
+        "",
+        "| k [m/s] | k_s [1/s] | rho_inf [m] | rho_0 [m] | l [1/s] | kv (scale of K_v) |",
+        "|---|---|---|---|---|---|",
+        f"| {g['k']:.5g} | {g['ks']:.5g} | {g['rho_inf']:.5g} | {g['rho0']:.5g} | "
+        f"{g['l']:.5g} | {g['kv']:.5g} |",
+        "",
+        f"Tuned on the `{problem.scenario}` scenario at dt = {problem.dt:g} s: threshold "
+        f"{a['threshold_N']:.2f} N (target {t['threshold_N']:g}), reaction stiffness at "
+        f"{t['f_ref_N']:g} N {a['K_reaction_N_per_m']:,.0f} N/m (target "
+        f"{t['K_reaction_N_per_m']:,.0f}); nominal stiffness {out['K_nominal_N_per_m']:,.0f} N/m.",
+        "",
+        "## The collision",
+        "",
+        f"Body model (ISO/TS 15066 Annex A, `ppcr_jax/data/iso_ts_15066.json`): K = "
+        f"{s['K_N_per_m']:,.0f} N/m, m_H = {s['m_H_kg']:g} kg, F_T = {_fmt(s['F_T_N'], 'g')} N, "
+        f"F_qs = {s['F_qs_N']:g} N. The path runs {s['depth_m']:g} m before the body's "
+        f"surface and {s['depth_m']:g} m into it; {s['contact']} contact "
+        + (
+            "(the body cannot move: quasi-static contact; released 1 s after first contact)."
+            if s["contact"] == "clamped"
+            else "(the body's effective mass is pushed away: transient contact)."
+        ),
+        f"The arm's effective mass along the motion at the contact configuration: m_R = "
+        f"1/(d^T J M^-1 J^T d) = {s['m_R_kg']:.4g} kg.",
+        "",
+    ]
+    c = s["collision"]
+    if c is not None:
+        lines += [
+            f"At {s['speed_m_per_s']:g} m/s: peak transient force "
+            f"{_fmt(c['peak_transient_N'], '.1f')} N, quasi-static "
+            f"{_fmt(c['quasi_static_N'], '.1f')} N, return to nominal mode "
+            f"{_fmt(c['return_time_s'], '.3f')} s after the contact ends.",
+            "",
+        ]
+    if s["v_max_m_per_s"] is not None:
+        lines += [
+            f"Largest speed inside the limits with these gains: {s['v_max_m_per_s']:.3g} m/s.",
+            "",
+        ]
+    lines += [
+        "## Speed limits per body region",
+        "",
+        "Annex A's rigid-robot formula v = F_T/sqrt(mu K), mu = (1/m_H + 1/m_R)^-1, next to "
+        "the simulated limit speeds (peak transient <= F_T in the first 0.5 s of contact and "
+        f"quasi-static <= F_qs after it, {s['contact']} contact) of the stiff impedance at "
+        f"the same nominal stiffness (K_p = {out['K_nominal_N_per_m']:,.0f} N/m) and of the "
+        "tuned gains.",
+        "",
+        "| region | F_T [N] | F_qs [N] | K [N/m] | m_H [kg] | mu [kg] | rigid formula [m/s] "
+        "| stiff impedance [m/s] | tuned [m/s] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in out["speed_table"]:
+        lines.append(
+            f"| {r['region']} | {_fmt(r['F_T_N'], 'g')} | {r['F_qs_N']:g} | {r['K_N_per_m']:,.0f} "
+            f"| {r['m_H_kg']:g} | {r['mu_kg']:.3g} | {_fmt(r['v_rigid_m_per_s'])} | "
+            f"{_fmt(r['v_impedance_m_per_s'])} | {_fmt(r['v_tuned_m_per_s'])} |"
+        )
+    lines += [
+        "",
+        f"0 means no speed >= {asafety.SPEED_MIN:g} m/s stays inside; "
+        f"{asafety.SPEED_MAX:g} means every searched speed does. The rigid formula ignores "
+        "the controller (energy only) and uses the free body's mu; the simulated speeds "
+        "include what the controller pushes during and after the contact.",
+        "",
+        f"![force vs time]({os.path.basename(out['figure'])})",
+        "",
+        "The ISO/TS 15066 values were compiled from secondary sources (see the data file's "
+        "SOURCES.md); verify them against the licensed standard before a safety case.",
+        "",
+    ]
+    return "\n".join(lines)
