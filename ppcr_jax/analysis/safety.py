@@ -173,11 +173,13 @@ def collide(
     feedforward: str | None = None,
     kp: float | None = None,
     traces: bool = False,
+    axis: str | None = None,
 ):
     """Collide at each of ``speeds`` [m/s] with ``base``'s gains (and K_v, ...).
 
     ``m``: the robot's model at control period ``dt`` [s]; ``controller``: "proposed" or
-    "impedance" (then K_p = ``kp`` [N/m]); rows run ``BATCH`` at a time, on one compiled
+    "impedance" (then K_p = ``kp`` [N/m]); ``axis``: the collision's (see
+    ``scenarios.collision``); rows run ``BATCH`` at a time, on one compiled
     program whose horizon is the one of ``SPEED_MIN``. Diverged rollouts are flagged.
     Returns ``CollisionMetrics``; with ``traces``, (metrics, t (S,) [s], ‖F‖ (B, S) [N]).
     """
@@ -188,7 +190,7 @@ def collide(
     cfg = _config(rb, contact, dt, controller, feedforward or rb.stiffness.feedforward)
     rows = []
     for V in v:
-        p = collision.collision_params(rb, region, float(V), contact, base=base)
+        p = collision.collision_params(rb, region, float(V), contact, base=base, axis=axis)
         if kp is not None:
             p = replace(p, **{"impedance.kp_high": kp, "impedance.delay": 1e9})
         rows.append(p)
@@ -263,16 +265,17 @@ def speed_table(
     dt: float,
     kp_nominal: float,
     feedforward: str | None = None,
+    axis: str | None = None,
 ) -> list[dict]:
     """One row per region key: Annex A's rigid-robot speed (m_R from Λ at the contact
     configuration along the motion, μ with the region's m_H), the speed at which the stiff
     impedance with K_p = ``kp_nominal`` [N/m] stays inside, and the speed at which the
     gains of ``base`` do, with the forces at each simulated limit."""
     rb = robots.get(robot)
-    g = collision.geometry(rb)
+    g = collision.geometry(rb, axis=axis)
     m_R = reflected_mass(rb, g.q_contact, g.direction)
     rows = []
-    kw = dict(dt=dt, feedforward=feedforward)
+    kw = dict(dt=dt, feedforward=feedforward, axis=axis)
     for key in regions:
         reg = iso15066.region(key)
         row = {

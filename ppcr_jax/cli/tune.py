@@ -72,6 +72,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help=f"a scenario with a force pulse: {', '.join(force)} (pulse on arm3: the paper's "
         "x-pulse at 0.95-1.05 s); its timing, axis, feed-forward and mode reading are used",
     )
+    p.add_argument(
+        "--axis",
+        default=None,
+        help="x, y or z: the pulse's (and the collision's) axis (default: the robot's "
+        "stiffness axis, arm3 x, lwr4plus y)",
+    )
     p.add_argument("--dt", type=float, default=1e-3, help="control period [s] (0.001)")
     p.add_argument(
         "--theorem1",
@@ -177,6 +183,7 @@ def cmd_tune(args) -> int:
         robot=resolve_robot(args, args.dt),
         dt=args.dt,
         theorem1=args.theorem1,
+        axis=args.axis,
     )
     m = setup(problem.robot, problem.dt)
     if args.optimizer not in OPTIMIZERS:

@@ -1,7 +1,7 @@
 """``collision``: the arm's path runs into an ISO/TS 15066 Annex A body region.
 
 Geometry (any robot). The contact point is where the robot's q0 puts its end-effector,
-p_c = p_e(q0); the arm moves along d = −(its stiffness-test axis), so the body pushes
+p_c = p_e(q0); the arm moves along d = −(its stiffness-test axis, or ``axis``), so the body pushes
 back along that axis, the axis the force threshold and the reaction stiffness are tuned
 on. The task path is a straight quintic from p_c − depth·d to p_c + depth·d: the body's
 surface (a plane through p_c, normal −d) sits at the path's middle, where its speed peaks,
@@ -110,11 +110,11 @@ def check_contact(contact: str) -> str:
 _GEOMETRY: dict = {}  # (id(robot), depth) → (robot, Geometry); the robot kept so ids stay
 
 
-def _geometry(robot, depth: float) -> Geometry:
+def _geometry(robot, depth: float, axis: str) -> Geometry:
     model = robot.load()
     q0 = np.asarray(robot.q0, dtype=float)
     pc = robot.hold_point(q0)
-    d = -np.asarray(AXES[robot.stiffness.axis], dtype=float)
+    d = -np.asarray(AXES[axis], dtype=float)
     ps, pe = pc - depth * d, pc + depth * d
     start = ik.ik_position(model, robot.site, ps, q0)
     contact = ik.ik_position(model, robot.site, pc, start.q)
@@ -123,19 +123,23 @@ def _geometry(robot, depth: float) -> Geometry:
         if not res.pos_err < IK_TOL_M:
             raise ValueError(
                 f"scenario 'collision': robot {robot.name!r} cannot reach the path's {name} "
-                f"({depth:g} m along {'-+'[int(d.sum() > 0)]}{robot.stiffness.axis} from "
+                f"({depth:g} m along {'-+'[int(d.sum() > 0)]}{axis} from "
                 f"p_e(q0)): IK error {res.pos_err:.3g} m"
             )
     return Geometry(pc, d, ps, pe, start.q, contact.q)
 
 
-def geometry(robot, depth: float = DEPTH_M) -> Geometry:
-    """The collision's ``Geometry`` on ``robot`` (name or ``Robot``); host IK, cached."""
+def geometry(robot, depth: float = DEPTH_M, axis: str | None = None) -> Geometry:
+    """The collision's ``Geometry`` on ``robot`` (name or ``Robot``), moving along
+    −``axis`` (default: the robot's stiffness axis); host IK, cached."""
     rb = get_robot(robot)
-    key = (id(rb), float(depth))
+    axis = rb.stiffness.axis if axis is None else axis
+    if axis not in AXES:
+        raise ValueError(f"--axis must be one of x, y, z, got {axis!r}")
+    key = (id(rb), float(depth), axis)
     hit = _GEOMETRY.get(key)
     if hit is None or hit[0] is not rb:
-        hit = _GEOMETRY[key] = (rb, _geometry(rb, float(depth)))
+        hit = _GEOMETRY[key] = (rb, _geometry(rb, float(depth), axis))
     return hit[1]
 
 
@@ -148,6 +152,7 @@ def collision_params(
     *,
     depth: float = DEPTH_M,
     base=None,
+    axis: str | None = None,
 ):
     """``Params`` of one collision (unbatched).
 
@@ -159,6 +164,8 @@ def collision_params(
       dtype: float dtype of the leaves.
       depth: commanded penetration past the surface = distance of approach [m].
       base: ``Params`` whose gains, K_v, impedance... to keep (default: the robot's).
+      axis: the body pushes back along +axis, the arm moves along −axis (default: the
+        robot's stiffness axis).
     Raises:
       ValueError: unknown region/contact, speed ≤ 0, a path the robot cannot reach.
     """
@@ -168,7 +175,7 @@ def collision_params(
     check_contact(contact)
     if not depth > 0:
         raise ValueError(f"depth must be > 0 m, got {depth}")
-    g = geometry(rb, depth)
+    g = geometry(rb, depth, axis)
     p = rb.params(dtype) if base is None else base
     clamped = contact == "clamped"
     return replace(

@@ -26,6 +26,7 @@ def resimulate(
     dt: float = 1e-3,
     duration: float | None = None,
     m=None,
+    axis: str | None = None,
 ):
     """Independent check of tuned gains: a fresh ``analysis.stiffness_curve`` sweep.
 
@@ -33,7 +34,8 @@ def resimulate(
     horizon (``duration`` [s] overrides it), forces = the robot's ``stiffness.forces``
     plus ``f_ref`` unless given [N], threshold refined to 0.1 N, with ``gains`` ({k, ks,
     rho_inf, kv, l}; kv a scale on the robot's K_v pattern; names left out keep the
-    robot's values). Returns (threshold_N, K at f_ref [N/m], ``StiffnessResult``).
+    robot's values), pulses along ``axis`` (default: the robot's stiffness axis).
+    Returns (threshold_N, K at f_ref [N/m], ``StiffnessResult``).
     """
     su = analysis.setup(robot, scenario, dt, jnp.float64)
     m = su.m if m is None else m
@@ -46,7 +48,7 @@ def resimulate(
         m,
         params,
         forces,
-        su.robot.stiffness.axis,
+        axis or su.robot.stiffness.axis,
         site=su.site,
         duration=su.duration if duration is None else duration,
         feedforward=su.feedforward,

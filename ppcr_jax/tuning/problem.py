@@ -40,7 +40,7 @@ from .. import engine, robots, scenarios
 from ..core import law
 from ..core import theorem1 as core_theorem1
 from ..core.signals import pulse, quintic
-from ..core.types import Config, Params
+from ..core.types import AXES, Config, Params, replace
 from ..robots import ik
 from .theorem1 import (
     BOUND_EPS,
@@ -122,6 +122,7 @@ class Problem:
       spec: ``_Spec`` of the reparametrisation.
       e0: e(0) = p_e(q0) − p_d(0) [m]; lam_min_M: min eigenvalue of M along the path.
       prior: constraints violated before any simulation (empty: none).
+      axis: "x" | "y" | "z", the pulse's direction (default: the robot's stiffness axis).
     """
 
     threshold_N: float
@@ -139,6 +140,7 @@ class Problem:
     e0: np.ndarray
     lam_min_M: float
     prior: tuple
+    axis: str = "x"
 
     @property
     def targets(self) -> dict:
@@ -240,6 +242,7 @@ def make_problem(
     dt: float = 1e-3,
     theorem1: str = DEFAULT_THEOREM1,
     duration: float | None = None,
+    axis: str | None = None,
 ) -> Problem:
     """Validate the request and build the ``Problem`` (no rollout; ~1 s of IK on host).
 
@@ -255,6 +258,7 @@ def make_problem(
       theorem1: Theorem-1 disturbance model, one of ``THEOREM1_MODELS``.
       duration: the trajectory's span used for the path checks [s] (default: the
         scenario's horizon on the robot).
+      axis: "x", "y" or "z": the pulse's direction (default: the robot's stiffness axis).
     Raises:
       ValueError: non-positive targets, unknown gain/robot/scenario/model, a scenario
         without a force pulse, or fixed gains that violate the discretisation limits
@@ -289,6 +293,10 @@ def make_problem(
         )
     _positive_target("dt", dt)
     params = scenarios.params(sc, rb, jnp.float64)
+    axis = rb.stiffness.axis if axis is None else axis
+    if axis not in AXES:
+        raise ValueError(f"--axis must be one of x, y, z, got {axis!r}")
+    params = replace(params, **{"impact.direction": AXES[axis]})
     horizon = float(sc.duration(rb))
     duration = horizon if duration is None else _positive_target("duration", duration)
     imp = params.impact
@@ -350,6 +358,7 @@ def make_problem(
         e0=np.asarray(e0),
         lam_min_M=lam_min,
         prior=(),
+        axis=axis,
     )
     _check_fixed(prob)
     if "kv" in names and ("k" in names or theorem1 != "off"):

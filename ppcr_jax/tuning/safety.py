@@ -113,19 +113,19 @@ class SafetyResult:
         return d
 
 
-def inertia_bound(robot, region: str, contact: str) -> tuple[float, float]:
+def inertia_bound(robot, region: str, contact: str, axis=None) -> tuple[float, float]:
     """(m_R [kg], μ_c [kg]) at the collision's contact configuration along its motion:
     the peak force of a rigid arm at speed V is V·√(μ_c·K)."""
-    g = collision.geometry(robot)
+    g = collision.geometry(robot, axis=axis)
     m_R = asafety.reflected_mass(robot, g.q_contact, g.direction)
     reg = iso15066.region(region)
     mu = m_R if contact == "clamped" else iso15066.reduced_mass(reg.m_H, m_R)
     return m_R, mu
 
 
-def _prior(robot, region: str, contact: str, speed) -> tuple[list, float]:
+def _prior(robot, region: str, contact: str, speed, axis=None) -> tuple[list, float]:
     reg = iso15066.region(region)
-    m_R, mu = inertia_bound(robot, region, contact)
+    m_R, mu = inertia_bound(robot, region, contact, axis)
     out = []
     if reg.F_T is None:
         out.append(
@@ -198,8 +198,8 @@ def tune_safe(
             raise ValueError(f"--speed must be >= {asafety.SPEED_MIN:g} m/s, got {speed:g}")
     if speed is None and not maximize:
         raise ValueError("--region needs --speed V or --maximize speed")
-    prior, m_R = _prior(problem.robot, region, contact, speed)
-    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward)
+    prior, m_R = _prior(problem.robot, region, contact, speed, problem.axis)
+    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward, axis=problem.axis)
     targets = dict(problem.targets)
     prob, rounds, res, row = problem, [], None, None
     # the speed the rounds check: the requested one, or the closest one the prior allows
@@ -242,6 +242,7 @@ def tune_safe(
             robot=prob.robot,
             dt=prob.dt,
             theorem1=prob.theorem1,
+            axis=prob.axis,
         )
     binding = list(prior)
     if row is not None:
@@ -328,7 +329,7 @@ def nominal_stiffness(problem: Problem, gains: dict, m=None) -> float:
         su.m if m is None else m,
         params,
         np.array([0.25, 0.5]) * problem.threshold_N,
-        problem.robot.stiffness.axis,
+        problem.axis,
         site=su.site,
         duration=su.duration,
         feedforward=su.feedforward,
@@ -421,7 +422,7 @@ def safety_report(folder, sres: SafetyResult, problem: Problem, m, regions=REPOR
     res = sres.result
     base = _base(problem, res.gains)
     K_nom = nominal_stiffness(problem, res.gains, m)
-    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward)
+    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward, axis=problem.axis)
     order = [sres.region] + [r for r in regions if r != sres.region]
     table = asafety.speed_table(m, problem.robot, base, order, sres.contact, kp_nominal=K_nom, **kw)
     reg = iso15066.region(sres.region)
