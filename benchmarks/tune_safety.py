@@ -24,7 +24,7 @@ import time
 
 BUDGET_S = 300.0  # issue 14: ≤ 5 min for the gradient tune of the Panda
 PANDA = [
-    "--robot", "panda", "--threshold", "16", "--stiffness", "1000",
+    "--robot", "panda", "--threshold", "14", "--stiffness", "1200",
     "--tune", "k,ks,rho_inf,kv", "--region", "hand", "--speed", "0.3",
     "--maximize", "speed",
 ]  # fmt: skip

@@ -71,3 +71,84 @@ def test_arm3_saved_gains_resimulate_to_the_targets(tmp_path, user_env):
     assert saved["robot"] == "arm3" and saved["scenario"] == "pulse" and saved["dt"] == 1e-3
     assert abs(sim["threshold_N"] - 20.0) <= ACCEPT_THRESHOLD_N
     assert abs(K / 650.0 - 1) <= ACCEPT_STIFFNESS_REL
+
+
+def test_region_limit_below_the_reflected_inertia_is_infeasible(tmp_path, user_env):
+    """A clamped hand at 3 m/s: the arm's own reflected mass already gives more than
+    F_T = 280 N at any gains → exit 1, binding constraint named, closest speed given."""
+    r = _ppcr(
+        "tune", "--threshold", "20", "--stiffness", "650", "--region", "hand",
+        "--speed", "3", "--json", "--quiet", env=user_env(),
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    out = json.loads(r.stdout)
+    assert not out["feasible"] and out["binding_constraint"] == "region_transient_inertia"
+    prior = out["safety"]["prior"][0]["detail"]
+    assert prior["F_inertia_N"] > prior["F_T_N"] == 280.0
+    v_ok = prior["closest_speed_m_per_s"]
+    # closed form: v = F_T / sqrt(m_R K) for the clamped hand (μ = m_R)
+    assert v_ok == pytest.approx(280.0 / (prior["m_R_kg"] * 75_000.0) ** 0.5, rel=1e-12)
+    # the tuned gains were collided at that closest speed
+    c = out["safety"]["collision"]
+    assert c["speed"] == pytest.approx(v_ok) and c["peak_transient_N"] > 0
+
+
+# ------------------------------------------------------------- the issue's robots (slow)
+
+
+@pytest.mark.slow
+def test_lwr4plus_push_saved_gains_resimulate(tmp_path, user_env):
+    """The paper's robot on its push test at (25 N, 850 N/m), K_v a scale on the paper's
+    pattern, grid tuner (the gradient tuner stays in another basin: tuning/README.md)."""
+    targets = {"threshold_N": 25.0, "K_reaction_N_per_m": 850.0, "f_ref_N": 40.0}
+    tuned, saved, sim, K = _tune_then_resimulate(
+        tmp_path,
+        user_env(),
+        ["--robot", "lwr4plus", "--scenario", "push", "--threshold", "25", "--stiffness",
+         "850", "--tune", "k,ks,rho_inf,kv", "--method", "grid"],
+        [],
+        targets,
+    )  # fmt: skip
+    assert tuned["feasible"] and saved["scenario"] == "push"
+    assert abs(sim["threshold_N"] - 25.0) <= ACCEPT_THRESHOLD_N
+    assert abs(K / 850.0 - 1) <= ACCEPT_STIFFNESS_REL
+
+
+@pytest.mark.slow
+def test_lwr4plus_30N_700_is_infeasible_with_the_binding_constraint(user_env):
+    r = _ppcr(
+        "tune", "--robot", "lwr4plus", "--scenario", "push", "--threshold", "30",
+        "--stiffness", "700", "--tune", "k,ks,rho_inf,kv", "--method", "grid", "--json",
+        "--quiet", env=user_env(),
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    out = json.loads(r.stdout)
+    assert not out["feasible"] and out["binding_constraint"]
+    print("lwr4plus 30 N / 700 N/m: closest", out["achieved"], out["binding_constraints"])
+
+
+@pytest.mark.slow
+def test_panda_hand_case(tmp_path, user_env):
+    """The Panda worked example: 14 N / 1,200 N/m (derived defaults 26.4 N / 3,243 N/m),
+    clamped hand at 0.3 m/s: peak transient ≤ 280 N and quasi-static ≤ 140 N; the saved
+    gains re-simulated by ``ppcr stiffness --gains``; the report's table."""
+    report = tmp_path / "report"
+    targets = {"threshold_N": 14.0, "K_reaction_N_per_m": 1200.0, "f_ref_N": 40.0}
+    tuned, saved, sim, K = _tune_then_resimulate(
+        tmp_path,
+        user_env(),
+        ["--robot", "panda", "--threshold", "14", "--stiffness", "1200", "--tune",
+         "k,ks,rho_inf,kv", "--region", "hand", "--speed", "0.3", "--maximize", "speed",
+         "--report", str(report)],
+        [],
+        targets,
+    )  # fmt: skip
+    assert tuned["feasible"], tuned["binding_constraints"]
+    assert abs(sim["threshold_N"] - 14.0) <= ACCEPT_THRESHOLD_N
+    assert abs(K / 1200.0 - 1) <= ACCEPT_STIFFNESS_REL
+    c = tuned["safety"]["collision"]
+    assert c["peak_transient_N"] <= 280.0 and c["quasi_static_N"] <= 140.0
+    assert tuned["safety"]["v_max_m_per_s"] >= 0.3
+    assert {"safety.md", "safety.json", "safety_force.png"} <= {p.name for p in report.iterdir()}
+    table = json.loads((report / "safety.json").read_text())["speed_table"]
+    assert len([r for r in table if r["F_T_N"]]) >= 3

@@ -8,7 +8,7 @@
 A config has ``defaults`` (f_ref, scenario, robot, dt, theorem1 — any ``make_problem``
 keyword; robot a registered name, scenario one with a force pulse) and ``cases``, each
 with name, threshold [N], stiffness [N/m], tune (list of gains) and optionally
-expect_feasible (a bool, or {theorem1 model: bool}) and per-case overrides of the defaults.
+method ("grad" or "grid": overrides ``--method`` for that case), expect_feasible (a bool, or {theorem1 model: bool}) and per-case overrides of the defaults.
 ``--theorem1`` overrides the config's Theorem-1 model.
 
 ``--verify`` re-simulates the returned gains with a fresh ``analysis.stiffness_curve``
@@ -35,7 +35,7 @@ runtime.configure("float64")  # x64, the compilation cache, XLA's CPU flag
 from ppcr_jax import tuning  # noqa: E402
 from ppcr_jax.tuning.result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N  # noqa: E402
 
-KEYS = ("f_ref", "scenario", "robot", "dt", "theorem1", "duration")
+KEYS = ("f_ref", "scenario", "robot", "dt", "theorem1", "duration", "axis")
 
 
 def load_config(path) -> dict:
@@ -66,6 +66,8 @@ def run_case(
     )
     m = tuning.setup(problem.robot, problem.dt)
     out = []
+    if "method" in case:  # a case that only one tuner solves names it
+        methods = (case["method"],)
     for method in methods:
         extra = {"max_iter": max_iter} if method == "grad" else {}
         res = tuning.tune(m, problem, method, **extra).to_dict(history=True)
@@ -84,6 +86,7 @@ def run_case(
                 robot=problem.robot,
                 scenario=problem.scenario,
                 dt=problem.dt,
+                axis=problem.axis,
             )
             rec["resimulated"] = {
                 "threshold_N": thr,

@@ -266,11 +266,13 @@ def speed_table(
     kp_nominal: float,
     feedforward: str | None = None,
     axis: str | None = None,
+    also=(),
 ) -> list[dict]:
     """One row per region key: Annex A's rigid-robot speed (m_R from Λ at the contact
     configuration along the motion, μ with the region's m_H), the speed at which the stiff
     impedance with K_p = ``kp_nominal`` [N/m] stays inside, and the speed at which the
-    gains of ``base`` do, with the forces at each simulated limit."""
+    gains of ``base`` do, with the forces at each simulated limit, for ``contact``; the
+    contact types in ``also`` add the same two speeds under ``row[that contact]``."""
     rb = robots.get(robot)
     g = collision.geometry(rb, axis=axis)
     m_R = reflected_mass(rb, g.q_contact, g.direction)
@@ -298,15 +300,20 @@ def speed_table(
             rows.append(row)
             continue
         row["v_rigid_m_per_s"] = iso15066.rigid_speed_limit(reg.F_T, reg.K, reg.m_H, m_R)
-        v_imp, at_imp = max_speed(
-            m, rb, base, key, contact, controller="impedance", kp=kp_nominal, **kw
-        )
-        v_tun, at_tun = max_speed(m, rb, base, key, contact, **kw)
-        row.update(
-            v_impedance_m_per_s=v_imp,
-            v_tuned_m_per_s=v_tun,
-            impedance_at_limit=at_imp,
-            tuned_at_limit=at_tun,
-        )
+        for c in (contact,) + tuple(x for x in also if x != contact):
+            v_imp, at_imp = max_speed(
+                m, rb, base, key, c, controller="impedance", kp=kp_nominal, **kw
+            )
+            v_tun, at_tun = max_speed(m, rb, base, key, c, **kw)
+            sim = {
+                "v_impedance_m_per_s": v_imp,
+                "v_tuned_m_per_s": v_tun,
+                "impedance_at_limit": at_imp,
+                "tuned_at_limit": at_tun,
+            }
+            if c == contact:
+                row.update(sim)
+            else:
+                row[c] = sim
         rows.append(row)
     return rows

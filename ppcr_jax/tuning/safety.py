@@ -424,7 +424,16 @@ def safety_report(folder, sres: SafetyResult, problem: Problem, m, regions=REPOR
     K_nom = nominal_stiffness(problem, res.gains, m)
     kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward, axis=problem.axis)
     order = [sres.region] + [r for r in regions if r != sres.region]
-    table = asafety.speed_table(m, problem.robot, base, order, sres.contact, kp_nominal=K_nom, **kw)
+    table = asafety.speed_table(
+        m,
+        problem.robot,
+        base,
+        order,
+        sres.contact,
+        kp_nominal=K_nom,
+        also=collision.CONTACTS,
+        **kw,
+    )
     reg = iso15066.region(sres.region)
     v_fig = table[0]["v_tuned_m_per_s"] or sres.speed or asafety.SPEED_MIN
     v_fig = max(v_fig, asafety.SPEED_MIN)
@@ -486,6 +495,7 @@ def _fmt(x, spec=".3g"):
 
 def _markdown(out: dict, problem: Problem) -> str:
     s, g, a, t = out["safety"], out["gains"], out["achieved"], out["targets"]
+    other_c = next(c for c in collision.CONTACTS if c != s["contact"])
     lines = [
         f"# Collision safety: {problem.robot.name}, {s['region_name'].lower()} ({s['contact']})",
         "",
@@ -521,11 +531,16 @@ def _markdown(out: dict, problem: Problem) -> str:
     ]
     c = s["collision"]
     if c is not None:
+        ret = (
+            f"returns to nominal mode {c['return_time_s']:.3f} s after the contact ends"
+            if c["returned"]
+            else f"still in reaction mode {collision.AFTER_RELEASE_S:g} s after the release "
+            "(small k_s: a slow return)"
+        )
         lines += [
             f"At {s['speed_m_per_s']:g} m/s: peak transient force "
             f"{_fmt(c['peak_transient_N'], '.1f')} N, quasi-static "
-            f"{_fmt(c['quasi_static_N'], '.1f')} N, return to nominal mode "
-            f"{_fmt(c['return_time_s'], '.3f')} s after the contact ends.",
+            f"{_fmt(c['quasi_static_N'], '.1f')} N; {ret}.",
             "",
         ]
     if s["v_max_m_per_s"] is not None:
@@ -536,28 +551,37 @@ def _markdown(out: dict, problem: Problem) -> str:
     lines += [
         "## Speed limits per body region",
         "",
+        f"Speeds for {s['contact']} contact, and the same two for {other_c} contact in the "
+        "last columns.",
+        "",
         "Annex A's rigid-robot formula v = F_T/sqrt(mu K), mu = (1/m_H + 1/m_R)^-1, next to "
         "the simulated limit speeds (peak transient <= F_T in the first 0.5 s of contact and "
         f"quasi-static <= F_qs after it, {s['contact']} contact) of the stiff impedance at "
         f"the same nominal stiffness (K_p = {out['K_nominal_N_per_m']:,.0f} N/m) and of the "
         "tuned gains.",
         "",
-        "| region | F_T [N] | F_qs [N] | K [N/m] | m_H [kg] | mu [kg] | rigid formula [m/s] "
-        "| stiff impedance [m/s] | tuned [m/s] |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| region | F_T [N] | F_qs [N] | K [N/m] | m_H [kg] | m_R [kg] | mu [kg] | rigid "
+        f"formula [m/s] | stiff impedance [m/s] | tuned [m/s] | {other_c}: stiff impedance "
+        f"[m/s] | {other_c}: tuned [m/s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in out["speed_table"]:
+        other = next((r[c] for c in collision.CONTACTS if c in r), {})
         lines.append(
             f"| {r['region']} | {_fmt(r['F_T_N'], 'g')} | {r['F_qs_N']:g} | {r['K_N_per_m']:,.0f} "
-            f"| {r['m_H_kg']:g} | {r['mu_kg']:.3g} | {_fmt(r['v_rigid_m_per_s'])} | "
-            f"{_fmt(r['v_impedance_m_per_s'])} | {_fmt(r['v_tuned_m_per_s'])} |"
+            f"| {r['m_H_kg']:g} | {r['m_R_kg']:.4g} | {r['mu_kg']:.3g} | "
+            f"{_fmt(r['v_rigid_m_per_s'])} | {_fmt(r['v_impedance_m_per_s'])} | "
+            f"{_fmt(r['v_tuned_m_per_s'])} | {_fmt(other.get('v_impedance_m_per_s'))} | "
+            f"{_fmt(other.get('v_tuned_m_per_s'))} |"
         )
     lines += [
         "",
         f"0 means no speed >= {asafety.SPEED_MIN:g} m/s stays inside; "
         f"{asafety.SPEED_MAX:g} means every searched speed does. The rigid formula ignores "
         "the controller (energy only) and uses the free body's mu; the simulated speeds "
-        "include what the controller pushes during and after the contact.",
+        "include what the controller pushes during and after the contact. Clamped, the "
+        "stiff impedance presses K_p K/(K_p + K) times the commanded depth into the body "
+        "at any speed, so no speed keeps it inside F_qs.",
         "",
         f"![force vs time]({os.path.basename(out['figure'])})",
         "",
