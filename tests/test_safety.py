@@ -109,10 +109,29 @@ def test_contact_metrics_on_a_hand_made_trace():
     assert not safety.contact_metrics(t, F, xi).returned[0]
 
 
-def _pin_reflected(name, q, d):
+# Pinocchio models of the built-in URDF robots: (URDF in example-robot-data, locked
+# joints, frame of the end-effector) — the same files the package loads through MuJoCo.
+PIN_URDF = {
+    "panda": (
+        "panda_description/urdf/panda.urdf",
+        ("panda_finger_joint1", "panda_finger_joint2"),
+        "panda_hand",
+    ),
+}
+
+
+def _pin_model(name):
+    if name in PIN_URDF:
+        rel, locked, frame = PIN_URDF[name]
+        full = pin.buildModelFromUrdf(str(robots.example_robot_data(rel)))
+        ids = [full.getJointId(j) for j in locked]
+        return pin.buildReducedModel(full, ids, pin.neutral(full)), frame
     rb = robots.get(name)
-    pm = pin.buildModelFromMJCF(str(rb.mjcf))
-    frame = rb.site
+    return pin.buildModelFromMJCF(str(rb.mjcf)), rb.site
+
+
+def _pin_reflected(name, q, d):
+    pm, frame = _pin_model(name)
     pd = pm.createData()
     Mp = pin.crba(pm, pd, q)
     M = np.triu(Mp) + np.triu(Mp, 1).T
@@ -123,7 +142,7 @@ def _pin_reflected(name, q, d):
     return 1.0 / (Jd @ np.linalg.solve(M, Jd))
 
 
-@pytest.mark.parametrize("name", ["arm3", "lwr4plus"])
+@pytest.mark.parametrize("name", ["arm3", "lwr4plus", "panda"])
 def test_reflected_mass_and_rigid_speed_by_hand(name):
     g = collision.geometry(name)
     m_R = safety.reflected_mass(name, g.q_contact, g.direction)
