@@ -8,7 +8,8 @@
 A config has ``defaults`` (f_ref, scenario, robot, dt, theorem1 — any ``make_problem``
 keyword; robot a registered name, scenario one with a force pulse) and ``cases``, each
 with name, threshold [N], stiffness [N/m], tune (list of gains) and optionally
-method ("grad" or "grid": overrides ``--method`` for that case), expect_feasible (a bool, or {theorem1 model: bool}) and per-case overrides of the defaults.
+method ("grad" or "grid": overrides ``--method`` for that case), expect_feasible (a
+bool, or {theorem1 model: bool}) and per-case overrides of the defaults.
 ``--theorem1`` overrides the config's Theorem-1 model.
 
 ``--verify`` re-simulates the returned gains with a fresh ``analysis.stiffness_curve``
