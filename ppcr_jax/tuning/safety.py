@@ -475,7 +475,7 @@ def safety_report(folder, sres: SafetyResult, problem: Problem, m, regions=REPOR
         "(the tuned gains' limit speed)",
         fontsize=10,
     )
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(loc="center right", fontsize=8)
     fig_path = plotting.save(fig, os.path.join(folder, "safety_force.png"))
     out = sres.to_dict()
     out["speed_table"] = table
