@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Closed-loop throughput of the MJX rollout against a MuJoCo-C peer measured in the same run.
+"""Closed-loop throughput of the MJX rollout against MuJoCo-C peers measured in the same run.
 
 For each robot (arm3: 3-DOF, lwr4plus: 7-DOF, panda: 7-DOF from example-robot-data's
 URDF), dtype (float32, float64) and batch size (1, 256, 4096) this measures the batched
@@ -19,7 +19,16 @@ rollout of ``engine.rollout_batch`` (controller "proposed", feedforward "full",
 * the sharded figure: batch 4096, float32, arm3 with the batch sharded over 2 host CPU
   devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2`` set before JAX starts;
   ``NamedSharding`` over a 1-D mesh of ``jax.devices()``, ``PartitionSpec("batch")`` on
-  every parameter leaf's leading axis, the model replicated).
+  every parameter leaf's leading axis, the model replicated);
+* the native peer: the same closed loop written in C against MuJoCo C
+  (``benchmarks/native/ppcr_loop.c``, float64, controller "proposed", feedforward "full",
+  the same batch of parameters as the largest batch's points), rollouts split over POSIX
+  threads, on all cores and on one thread, measured once per robot after its MJX points
+  (``--native-steps`` control steps, best of ``--native-reps``; only the stepping loop is
+  timed). ``ratio_vs_native`` divides each point's env-steps/s by the all-cores native
+  rate (``ratio_vs_native_1t`` by the one-thread rate). It needs a C compiler; without one
+  the reason is printed and the native rows are skipped. The table names each robot's
+  strongest peer (the fastest of the Python-loop peer and the native ones).
 
 Every point runs in a child process of this script (``--point``), so that compile times
 are those of a fresh process, the sharded point can set XLA_FLAGS, and a point that hangs
@@ -35,6 +44,7 @@ Usage::
     python benchmarks/throughput.py [--json] [--quick] [--robots arm3,lwr4plus,panda]
         [--batches 1,256,4096] [--dtypes float32,float64] [--steps N] [--target-s S]
         [--point-timeout S] [--no-sharded] [--float32-x64-off] [--xla-flags FLAGS]
+        [--no-native] [--native-steps N] [--native-reps R]
 
 ``--json`` prints exactly one JSON object on stdout; progress goes to stderr. The machine
 may be shared: compare the ratios (peer measured next to each point), not absolute
@@ -71,6 +81,10 @@ POINT_TIMEOUT_S, POINT_TIMEOUT_S_QUICK = 300.0, 60.0
 COMPILE_ALLOWANCE_S = 1200.0  # a child that has not answered by then is killed
 SHARDED_BATCH = 4096
 SHARDED_DEVICES = 2
+# The native C peer: control steps per rollout and repeats (best of) at the largest batch.
+NATIVE_STEPS, NATIVE_STEPS_QUICK = 500, 100
+NATIVE_REPS, NATIVE_REPS_QUICK = 2, 1
+NATIVE_TIMEOUT_S = 600.0
 
 
 # The XLA CPU flag that ``import ppcr_jax`` sets (importing ppcr_jax.runtime imports no JAX).
@@ -288,6 +302,56 @@ def _point_child(args):
     _emit(res)
 
 
+def _native_module():
+    """``benchmarks/native/build.py`` as a module (imported by path: no package needed)."""
+    import importlib.util
+
+    path = os.path.join(os.path.dirname(os.path.abspath(__file__)), "native", "build.py")
+    spec = importlib.util.spec_from_file_location("ppcr_native_build", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def _native_child(args):
+    """Measure the native C peer on one robot (the ``--native`` mode): the largest batch's
+    parameters, feedforward "full", on all cores and on one thread; prints its JSON."""
+    robot, batch, n_steps = args.native.split(",")
+    batch, n_steps = int(batch), int(n_steps)
+    _jax(x64=True)
+    import numpy as np
+
+    native = _native_module()
+    params = _batch_params(robot, "float64", batch)
+    res = dict(robot=robot, dtype="float64", batch=batch, steps=n_steps, runs={})
+    all_cores = os.cpu_count() or 1
+    for threads in dict.fromkeys((all_cores, 1)):
+        r = native.run(
+            robot,
+            params,
+            n_steps,
+            "full",
+            threads=threads,
+            trajectories=0,
+            repeats=args.native_reps,
+            dt=DT,
+            timeout=NATIVE_TIMEOUT_S,
+        )
+        res["runs"][str(threads)] = dict(
+            threads=r["threads"],
+            env_steps_per_s=r["env_steps_per_s"],
+            env_steps_per_cpu_s=r["env_steps_per_cpu_s"],
+            wall_s_all=r["wall_s_all"],
+            diverged_fraction=float(np.mean(r["diverged"])),
+        )
+        log(
+            f"[{robot} native C {batch}] {r['env_steps_per_s']:,.0f} env-steps/s on "
+            f"{r['threads']} thread(s) (best of {len(r['wall_s_all'])}: "
+            f"{', '.join(f'{w:.2f}' for w in r['wall_s_all'])} s)"
+        )
+    _emit(res)
+
+
 # ------------------------------------------------------------------------ parent process
 
 
@@ -351,6 +415,30 @@ def _run_point(
     return json.loads(lines[-1])
 
 
+def _run_native(args, robot, batch, n_steps):
+    """The native peer's measurement (a child process, like the MJX points)."""
+    cmd = [
+        sys.executable,
+        os.path.abspath(__file__),
+        "--native",
+        f"{robot},{batch},{n_steps}",
+        "--native-reps",
+        str(args.native_reps),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+    try:
+        stdout, _ = proc.communicate(timeout=2 * NATIVE_TIMEOUT_S + COMPILE_ALLOWANCE_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.communicate()
+        return dict(robot=robot, batch=batch, steps=n_steps, runs={}, error="child killed")
+    lines = [ln for ln in stdout.splitlines() if ln.startswith("{")]
+    if proc.returncode != 0 or not lines:
+        err = f"child exited with status {proc.returncode}"
+        return dict(robot=robot, batch=batch, steps=n_steps, runs={}, error=err)
+    return json.loads(lines[-1])
+
+
 def _steps_for(batch, est_rate, args):
     """Control steps per call for ``batch`` given an estimated env-steps/s (or None)."""
     if args.steps:
@@ -398,6 +486,21 @@ def _parse(argv):
         f"{POINT_TIMEOUT_S:g}; quick {POINT_TIMEOUT_S_QUICK:g})",
     )
     p.add_argument("--no-sharded", action="store_true", help="skip the 2-device point")
+    p.add_argument("--no-native", action="store_true", help="skip the native C peer")
+    p.add_argument(
+        "--native-steps",
+        type=int,
+        default=None,
+        help=f"control steps per rollout of the native C peer (default {NATIVE_STEPS}; "
+        f"quick {NATIVE_STEPS_QUICK})",
+    )
+    p.add_argument(
+        "--native-reps",
+        type=int,
+        default=None,
+        help=f"native C runs per thread count, best reported (default {NATIVE_REPS}; "
+        f"quick {NATIVE_REPS_QUICK})",
+    )
     p.add_argument(
         "--float32-x64-off",
         action="store_true",
@@ -411,6 +514,7 @@ def _parse(argv):
     )
     # Internal (child process) options.
     p.add_argument("--point", default=None, help=argparse.SUPPRESS)
+    p.add_argument("--native", default=None, help=argparse.SUPPRESS)
     p.add_argument("--sharded", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--x64-off", action="store_true", help=argparse.SUPPRESS)
     p.add_argument("--peer-steps", type=int, default=None, help=argparse.SUPPRESS)
@@ -433,6 +537,8 @@ def _parse(argv):
     a.point_timeout = a.point_timeout or (POINT_TIMEOUT_S_QUICK if a.quick else POINT_TIMEOUT_S)
     a.peer_steps = a.peer_steps or (PEER_STEPS_QUICK if a.quick else PEER_STEPS)
     a.peer_reps = a.peer_reps or (PEER_REPS_QUICK if a.quick else PEER_REPS)
+    a.native_steps = a.native_steps or (NATIVE_STEPS_QUICK if a.quick else NATIVE_STEPS)
+    a.native_reps = a.native_reps or (NATIVE_REPS_QUICK if a.quick else NATIVE_REPS)
     return a
 
 
@@ -442,13 +548,46 @@ def _fmt(v, spec):
     return format("-", ">" + re.match(r">(\d+)", spec).group(1))
 
 
+def _native_rates(nat):
+    """{threads (int): run} of a native measurement (empty when it failed or was skipped)."""
+    return {int(k): v for k, v in ((nat or {}).get("runs") or {}).items()}
+
+
+def _add_native_ratios(pt, nat):
+    """Ratios of an MJX point to the native peer of its robot (ours / native), in place."""
+    runs = _native_rates(nat)
+    if not runs or not pt.get("env_steps_per_s"):
+        return
+    top, one = runs[max(runs)], runs.get(1)
+    pt["native_env_steps_per_s"] = top["env_steps_per_s"]
+    pt["native_threads"] = top["threads"]
+    pt["ratio_vs_native"] = pt["env_steps_per_s"] / top["env_steps_per_s"]
+    if one:
+        pt["ratio_vs_native_1t"] = pt["env_steps_per_s"] / one["env_steps_per_s"]
+    if pt.get("env_steps_per_cpu_s"):
+        pt["ratio_per_cpu_s_vs_native"] = pt["env_steps_per_cpu_s"] / top["env_steps_per_cpu_s"]
+
+
+def _strongest_peer(robot, python_peer, nat):
+    """(description, env-steps/s) of the fastest peer of ``robot``, or None."""
+    cands = []
+    if python_peer:
+        cands.append(("MuJoCo C + numpy controller from a Python loop, 1 thread", python_peer))
+    for th, r in _native_rates(nat).items():
+        label = f"native C loop, {th} thread{'s' if th > 1 else ''}"
+        cands.append((label, r["env_steps_per_s"]))
+    return max(cands, key=lambda c: c[1]) if cands else None
+
+
 def _table(result):
     hdr = (
         f"{'robot':<9} {'dtype':<8} {'batch':>6} {'steps':>6} {'env-steps/s':>13} "
-        f"{'x peer':>8} {'compile s':>10} {'peer/s':>8} {'x per CPU-s':>12}"
+        f"{'x peer':>8} {'compile s':>10} {'peer/s':>8} {'x per CPU-s':>12} "
+        f"{'x native':>9} {'x nat 1t':>9}"
     )
     lines = [hdr]
     run = result["run"]
+    natives = run.get("native") or {}
 
     def row(pt, note=""):
         v = pt.get("env_steps_per_s")
@@ -458,7 +597,9 @@ def _table(result):
             f"{_fmt(v, '>13,.0f')} {_fmt(pt.get('ratio_vs_peer'), '>8.3g')} "
             f"{_fmt(pt.get('compile_s'), '>10.1f')} "
             f"{_fmt(pt.get('peer_env_steps_per_s'), '>8,.0f')} "
-            f"{_fmt(pt.get('ratio_per_cpu_s'), '>12.3g')}{note}{err}"
+            f"{_fmt(pt.get('ratio_per_cpu_s'), '>12.3g')} "
+            f"{_fmt(pt.get('ratio_vs_native'), '>9.3g')} "
+            f"{_fmt(pt.get('ratio_vs_native_1t'), '>9.3g')}{note}{err}"
         )
 
     for robot, by_dt in run["points"].items():
@@ -470,10 +611,40 @@ def _table(result):
             f"{_fmt(result['peer_env_steps_per_s'].get(robot), '>13,.0f')}   "
             "(MuJoCo C + numpy, float64, best next to any point)"
         )
+        nat = natives.get(robot)
+        if isinstance(nat, dict) and nat.get("error"):
+            lines.append(
+                f"{robot:<9} {'native':<8} {nat['batch']:>6} {nat['steps']:>6}   {nat['error']}"
+            )
+        for th, r in sorted(_native_rates(nat).items(), reverse=True):
+            lines.append(
+                f"{robot:<9} {'native':<8} {nat['batch']:>6} {nat['steps']:>6} "
+                f"{_fmt(r['env_steps_per_s'], '>13,.0f')}   (the same loop in C + MuJoCo C, "
+                f"float64, {th} thread{'s' if th > 1 else ''})"
+            )
     if run.get("sharded"):
         row(run["sharded"], f"  (sharded over {run['sharded'].get('devices')} CPU devices)")
     if run.get("float32_x64_off"):
         row(run["float32_x64_off"], "  (x64 off)")
+    if run.get("native_skipped"):
+        lines.append(f"native C peer skipped: {run['native_skipped']}")
+    for robot, sp in result.get("strongest_peer", {}).items():
+        if not sp:
+            continue
+        best = [
+            pt
+            for by_b in run["points"][robot].values()
+            for pt in by_b.values()
+            if pt.get("env_steps_per_s")
+        ]
+        line = f"{robot}: strongest peer = {sp['peer']} ({sp['env_steps_per_s']:,.0f} env-steps/s)"
+        if best:
+            b = max(best, key=lambda pt: pt["env_steps_per_s"])
+            line += (
+                f"; our best point {b['dtype']} batch {b['batch']}: "
+                f"{b['env_steps_per_s']:,.0f} = x{b['env_steps_per_s'] / sp['env_steps_per_s']:.3g}"
+            )
+        lines.append(line)
     m = result["machine"]
     lines.append(
         f"machine: {m['cpu_count']} CPUs, {m['platform']}, jax {m['jax']}, "
@@ -486,9 +657,18 @@ def main(argv=None):
     args = _parse(argv)
     if args.point:
         return _point_child(args)
+    if args.native:
+        return _native_child(args)
     t_start = time.perf_counter()
     load_at_start = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
 
+    native_skipped = "--no-native" if args.no_native else None
+    if native_skipped is None:
+        ok, why = _native_module().available()
+        native_skipped = None if ok else why
+        if not ok:
+            log(f"native C peer skipped: {why}")
+    natives = {}
     points = {}
     for robot in args.robots:
         points[robot] = {}
@@ -507,6 +687,14 @@ def main(argv=None):
                 est = r.get("env_steps_per_s")
                 if est is None:
                     failed = b
+        if native_skipped is None:
+            b = max(args.batches)
+            log(f"[{robot} native C {b}] {args.native_steps} steps ...")
+            natives[robot] = _run_native(args, robot, b, args.native_steps)
+    for ro, by_dt in points.items():
+        for by_b in by_dt.values():
+            for pt in by_b.values():
+                _add_native_ratios(pt, natives.get(ro))
 
     def nest(key):
         return {
@@ -527,8 +715,19 @@ def main(argv=None):
         "env_steps_per_s": nest("env_steps_per_s"),
         "peer_env_steps_per_s": peers,
         "ratio_vs_peer": nest("ratio_vs_peer"),
+        "native_env_steps_per_s": {
+            ro: {str(th): r["env_steps_per_s"] for th, r in _native_rates(nat).items()}
+            for ro, nat in natives.items()
+        },
+        "ratio_vs_native": nest("ratio_vs_native"),
+        "ratio_vs_native_1t": nest("ratio_vs_native_1t"),
         "compile_s": nest("compile_s"),
     }
+    strongest = {}
+    for ro in points:
+        sp = _strongest_peer(ro, peers.get(ro), natives.get(ro))
+        strongest[ro] = sp and {"peer": sp[0], "env_steps_per_s": sp[1]}
+    result["strongest_peer"] = strongest
     run = {
         "points": points,
         "target_s": args.target_s,
@@ -539,6 +738,10 @@ def main(argv=None):
         "quick": args.quick,
         "xla_flags": args.xla_flags,
         "load_avg_at_start": load_at_start,
+        "native": natives,
+        "native_skipped": native_skipped,
+        "native_steps": args.native_steps,
+        "native_reps": args.native_reps,
     }
     ref = points.get("arm3", {}).get("float32", {}).get(str(SHARDED_BATCH))
     if not args.no_sharded:
@@ -562,6 +765,7 @@ def main(argv=None):
         if sh.get("error"):
             entry["error"] = sh["error"]
         result["sharded_env_steps_per_s"] = {"arm3": {"float32": entry}}
+        _add_native_ratios(sh, natives.get("arm3"))
         run["sharded"] = sh
     if args.float32_x64_off and "arm3" in args.robots:
         b = max(args.batches)
@@ -569,6 +773,7 @@ def main(argv=None):
         n = r["steps"] if r else _steps_for(b, None, args)
         log(f"[arm3 float32 {b} x64 off] {n} steps ...")
         run["float32_x64_off"] = _run_point(args, "arm3", "float32", b, n, x64_off=True)
+        _add_native_ratios(run["float32_x64_off"], natives.get("arm3"))
 
     import jax
     import mujoco
