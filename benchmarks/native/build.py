@@ -292,7 +292,7 @@ def _main(argv=None):
     ap = argparse.ArgumentParser(description="build ppcr_loop.c and run one batch")
     ap.add_argument("--robot", default="arm3")
     ap.add_argument("--batch", type=int, default=64)
-    ap.add_argument("--steps", type=int, default=500)
+    ap.add_argument("--steps", type=int, default=1500)
     ap.add_argument("--threads", type=int, default=None)
     ap.add_argument("--feedforward", default="full", choices=FEEDFORWARDS)
     a = ap.parse_args(argv)
@@ -317,7 +317,7 @@ def _main(argv=None):
     print(
         f"{a.robot} {a.feedforward}: {r['env_steps_per_s']:,.0f} env-steps/s on {r['threads']} "
         f"thread(s) ({a.batch} x {a.steps} steps, best of {len(r['wall_s_all'])}); "
-        f"max|e| {r['max_abs_e'].min():.3g}..{r['max_abs_e'].max():.3g} m, "
+        f"max|e| on the pulse axis {r['max_abs_e'].min():.3g}..{r['max_abs_e'].max():.3g} m, "
         f"diverged {int(r['diverged'].sum())}"
     )
     return 0
