@@ -637,11 +637,14 @@ def _table(result):
             for pt in by_b.values()
             if pt.get("env_steps_per_s")
         ]
+        extra = [run.get("sharded"), run.get("float32_x64_off")]
+        best += [pt for pt in extra if pt and pt["robot"] == robot and pt.get("env_steps_per_s")]
         line = f"{robot}: strongest peer = {sp['peer']} ({sp['env_steps_per_s']:,.0f} env-steps/s)"
         if best:
             b = max(best, key=lambda pt: pt["env_steps_per_s"])
+            how = " sharded" if b.get("devices") else (" x64 off" if not b.get("x64", 1) else "")
             line += (
-                f"; our best point {b['dtype']} batch {b['batch']}: "
+                f"; our best point {b['dtype']}{how} batch {b['batch']}: "
                 f"{b['env_steps_per_s']:,.0f} = x{b['env_steps_per_s'] / sp['env_steps_per_s']:.3g}"
             )
         lines.append(line)
