@@ -9,11 +9,14 @@ compiling its own programs); the LWR4+ push and the Panda hand case are ``slow``
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
 import pytest
 
+from ppcr_jax.analysis import safety
+from ppcr_jax.scenarios import collision
 from ppcr_jax.tuning.safety import GAINS_FORMAT
 
 ACCEPT_THRESHOLD_N = 1.0  # the issue's acceptance of a re-simulated result
@@ -75,7 +78,8 @@ def test_arm3_saved_gains_resimulate_to_the_targets(tmp_path, user_env):
 
 def test_region_limit_below_the_reflected_inertia_is_infeasible(tmp_path, user_env):
     """A clamped hand at 3 m/s: the arm's own reflected mass already gives more than
-    F_T = 280 N at any gains → exit 1, binding constraint named, closest speed given."""
+    F_T = 280 N at any gains → exit 1, binding constraint named, and the closest point is
+    the tuned gains' simulated limit speed, below the inertia bound."""
     r = _ppcr(
         "tune", "--threshold", "20", "--stiffness", "650", "--region", "hand",
         "--speed", "3", "--json", "--quiet", env=user_env(),
@@ -85,12 +89,40 @@ def test_region_limit_below_the_reflected_inertia_is_infeasible(tmp_path, user_e
     assert not out["feasible"] and out["binding_constraint"] == "region_transient_inertia"
     prior = out["safety"]["prior"][0]["detail"]
     assert prior["F_inertia_N"] > prior["F_T_N"] == 280.0
-    v_ok = prior["closest_speed_m_per_s"]
     # closed form: v = F_T / sqrt(m_R K) for the clamped hand (μ = m_R)
-    assert v_ok == pytest.approx(280.0 / (prior["m_R_kg"] * 75_000.0) ** 0.5, rel=1e-12)
-    # the tuned gains were collided at that closest speed
-    c = out["safety"]["collision"]
-    assert c["speed"] == pytest.approx(v_ok) and c["peak_transient_N"] > 0
+    v_bound = prior["speed_bound_m_per_s"]
+    assert v_bound == pytest.approx(280.0 / (prior["m_R_kg"] * 75_000.0) ** 0.5, rel=1e-12)
+    v_ok = prior["closest_speed_m_per_s"]
+    assert 0 < v_ok < v_bound
+    c = out["safety"]["collision"]  # the tuned gains at that speed, inside the limits
+    assert c["speed"] == pytest.approx(v_ok)
+    assert c["peak_transient_N"] <= 280.0 and c["quasi_static_N"] <= 140.0
+
+
+def test_transient_excess_gives_the_closest_speed_and_keeps_the_stiffness(user_env):
+    """Just below the inertia bound (the prior passes) the controller's push puts the
+    clamped hand's peak above F_T: reported as ``region_transient`` with the tuned gains'
+    limit speed, after one round — the stiffness target is not lowered for a transient
+    excess (it would not move the peak)."""
+    g = collision.geometry("arm3")
+    m_R = safety.reflected_mass("arm3", g.q_contact, g.direction)
+    speed = 0.99 * 280.0 / math.sqrt(m_R * 75_000.0)
+    r = _ppcr(
+        "tune", "--threshold", "20", "--stiffness", "650", "--region", "hand",
+        "--speed", f"{speed:.6f}", "--json", "--quiet", env=user_env(),
+    )  # fmt: skip
+    assert r.returncode == 1, r.stderr
+    out = json.loads(r.stdout)
+    s = out["safety"]
+    assert out["binding_constraint"] == "region_transient" and not s["prior"]
+    assert len(s["rounds"]) == 1 and s["collision"]["peak_transient_N"] > 280.0
+    closest = out["binding_constraints"][0]["detail"]["closest_speed_m_per_s"]
+    assert 0 < closest < speed and closest == s["v_max_m_per_s"]
+    assert out["achieved"]["K_reaction_N_per_m"] == pytest.approx(650.0, rel=ACCEPT_STIFFNESS_REL)
+    print(
+        f"arm3 clamped hand at {speed:.4f} m/s: peak {s['collision']['peak_transient_N']:.1f} N;"
+        f" inside up to {closest:.4f} m/s"
+    )
 
 
 # ------------------------------------------------------------- the issue's robots (slow)

@@ -39,8 +39,8 @@ ORACLE_FORCE_REL = 1e-6
 # measured difference is round-off.
 HAND_REL = 0.01
 # Free-body contact: Annex A's energy balance ½μv² = F²/(2K) ignores what the controller
-# pushes during the ≈ 8 ms hand contact; measured on the Panda +2 % at 1 m/s and +4.6 %
-# at 0.05 m/s (the push is a larger share of a small force), so 10 %.
+# pushes during the ≈ 8 ms hand contact; measured on arm3 +5.5 % at 0.6 m/s to +7.8 % at
+# 0.1 m/s (the push is a larger share of a small force; the Panda: +2 % at 1 m/s), so 10 %.
 ENERGY_REL = 0.10
 # The worked example of the data file (hands, m_R = 8.9 kg → 0.682 m/s) is given to 3
 # digits.
@@ -257,6 +257,15 @@ def _ppcr(*args, env=None):
         (["--speed", "0.2"], "--speed goes with --region"),
         (["--region", "hand", "--maximize", "force"], "--maximize must be 'speed'"),
         (["--region", "hand", "--speed", "0.2", "--contact", "glued"], "--contact must be"),
+        (["--contact", "free"], "--contact goes with --region"),
+        (["--region", "hand", "--speed", "0.2", "--regions", "back"], "--regions goes with"),
+        (
+            ["--region", "hand", "--speed", "0.2", "--report", "/tmp/ppcr-r", "--regions", "foo"],
+            "--regions: 'foo' is not a region",
+        ),
+        (["--region", "hand", "--speed", "0.2", "--report", "/proc/x"], "--report: cannot"),
+        (["--save", "/proc/x/gains.json"], "--save: the folder"),
+        (["--axis", "w"], "--axis must be one of x, y, z"),
     ],
 )
 def test_tune_safety_flags_bad_input(flags, message, user_env):
@@ -266,6 +275,33 @@ def test_tune_safety_flags_bad_input(flags, message, user_env):
     assert len(lines) == 1 and lines[0].startswith("ppcr: error:") and message in lines[0]
 
 
+def _gains_file(**change) -> str:
+    """A valid arm3 gains file (the paper's gains) with fields changed."""
+    d = {
+        "format": "ppcr-gains/1",
+        "robot": "arm3",
+        "robot_file": None,
+        "dt": 1e-3,
+        "scenario": "pulse",
+        "axis": "x",
+        "gains": {"k": 0.3, "ks": 4.0, "rho_inf": 1e-3, "kv": 15.0, "l": 20.0, "rho0": 0.02},
+    }
+    for key, value in change.items():
+        if key in d["gains"]:
+            d["gains"][key] = value
+        else:
+            d[key] = value
+    return json.dumps(d)
+
+
+def test_gains_file_of_another_robot_is_refused(tmp_path, user_env):
+    path = tmp_path / "gains.json"
+    path.write_text(_gains_file())
+    r = _ppcr("stiffness", "--gains", str(path), "--robot", "lwr4plus", env=user_env())
+    assert r.returncode == 2 and "holds gains of robot 'arm3'" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+
+
 @pytest.mark.parametrize(
     "content, message",
     [
@@ -273,6 +309,12 @@ def test_tune_safety_flags_bad_input(flags, message, user_env):
         ("not json", "is not JSON"),
         ('{"format": "other"}', "is not a ppcr gains file"),
         ('{"format": "ppcr-gains/1", "gains": {"k": 1}}', "has no finite k, ks"),
+        (_gains_file(kv=True), "has no finite k, ks"),
+        (_gains_file(dt=None), "dt must be a number > 0"),
+        (_gains_file(scenario=None), "scenario must be a name"),
+        (_gains_file(robot=None), "robot must be a robot's name"),
+        (_gains_file(robot_file="x.urdf"), "robot_file must name a urdf or mjcf"),
+        (_gains_file(axis="w"), "axis must be x, y or z"),
     ],
 )
 def test_stiffness_bad_gains_file(tmp_path, content, message, user_env):
@@ -283,3 +325,73 @@ def test_stiffness_bad_gains_file(tmp_path, content, message, user_env):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0]
+
+
+# ------------------------------------------------------------ the speed search (synthetic)
+
+
+class _FakeHits:
+    """``collide``'s result for a made-up peak force F(v) (quasi-static 0)."""
+
+    def __init__(self, speeds, force):
+        v = np.asarray(speeds, dtype=float)
+        n = v.size
+        self.m = safety.CollisionMetrics(
+            speed=v,
+            t_contact=np.ones(n),
+            peak_transient_N=np.array([force(x) for x in v]),
+            quasi_static_N=np.zeros(n),
+            t_end_contact=np.ones(n),
+            return_time_s=np.zeros(n),
+            returned=np.ones(n, bool),
+            diverged=np.zeros(n, bool),
+        )
+
+
+def _fake_collide(force, calls):
+    def collide(m, robot, base, speeds, region, contact, **kw):
+        calls.append(np.asarray(speeds, dtype=float))
+        return _FakeHits(speeds, force).m
+
+    return collide
+
+
+@pytest.mark.parametrize("v_star", [0.021, 0.5, 1.7])
+def test_max_speed_finds_the_crossing(monkeypatch, v_star):
+    # hand: F_T = 280 N; F(v) = 280·v/v* crosses at v*
+    calls = []
+    monkeypatch.setattr(safety, "collide", _fake_collide(lambda v: 280.0 * v / v_star, calls))
+    v, row = safety.max_speed(None, "arm3", None, "hand")
+    assert v <= v_star and v == pytest.approx(v_star, rel=SPEED_RESOLUTION)
+    assert row["peak_transient_N"] <= 280.0 and not row["non_monotone"]
+    assert len(calls) == 1 + safety.REFINEMENTS
+
+
+def test_max_speed_stops_below_the_first_failure(monkeypatch):
+    """A jittery force (±6 % teeth, as the control period's sampling gives): the answer
+    is below the first failing speed, never an inside speed above a failure."""
+
+    def force(v):
+        tooth = 0.06 * math.sin(2 * math.pi * v / 0.004)
+        return 280.0 * (v / 0.5) * (1.0 + tooth)
+
+    calls = []
+    monkeypatch.setattr(safety, "collide", _fake_collide(force, calls))
+    v, row = safety.max_speed(None, "arm3", None, "hand")
+    tested = np.concatenate(calls)
+    first_fail = min(x for x in tested if force(x) > 280.0)
+    assert v < first_fail
+    assert all(force(x) <= 280.0 for x in tested if x <= v)
+    assert row["non_monotone"]
+
+
+def test_max_speed_no_speed_and_every_speed(monkeypatch):
+    monkeypatch.setattr(safety, "collide", _fake_collide(lambda v: 1e4, []))
+    assert safety.max_speed(None, "arm3", None, "hand")[0] == 0.0
+    monkeypatch.setattr(safety, "collide", _fake_collide(lambda v: 1.0, []))
+    assert safety.max_speed(None, "arm3", None, "hand")[0] == safety.SPEED_MAX
+    assert safety.max_speed(None, "arm3", None, "face") == (0.0, None)  # not permissible
+
+
+# one geometric step (×1.42) split twice into 17 intervals: 0.15 %; 0.3 % leaves room
+SPEED_RESOLUTION = 3e-3

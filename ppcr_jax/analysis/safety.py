@@ -42,15 +42,17 @@ __all__ = [
     "speed_table",
 ]
 
-# Speeds searched by ``max_speed`` [m/s]: below SPEED_MIN the path takes > 9 s to reach the
-# body and counts as "no safe speed"; above SPEED_MAX no arm here moves.
+# Speeds searched by ``max_speed`` [m/s]: below SPEED_MIN the path takes 4.7 s to reach the
+# body (9.4 s in all) and counts as "no safe speed"; above SPEED_MAX no arm here moves.
 SPEED_MIN = 0.02
 SPEED_MAX = 3.0
 # Rollouts per batched call: one compiled program per (model, controller) serves every
 # speed, region and gain (the horizon is the one of SPEED_MIN).
 BATCH = 16
 REFINEMENTS = 2  # bracket 16 geometric speeds, then 2 × 16 linear: ≈ 0.2 % resolution
-# First contact: ‖F‖ above this [N] (the wall force is exactly 0 off contact).
+# First contact: ‖F‖ above this [N] (the wall force is exactly 0 off contact; the
+# engine's own contact instant uses ``Impedance.contact_threshold`` = 0.01 N, which the
+# spring crosses within the same control period at any speed searched here).
 CONTACT_FORCE_N = 1e-9
 
 
@@ -224,18 +226,25 @@ def collide(
 
 def max_speed(m, robot, base: Params, region: str, contact=collision.DEFAULT_CONTACT, **kw):
     """(v_max [m/s], ``CollisionMetrics`` row at v_max as a dict or None) for the gains of
-    ``base``: the largest speed in [SPEED_MIN, SPEED_MAX] whose collision with ``region``
-    stays inside its limits, to ≈ 0.2 % (v_max = 0 when SPEED_MIN already violates them;
-    SPEED_MAX when it does not). Assumes the forces grow with speed (checked: a grid
-    point inside after one outside is reported as ``ValueError``-free but logged in the
-    row as ``non_monotone``). ``kw`` go to ``collide``."""
+    ``base``: the largest speed in [SPEED_MIN, SPEED_MAX] below which every tested speed's
+    collision with ``region`` stays inside its limits, to ≈ 0.2 % (0 when SPEED_MIN already
+    violates them; SPEED_MAX when no tested speed does).
+
+    The peak force is not monotone in the speed at the 1 % level: where the first contact
+    falls inside a control period moves the peak by up to ±6 % from one speed to the next
+    (measured on the Panda's clamped hand near 280 N; also with 10 physics substeps, so it
+    is the control period's sampling, not the physics step). The search therefore keeps
+    the speed *before the first failure* of every grid (16 geometric speeds, then
+    ``REFINEMENTS`` × 16 linear ones between the last inside and the first outside), never
+    an inside point above a failure; the row says ``non_monotone`` when some grid had an
+    inside speed above a failing one. ``kw`` go to ``collide``."""
     reg = iso15066.region(region)
     if reg.F_T is None:
         return 0.0, None  # transient contact not permissible (skull, face)
     grid = np.geomspace(SPEED_MIN, SPEED_MAX, BATCH)
     res = collide(m, robot, base, grid, region, contact, **kw)
     ok = res.inside(reg)
-    non_monotone = bool(np.any(np.diff(ok.astype(int)) > 0))
+    non_monotone = _non_monotone(ok)
     if not ok[0]:
         return 0.0, dict(res.row(0), non_monotone=non_monotone)
     if ok.all():
@@ -246,13 +255,18 @@ def max_speed(m, robot, base: Params, region: str, contact=collision.DEFAULT_CON
         g = np.linspace(lo, hi, BATCH + 2)[1:-1]
         r = collide(m, robot, base, g, region, contact, **kw)
         okr = r.inside(reg)
-        if okr.any():
-            i = int(np.flatnonzero(okr)[-1])
-            lo, best = g[i], r.row(i)
-            hi = g[i + 1] if i + 1 < len(g) else hi
-        else:
-            hi = g[0]
+        non_monotone = non_monotone or _non_monotone(okr)
+        f = int(np.flatnonzero(~okr)[0]) if not okr.all() else len(g)
+        if f > 0:
+            lo, best = g[f - 1], r.row(f - 1)
+        hi = g[f] if f < len(g) else hi
     return float(lo), dict(best, non_monotone=non_monotone)
+
+
+def _non_monotone(ok) -> bool:
+    """True when an inside speed follows an outside one in an ascending grid."""
+    ok = np.asarray(ok, bool)
+    return bool(np.any(~ok[:-1] & ok[1:]))
 
 
 def speed_table(
@@ -293,6 +307,7 @@ def speed_table(
         if reg.F_T is None:
             row.update(
                 v_rigid_m_per_s=0.0,
+                v_rigid_clamped_m_per_s=0.0,
                 v_impedance_m_per_s=0.0,
                 v_tuned_m_per_s=0.0,
                 note="transient contact not permissible (ISO/TS 15066 A.3.2)",
@@ -300,6 +315,8 @@ def speed_table(
             rows.append(row)
             continue
         row["v_rigid_m_per_s"] = iso15066.rigid_speed_limit(reg.F_T, reg.K, reg.m_H, m_R)
+        # the same energy balance for a body that cannot move (m_H → ∞, μ = m_R)
+        row["v_rigid_clamped_m_per_s"] = reg.F_T / math.sqrt(m_R * reg.K)
         for c in (contact,) + tuple(x for x in also if x != contact):
             v_imp, at_imp = max_speed(
                 m, rb, base, key, c, controller="impedance", kp=kp_nominal, **kw

@@ -139,32 +139,40 @@ def cmd_stiffness(args) -> int:
 
 def _apply_gains_file(args) -> None:
     """Fill the flags not given from a ``ppcr tune --save`` file (robot, dt, scenario,
-    gains; kv as the scale on the robot's pattern)."""
+    axis, gains; kv as the scale on the robot's pattern). A robot flag must name the
+    file's robot (its kv is a scale on that robot's K_v pattern)."""
     from ..tuning.safety import load_gains
 
     d = load_gains(args.gains)
-    if all(getattr(args, f) is None for f in ("robot", "urdf", "mjcf")):
-        src = d.get("robot_file")
-        if src:
-            for key in ("urdf", "ee", "mjcf", "site", "lock", "q0"):
-                if key in src and getattr(args, key) is None:
-                    setattr(args, key, src[key])
-        else:
-            args.robot = d["robot"]
+    src = d.get("robot_file")
+    flags = [f for f in ("robot", "urdf", "mjcf") if getattr(args, f) is not None]
+    if flags:
+        same = (
+            args.robot == d["robot"]
+            if args.robot is not None
+            else src is not None and getattr(args, flags[0]) == src.get(flags[0])
+        )
+        if not same:
+            raise ValueError(
+                f"--gains: {args.gains} holds gains of robot {d['robot']!r}; drop --{flags[0]} "
+                "(the file names its robot) or tune this robot"
+            )
+    elif src:
+        for key in ("urdf", "ee", "mjcf", "site", "lock", "q0"):
+            if src.get(key) is not None and getattr(args, key) is None:
+                setattr(args, key, src[key])
+    else:
+        args.robot = d["robot"]
     if args.dt is None:
         args.dt = float(d["dt"])
     if args.scenario is None:
         args.scenario = d["scenario"]
+    if args.axis is None and d.get("axis") is not None:
+        args.axis = d["axis"]
     g = d["gains"]
-    for flag, key in (
-        ("k", "k"),
-        ("ks", "ks"),
-        ("rho0", "rho0"),
-        ("rho_inf", "rho_inf"),
-        ("l", "l"),
-    ):
+    for flag in ("k", "ks", "rho0", "rho_inf", "l"):
         if getattr(args, flag) is None:
-            setattr(args, flag, float(g[key]))
+            setattr(args, flag, float(g[flag]))
     if args.kv is None:
         args.kv = repr(float(g["kv"]))
 

@@ -86,7 +86,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     p.add_argument("--max-iter", type=int, default=40, help="gradient iterations (40)")
     from ..core.iso15066 import REGIONS
-    from ..scenarios.collision import CONTACTS, DEFAULT_CONTACT, DEPTH_M
+    from ..scenarios.collision import CONTACTS, DEPTH_M
 
     s = p.add_argument_group(
         "safety (ISO/TS 15066 Annex A): the arm's path runs into a body region "
@@ -107,7 +107,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     )
     s.add_argument(
         "--contact",
-        default=DEFAULT_CONTACT,
+        default=None,
         help=f"{' or '.join(CONTACTS)}: body backed by a rigid surface (quasi-static, "
         "default) or pushed away (transient)",
     )
@@ -168,6 +168,8 @@ def cmd_tune(args) -> int:
     if args.max_iter < 0:
         raise ValueError(f"--max-iter must be >= 0, got {args.max_iter}")
     safety = _check_safety_args(args)
+    if args.save is not None:
+        _writable_file(args.save, "--save")
     if not args.quiet and not any(isinstance(h, _StderrHandler) for h in log.handlers):
         handler = _StderrHandler()
         handler.setFormatter(logging.Formatter("ppcr tune: %(message)s"))
@@ -224,13 +226,14 @@ def _check_safety_args(args) -> bool:
     from ..core import iso15066
     from ..scenarios import collision
 
-    given = [f for f in ("speed", "maximize", "report", "regions") if getattr(args, f) is not None]
+    flags = ("speed", "maximize", "report", "regions", "contact")
+    given = [f for f in flags if getattr(args, f) is not None]
     if args.region is None:
         if given:
             raise ValueError(f"--{given[0]} goes with --region")
         return False
     iso15066.region(args.region)
-    collision.check_contact(args.contact)
+    args.contact = collision.check_contact(args.contact or collision.DEFAULT_CONTACT)
     if args.maximize is not None and args.maximize != "speed":
         raise ValueError(f"--maximize must be 'speed', got {args.maximize!r}")
     if args.speed is not None:
@@ -238,13 +241,43 @@ def _check_safety_args(args) -> bool:
     if args.speed is None and args.maximize is None:
         raise ValueError("--region needs --speed V or --maximize speed")
     if args.regions is not None:
+        if args.report is None:
+            raise ValueError("--regions goes with --report DIR (the report's speed table)")
         names = [r.strip() for r in args.regions.split(",") if r.strip()]
         if not names:
             raise ValueError("--regions must name at least one region")
         for r in names:
-            iso15066.region(r)
+            if r not in iso15066.REGIONS:
+                raise ValueError(
+                    f"--regions: {r!r} is not a region; choose from {', '.join(iso15066.REGIONS)}"
+                )
         args.regions = names
+    if args.report is not None:
+        _writable_dir(args.report, "--report")
     return True
+
+
+def _writable_dir(path, flag) -> None:
+    """Create ``path`` (a folder) now, so a bad path fails before any tuning."""
+    import os
+
+    try:
+        os.makedirs(path, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{flag}: cannot create the folder {path}: {exc.strerror}") from None
+    if not os.access(path, os.W_OK):
+        raise ValueError(f"{flag}: the folder {path} is not writable")
+
+
+def _writable_file(path, flag) -> None:
+    """Fail before any tuning if ``path`` cannot be written (its folder must exist)."""
+    import os
+
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ValueError(f"{flag}: the folder {folder} does not exist")
+    if os.path.isdir(path) or not os.access(folder, os.W_OK):
+        raise ValueError(f"{flag}: cannot write {path}")
 
 
 def _robot_source(args):
@@ -304,11 +337,12 @@ def _tune_safe(args, problem, m, kw) -> int:
         f"{t['f_ref_N']:g} N {a['K_reaction_N_per_m']:.1f} N/m (target "
         f"{t['K_reaction_N_per_m']:g})"
     )
-    lim = f"F_T = {s['F_T_N']} N, F_qs = {s['F_qs_N']:g} N"
+    F_T = "not permissible" if s["F_T_N"] is None else f"{s['F_T_N']:g} N"
+    lim = f"F_T = {F_T}, F_qs = {s['F_qs_N']:g} N"
     c = s["collision"]
     if c is not None:
         print(
-            f"collision at {s['speed_m_per_s']:g} m/s: peak transient "
+            f"collision at {c['speed']:.4g} m/s: peak transient "
             f"{c['peak_transient_N']:.1f} N, quasi-static {c['quasi_static_N']:.1f} N ({lim})"
         )
     if s["v_max_m_per_s"] is not None:

@@ -3,19 +3,24 @@ its limits, and find the speed up to which it does.
 
 ``tune_safe`` runs the threshold/stiffness tuner (``frontend.tune``), then collides the
 tuned gains with the region at the requested speed (``analysis.safety.collide``, the
-``collision`` scenario). If the peak transient force exceeds F_T or the quasi-static one
-F_qs, the reaction stiffness is what moves them (measured on the Panda at 0.1 m/s,
-clamped hand: k ×½ or ρ∞ ×1.5 change the quasi-static force by < 0.4 %, k_s ×⅓ cuts it
+``collision`` scenario). If the quasi-static force exceeds F_qs, the reaction stiffness is
+what moves it (measured on the Panda at 0.1 m/s, clamped hand, by
+``benchmarks/safety_sensitivity.py``: k ×½ or ρ∞ ×1.5 change it by < 0.4 %, k_s ×⅓ cuts it
 4.5×, K_v ×½ 1.8×; both also set K), so the stiffness target is lowered by the measured
-excess and the tuner runs again, up to ``MAX_ROUNDS`` times. The result is feasible only
-if every target holds: threshold, stiffness, and the region's limits; otherwise the last
-point is the closest one and the binding constraint is named.
+excess and the tuner runs again, up to ``MAX_ROUNDS`` times, while the excess keeps
+falling. A transient peak above F_T is not moved by the gains in that way (it is set by
+the arm's momentum at contact): it is reported with the largest speed at which the tuned
+gains stay inside (``analysis.safety.max_speed``) as the closest point. The result is
+feasible only if every target holds: threshold, stiffness, and the region's limits;
+otherwise the last point is the closest one and the binding constraint is named.
 
 Before any simulation the speed is checked against the arm's reflected inertia
-(``prior``): a rigid robot of effective mass m_R hitting the body at V already gives
-F = V·√(μ_c K) (μ_c = m_R clamped, (1/m_H + 1/m_R)⁻¹ free) — no gains can brake the arm
-within the contact's first quarter period (≈ 10 ms for a hand), so a region whose F_T is
-below it is infeasible at that speed, and the closest point is V = F_T/√(μ_c K).
+(``prior``): a rigid arm of effective mass m_R hitting the body at V already gives
+F = V·√(μ_c K) (μ_c = m_R clamped, (1/m_H + 1/m_R)⁻¹ free), and no gains brake the arm
+much within the contact's first quarter period (≈ 10 ms for a hand), so a speed whose
+F exceeds F_T by more than ``INERTIA_MARGIN`` is infeasible at any gains;
+F_T/√(μ_c K) is then an upper bound on the feasible speed, and the closest point reported
+is the tuned gains' simulated limit speed below it.
 
 ``safety_report`` writes ``safety.md``, ``safety.json`` and ``safety_force.png``.
 """
@@ -39,6 +44,7 @@ from .frontend import tune
 from .problem import GAINS, Problem, make_problem
 
 __all__ = [
+    "INERTIA_MARGIN",
     "MAX_ROUNDS",
     "SafetyResult",
     "inertia_bound",
@@ -50,6 +56,10 @@ __all__ = [
 ]
 
 MAX_ROUNDS = 4
+# The inertia prior refuses a speed only when the rigid arm's own peak exceeds F_T by
+# this: the controller can brake a little during the contact (measured on the Panda's
+# clamped hand: the stiff impedance's peak 553.8 N where V·√(m_R K) = 560 N, −1.1 %).
+INERTIA_MARGIN = 0.05
 # Each round aims this far inside the violated limit (the forces are not exactly
 # proportional to K: measured 0.7-1.0 power on the Panda).
 ROUND_MARGIN = 0.9
@@ -138,20 +148,21 @@ def _prior(robot, region: str, contact: str, speed, axis=None) -> tuple[list, fl
         )
     elif speed is not None:
         F_inertia = speed * math.sqrt(mu * reg.K)
-        if F_inertia > reg.F_T:
-            v_ok = reg.F_T / math.sqrt(mu * reg.K)
+        if F_inertia > (1.0 + INERTIA_MARGIN) * reg.F_T:
+            v_bound = reg.F_T / math.sqrt(mu * reg.K)
             out.append(
                 {
                     "name": "region_transient_inertia",
                     "message": f"at {speed:g} m/s the arm's reflected mass alone (m_R = "
                     f"{m_R:.3g} kg, mu = {mu:.3g} kg, {contact}) gives {F_inertia:.4g} N > "
-                    f"F_T = {reg.F_T:g} N for any gains; closest point: {v_ok:.4g} m/s",
+                    f"F_T = {reg.F_T:g} N for any gains (no speed above {v_bound:.4g} m/s "
+                    "can stay inside)",
                     "detail": {
                         "F_inertia_N": F_inertia,
                         "F_T_N": reg.F_T,
                         "m_R_kg": m_R,
                         "mu_kg": mu,
-                        "closest_speed_m_per_s": v_ok,
+                        "speed_bound_m_per_s": v_bound,
                     },
                 }
             )
@@ -202,18 +213,13 @@ def tune_safe(
     kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward, axis=problem.axis)
     targets = dict(problem.targets)
     prob, rounds, res, row = problem, [], None, None
-    # the speed the rounds check: the requested one, or the closest one the prior allows
-    v_check = speed
-    for p in prior:
-        v_check = p["detail"].get("closest_speed_m_per_s", v_check)
+    check = speed is not None and reg.F_T is not None and not prior
     for rnd in range(max(1, max_rounds)):
         res = tune(m, prob, method, **kwargs)
-        if v_check is None or reg.F_T is None:
+        if not check:
             break
-        row = asafety.collide(
-            m, prob.robot, _base(prob, res.gains), [v_check], region, contact, **kw
-        )
-        row = row.row(0)
+        hit = asafety.collide(m, prob.robot, _base(prob, res.gains), [speed], region, contact, **kw)
+        row = hit.row(0)
         ratio, which = _violation(reg, row)
         rounds.append(
             {
@@ -221,21 +227,25 @@ def tune_safe(
                 "stiffness_target_N_per_m": prob.stiffness_N_per_m,
                 "achieved": res.achieved,
                 "gains": res.gains,
-                "speed_m_per_s": v_check,
+                "speed_m_per_s": speed,
                 "peak_transient_N": row.get("peak_transient_N"),
                 "quasi_static_N": row.get("quasi_static_N"),
                 "violation_ratio": ratio,
+                "violated": which if ratio > 1.0 else None,
             }
         )
-        if ratio <= 1.0 or not math.isfinite(ratio):
+        # only the quasi-static force follows the reaction stiffness; stop as soon as a
+        # round does not lower the excess (2 %)
+        if ratio <= 1.0 or which != "region_quasi_static" or not math.isfinite(ratio):
+            break
+        if len(rounds) > 1 and ratio > 0.98 * rounds[-2]["violation_ratio"]:
             break
         K_now = res.achieved["K_reaction_N_per_m"]
         if not (K_now and math.isfinite(K_now)):
             break
-        K_new = K_now * ROUND_MARGIN / ratio
         prob = make_problem(
             prob.threshold_N,
-            K_new,
+            K_now * ROUND_MARGIN / ratio,
             tune=prob.tune,
             f_ref=prob.f_ref_N,
             scenario=prob.scenario,
@@ -245,21 +255,42 @@ def tune_safe(
             axis=prob.axis,
         )
     binding = list(prior)
-    if row is not None:
+    base = _base(prob, res.gains)
+    v_max = at = None
+    need_speed = maximize or bool(prior) or (row is not None and _violation(reg, row)[0] > 1.0)
+    if need_speed and reg.F_T is not None:
+        v_max, at = asafety.max_speed(m, prob.robot, base, region, contact, **kw)
+    for p in prior:  # the simulated closest point below the inertia bound
+        if p["name"] == "region_transient_inertia":
+            p["detail"]["closest_speed_m_per_s"] = v_max
+            p["message"] += (
+                f"; with the tuned gains the collision stays inside up to {v_max:.4g} m/s"
+            )
+            row = at
+    if row is not None and not prior:
         ratio, which = _violation(reg, row)
         if ratio > 1.0:
             lim = reg.F_T if which == "region_transient" else reg.F_qs
-            got = row.get("peak_transient_N" if which == "region_transient" else "quasi_static_N")
+            key = "peak_transient_N" if which == "region_transient" else "quasi_static_N"
+            got = row.get(key)
+            what = "peak transient" if which == "region_transient" else "quasi-static"
+            msg = (
+                f"{what} force {got:.4g} N > {lim:g} N ({reg.name.lower()}, {contact}, "
+                f"{speed:g} m/s)"
+                if got is not None
+                else f"the collision at {speed:g} m/s did not run (diverged or no contact)"
+            )
+            if which == "region_quasi_static" and len(rounds) > 1:
+                msg += f" after {len(rounds) - 1} round(s) of lowering the stiffness target"
+            msg += f"; closest point: {v_max:.4g} m/s with these gains"
             binding.append(
                 {
                     "name": which,
-                    "message": f"{which.split('_', 1)[1].replace('_', '-')} force {got} N > "
-                    f"{lim:g} N ({reg.name}, {contact}, {v_check:g} m/s) after "
-                    f"{len(rounds)} round(s) of lowering the stiffness target",
-                    "detail": {"force_N": got, "limit_N": lim},
+                    "message": msg,
+                    "detail": {"force_N": got, "limit_N": lim, "closest_speed_m_per_s": v_max},
                 }
             )
-    # the user's own targets (the last round may have lowered the stiffness)
+    # the user's own targets (a round may have lowered the stiffness target)
     a = res.achieved
     from .result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N
 
@@ -270,26 +301,23 @@ def tune_safe(
             binding.append(
                 {
                     "name": "region_vs_stiffness",
-                    "message": f"the region's limits need K <= "
-                    f"{a['K_reaction_N_per_m']:.4g} N/m (target "
-                    f"{targets['K_reaction_N_per_m']:g} N/m): the closest point has that",
+                    "message": f"the quasi-static limit of the {reg.name.lower()} needs a "
+                    f"reaction stiffness near {a['K_reaction_N_per_m']:.4g} N/m (target "
+                    f"{targets['K_reaction_N_per_m']:g} N/m): the closest point has it",
                     "detail": {"K_N_per_m": a["K_reaction_N_per_m"]},
                 }
             )
         else:
             binding.extend(res.binding_constraints or [_target("stiffness", a, targets)])
-    v_max = at = None
-    if maximize:
-        v_max, at = asafety.max_speed(m, prob.robot, _base(prob, res.gains), region, contact, **kw)
-        if speed is None and v_max == 0.0:
-            binding.append(
-                {
-                    "name": "region_no_speed",
-                    "message": f"no speed >= {asafety.SPEED_MIN:g} m/s keeps the collision with "
-                    f"the {reg.name.lower()} inside its limits with these gains",
-                    "detail": at or {},
-                }
-            )
+    if maximize and speed is None and v_max == 0.0:
+        binding.append(
+            {
+                "name": "region_no_speed",
+                "message": f"no speed >= {asafety.SPEED_MIN:g} m/s keeps the collision with "
+                f"the {reg.name.lower()} inside its limits with these gains",
+                "detail": at or {},
+            }
+        )
     return SafetyResult(
         result=res,
         targets=targets,
@@ -341,69 +369,99 @@ def nominal_stiffness(problem: Problem, gains: dict, m=None) -> float:
 # ---------------------------------------------------------------------- gains files
 
 
-def margins(checks: dict) -> dict:
-    """Every constraint's margin from ``check_gains``'s dict: (limit − value)/limit."""
+def margins(checks: dict, theorem1: str | None = None) -> dict:
+    """Every constraint's margin from ``check_gains``'s dict: (limit − value)/limit, with
+    ``enforced`` on the Theorem-1 model the tuner enforced (the others are reported)."""
     out = {}
     for name, c in checks.items():
         if not isinstance(c, dict):
             continue
         if "ratio" in c and "limit" in c:
-            out[name] = {
-                "value": c["ratio"],
-                "limit": c["limit"],
-                "margin": 1 - c["ratio"] / c["limit"],
-            }
+            v, b = c["ratio"], c["limit"]
         elif "delta_at_target_m_per_s" in c:
             v, b = c["delta_at_target_m_per_s"], c["bound_m_per_s"]
-            out[name] = {"value": v, "limit": b, "margin": 1 - v / b}
         elif "rho0_min_m" in c:
             v, b = c["rho0_min_m"], c["rho0_m"]
-            out[name] = {"value": v, "limit": b, "margin": 1 - v / b}
+        else:
+            continue
+        out[name] = {"value": v, "limit": b, "margin": 1 - v / b}
+        if name.startswith("theorem1"):
+            out[name]["enforced"] = name == f"theorem1_{theorem1}"
     return out
 
 
 def save_gains(path, problem: Problem, result_dict: dict, robot_source: dict | None = None):
-    """Write the tuned gains with the robot, dt, scenario, targets, achieved values and
-    every constraint's margin (``margins``) as JSON (``load_gains`` reads it)."""
+    """Write the tuned gains with the robot, dt, scenario, axis, Theorem-1 model, targets,
+    achieved values and every constraint's margin (``margins``) as JSON (``load_gains``
+    reads it)."""
+    g = result_dict["gains"]
+    mg = margins(result_dict.get("checks", {}), problem.theorem1)
+    mg["rho_inf_below_rho0"] = {
+        "value": g["rho_inf"],
+        "limit": g["rho0"],
+        "margin": 1 - g["rho_inf"] / g["rho0"],
+    }
     d = {
         "format": GAINS_FORMAT,
         "robot": problem.robot.name,
         "robot_file": robot_source,
         "dt": problem.dt,
         "scenario": problem.scenario,
-        "gains": result_dict["gains"],
-        "kv_vector": (
-            float(result_dict["gains"]["kv"]) * np.asarray(problem.robot.kv_pattern)
-        ).tolist(),
+        "axis": problem.axis,
+        "theorem1": problem.theorem1,
+        "gains": g,
+        "kv_vector": (float(g["kv"]) * np.asarray(problem.robot.kv_pattern)).tolist(),
         "targets": result_dict["targets"],
         "achieved": result_dict["achieved"],
         "feasible": result_dict["feasible"],
         "binding_constraints": result_dict.get("binding_constraints", []),
-        "margins": margins(result_dict.get("checks", {})),
+        "margins": mg,
         "safety": result_dict.get("safety"),
     }
-    with open(path, "w") as f:
-        f.write(jsonio.dumps(d, indent=1) + "\n")
+    try:
+        with open(path, "w") as f:
+            f.write(jsonio.dumps(d, indent=1) + "\n")
+    except OSError as exc:
+        raise ValueError(f"--save: cannot write {path}: {exc.strerror}") from None
     return str(path)
 
 
+def _number(x) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
 def load_gains(path) -> dict:
-    """Read a gains file written by ``save_gains``; ``ValueError`` naming the file."""
+    """Read a gains file written by ``save_gains``; ``ValueError`` naming the file and
+    the field for anything a re-simulation cannot use."""
     try:
         with open(path) as f:
             d = json.load(f)
+    except IsADirectoryError:
+        raise ValueError(f"--gains: {path} is a folder, not a gains file") from None
     except OSError as exc:
         raise ValueError(f"--gains: cannot read {path}: {exc.strerror}") from None
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"--gains: {path} is not JSON ({exc.msg}, line {exc.lineno})") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"--gains: {path} is not JSON ({exc})") from None
     if not isinstance(d, dict) or d.get("format") != GAINS_FORMAT:
         raise ValueError(f"--gains: {path} is not a ppcr gains file (format {GAINS_FORMAT!r})")
     g = d.get("gains")
-    if not isinstance(g, dict) or not all(
-        isinstance(g.get(k), int | float) and math.isfinite(g[k])
-        for k in ("k", "ks", "rho_inf", "kv", "l", "rho0")
-    ):
+    names = ("k", "ks", "rho_inf", "kv", "l", "rho0")
+    if not isinstance(g, dict) or not all(_number(g.get(k)) for k in names):
         raise ValueError(f"--gains: {path} has no finite k, ks, rho_inf, kv, l, rho0")
+    if not (_number(d.get("dt")) and d["dt"] > 0):
+        raise ValueError(f"--gains: {path}: dt must be a number > 0 s, got {d.get('dt')!r}")
+    if not isinstance(d.get("scenario"), str):
+        raise ValueError(f"--gains: {path}: scenario must be a name, got {d.get('scenario')!r}")
+    src = d.get("robot_file")
+    if src is not None and not (
+        isinstance(src, dict)
+        and (isinstance(src.get("urdf"), str) or isinstance(src.get("mjcf"), str))
+    ):
+        raise ValueError(f"--gains: {path}: robot_file must name a urdf or mjcf path")
+    if src is None and not isinstance(d.get("robot"), str):
+        raise ValueError(f"--gains: {path}: robot must be a robot's name, got {d.get('robot')!r}")
+    if d.get("axis") is not None and d["axis"] not in ("x", "y", "z"):
+        raise ValueError(f"--gains: {path}: axis must be x, y or z, got {d['axis']!r}")
     return d
 
 
@@ -538,7 +596,7 @@ def _markdown(out: dict, problem: Problem) -> str:
             "(small k_s: a slow return)"
         )
         lines += [
-            f"At {s['speed_m_per_s']:g} m/s: peak transient force "
+            f"At {c['speed']:.4g} m/s: peak transient force "
             f"{_fmt(c['peak_transient_N'], '.1f')} N, quasi-static "
             f"{_fmt(c['quasi_static_N'], '.1f')} N; {ret}.",
             "",
@@ -554,23 +612,26 @@ def _markdown(out: dict, problem: Problem) -> str:
         f"Speeds for {s['contact']} contact, and the same two for {other_c} contact in the "
         "last columns.",
         "",
-        "Annex A's rigid-robot formula v = F_T/sqrt(mu K), mu = (1/m_H + 1/m_R)^-1, next to "
+        "Annex A's rigid-robot formula v = F_T/sqrt(mu K), mu = (1/m_H + 1/m_R)^-1 (and the "
+        "same energy balance for a body that cannot move, mu = m_R: no speed above it can "
+        "stay inside a clamped contact), next to "
         "the simulated limit speeds (peak transient <= F_T in the first 0.5 s of contact and "
         f"quasi-static <= F_qs after it, {s['contact']} contact) of the stiff impedance at "
         f"the same nominal stiffness (K_p = {out['K_nominal_N_per_m']:,.0f} N/m) and of the "
         "tuned gains.",
         "",
-        "| region | F_T [N] | F_qs [N] | K [N/m] | m_H [kg] | m_R [kg] | mu [kg] | rigid "
-        f"formula [m/s] | stiff impedance [m/s] | tuned [m/s] | {other_c}: stiff impedance "
-        f"[m/s] | {other_c}: tuned [m/s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "| region | F_T [N] | F_qs [N] | K [N/m] | m_H [kg] | m_R [kg] | mu [kg] | Annex A "
+        "rigid formula [m/s] | rigid, clamped (mu = m_R) [m/s] | stiff impedance [m/s] | "
+        f"tuned [m/s] | {other_c}: stiff impedance [m/s] | {other_c}: tuned [m/s] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in out["speed_table"]:
         other = next((r[c] for c in collision.CONTACTS if c in r), {})
         lines.append(
             f"| {r['region']} | {_fmt(r['F_T_N'], 'g')} | {r['F_qs_N']:g} | {r['K_N_per_m']:,.0f} "
             f"| {r['m_H_kg']:g} | {r['m_R_kg']:.4g} | {r['mu_kg']:.3g} | "
-            f"{_fmt(r['v_rigid_m_per_s'])} | {_fmt(r['v_impedance_m_per_s'])} | "
+            f"{_fmt(r['v_rigid_m_per_s'])} | {_fmt(r['v_rigid_clamped_m_per_s'])} | "
+            f"{_fmt(r['v_impedance_m_per_s'])} | "
             f"{_fmt(r['v_tuned_m_per_s'])} | {_fmt(other.get('v_impedance_m_per_s'))} | "
             f"{_fmt(other.get('v_tuned_m_per_s'))} |"
         )
