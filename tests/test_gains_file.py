@@ -181,6 +181,32 @@ def test_panda_hand_case(tmp_path, user_env):
     c = tuned["safety"]["collision"]
     assert c["peak_transient_N"] <= 280.0 and c["quasi_static_N"] <= 140.0
     assert tuned["safety"]["v_max_m_per_s"] >= 0.3
+    # the same collision re-simulated by MuJoCo C with a numpy controller (the oracle)
+    import jax.numpy as jnp
+    import numpy as np
+
+    from ppcr_jax import robots
+    from ppcr_jax.core.types import replace
+    from ppcr_jax.oracle import mjc
+
+    rb = robots.get("panda")
+    g = saved["gains"]
+    base = replace(
+        rb.params(jnp.float64),
+        **{"gains.k": g["k"], "gains.k_s": g["ks"], "gains.rho_inf": g["rho_inf"],
+           "gains.l": g["l"], "gains.rho0": g["rho0"], "kv": np.asarray(saved["kv_vector"])},
+    )  # fmt: skip
+    p = collision.collision_params(rb, "hand", 0.3, "clamped", base=base)
+    n = collision.n_steps(0.3, 1e-3)
+    ref = mjc.rollout(rb.load(), p, n, site=rb.site, feedforward=rb.stiffness.feedforward)
+    hit = safety.contact_metrics(ref["t"], ref["force"][None], ref["xi"][None])
+    print(
+        f"panda hand 0.3 m/s, MuJoCo C: peak {hit.peak_transient_N[0]:.1f} N, "
+        f"quasi-static {hit.quasi_static_N[0]:.1f} N"
+    )
+    assert hit.peak_transient_N[0] <= 280.0 and hit.quasi_static_N[0] <= 140.0
+    # MJX (the tuner) and MuJoCo C agree on the peak (oracle tolerance of the scenario)
+    assert hit.peak_transient_N[0] == pytest.approx(c["peak_transient_N"], rel=1e-6)
     assert {"safety.md", "safety.json", "safety_force.png"} <= {p.name for p in report.iterdir()}
     table = json.loads((report / "safety.json").read_text())["speed_table"]
     assert len([r for r in table if r["F_T_N"]]) >= 3
