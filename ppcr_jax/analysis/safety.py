@@ -100,12 +100,29 @@ def contact_metrics(t, force, xi, diverged=None, speed=None) -> CollisionMetrics
       t (S,) or (B, S) [s]; force (B, S, 3) [N] (the body's force on the arm); xi (B, S, 3);
       diverged (B,) bool; speed (B,) [m/s] (recorded only).
     """
-    force = np.asarray(force, dtype=float)
-    B, S = force.shape[:2]
-    t = np.broadcast_to(np.asarray(t, dtype=float).reshape(-1, S), (B, S))
-    fmag = np.linalg.norm(force, axis=-1)
-    touch = fmag > CONTACT_FORCE_N
+    fmag = np.linalg.norm(np.asarray(force, dtype=float), axis=-1)
     react = np.any(np.abs(np.asarray(xi)) >= 1.0, axis=-1)
+    return _metrics(t, fmag, react, diverged, speed)
+
+
+def _trace(rollout):
+    """What the metrics need of one rollout, reduced on the device (``rollout_batch``'s
+    ``reduce``): ‖F‖ (S,), any |ξ_i| ≥ 1 (S,), diverged ()."""
+    obs = rollout.obs
+    return (
+        jnp.linalg.norm(obs.force, axis=-1),
+        jnp.any(jnp.abs(obs.xi) >= 1.0, axis=-1),
+        rollout.summary.diverged,
+    )
+
+
+def _metrics(t, fmag, react, diverged=None, speed=None) -> CollisionMetrics:
+    """``contact_metrics`` from ‖F‖ (B, S) [N] and the reaction-mode flags (B, S)."""
+    fmag = np.asarray(fmag, dtype=float)
+    react = np.asarray(react, bool)
+    B, S = fmag.shape
+    t = np.broadcast_to(np.asarray(t, dtype=float).reshape(-1, S), (B, S))
+    touch = fmag > CONTACT_FORCE_N
     out = {k: np.full(B, np.nan) for k in ("t_contact", "peak", "qs", "t_end", "ret")}
     returned = np.zeros(B, bool)
     for b in range(B):
@@ -152,9 +169,11 @@ def reflected_mass(robot, q, direction) -> float:
     return float(1.0 / (Jd @ np.linalg.solve(rb.inertia(q), Jd)))
 
 
-def _config(robot, contact: str, dt: float, controller: str, feedforward: str) -> Config:
+def _config(robot, dt: float, controller: str, feedforward: str) -> Config:
+    # one horizon for both contact types (the clamped one, the longer), so that a
+    # controller's program serves every speed, region and contact
     return Config(
-        n_steps=collision.n_steps(SPEED_MIN, dt, contact),
+        n_steps=collision.n_steps(SPEED_MIN, dt, "clamped"),
         controller=controller,
         feedforward=feedforward,
         record="full",
@@ -189,39 +208,27 @@ def collide(
     v = collision.check_speed(speeds)
     if np.any(v < SPEED_MIN * (1 - 1e-9)):
         raise ValueError(f"--speed must be >= {SPEED_MIN:g} m/s here, got {v.min():g}")
-    cfg = _config(rb, contact, dt, controller, feedforward or rb.stiffness.feedforward)
+    cfg = _config(rb, dt, controller, feedforward or rb.stiffness.feedforward)
     rows = []
     for V in v:
         p = collision.collision_params(rb, region, float(V), contact, base=base, axis=axis)
         if kp is not None:
             p = replace(p, **{"impedance.kp_high": kp, "impedance.delay": 1e9})
         rows.append(p)
-    out, fmag, t = [], [], None
+    t = np.arange(cfg.n_steps) * dt
+    fmag, react, div = [], [], []
     for i in range(0, len(rows), BATCH):
         chunk = rows[i : i + BATCH]
         pad = chunk + [chunk[-1]] * (BATCH - len(chunk))
         P = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *pad)
-        r = rollout_batch(m, P, cfg)
+        f, r, d = rollout_batch(m, P, cfg, reduce=_trace)
         k = len(chunk)
-        t = np.asarray(r.obs.t)[0]
-        if traces:
-            fmag.append(np.linalg.norm(np.asarray(r.obs.force)[:k], axis=-1))
-        out.append(
-            contact_metrics(
-                np.asarray(r.obs.t)[:k],
-                np.asarray(r.obs.force)[:k],
-                np.asarray(r.obs.xi)[:k],
-                np.asarray(r.summary.diverged)[:k],
-                v[i : i + k],
-            )
-        )
-    res = CollisionMetrics(
-        **{
-            f.name: np.concatenate([getattr(o, f.name) for o in out])
-            for f in dataclasses.fields(CollisionMetrics)
-        }
-    )
-    return (res, t, np.concatenate(fmag)) if traces else res
+        fmag.append(np.asarray(f)[:k])
+        react.append(np.asarray(r)[:k])
+        div.append(np.asarray(d)[:k])
+    fmag = np.concatenate(fmag)
+    res = _metrics(t, fmag, np.concatenate(react), np.concatenate(div), v)
+    return (res, t, fmag) if traces else res
 
 
 def max_speed(m, robot, base: Params, region: str, contact=collision.DEFAULT_CONTACT, **kw):

@@ -194,14 +194,15 @@ def simulate(m, params: Params, cfg: Config) -> Rollout:
     return _rollout(m, params, cfg)
 
 
-def _compiled(m, cfg: Config, batched: bool):
+def _compiled(m, cfg: Config, batched: bool, reduce=None):
     def make():
         def one(params):
-            return _rollout(m, params, cfg)
+            out = _rollout(m, params, cfg)
+            return out if reduce is None else reduce(out)
 
         return jax.jit(jax.vmap(one) if batched else one)
 
-    return program(m, cfg, "batch" if batched else "single", make)
+    return program(m, cfg, ("batch" if batched else "single", reduce), make)
 
 
 def clear_cache() -> None:
@@ -240,10 +241,13 @@ def _validate(m, params: Params, cfg: Config) -> None:
     model.site_id(m, cfg.site)
 
 
-def rollout_batch(m, params: Params, cfg: Config) -> Rollout:
+def rollout_batch(m, params: Params, cfg: Config, *, reduce=None):
     """``rollout`` vmapped over a leading batch axis of every ``params`` leaf (jitted once
-    per batch size and ``cfg``; new values never recompile). Use ``broadcast`` to build
-    the batch. Raises ``ValueError`` on concrete bad input, like ``rollout``."""
+    per batch size, ``cfg`` and ``reduce``; new values never recompile). Use ``broadcast``
+    to build the batch. ``reduce``: an optional traceable ``Rollout -> pytree`` applied to
+    each rollout inside the compiled program (e.g. a few fields of ``obs``), so that only
+    its result leaves the device; pass the same function object to reuse the program.
+    Raises ``ValueError`` on concrete bad input, like ``rollout``."""
     if checks.is_concrete(params):
         _validate(m, params, cfg)
-    return _compiled(m, cfg, batched=True)(params)
+    return _compiled(m, cfg, batched=True, reduce=reduce)(params)

@@ -452,6 +452,14 @@ def _prior_constraints(prob: Problem) -> list:
     return out
 
 
+def retarget(prob: Problem, stiffness: float) -> Problem:
+    """``prob`` with another stiffness target [N/m] (and its a-priori constraints
+    re-checked); the path data do not depend on it, so no IK runs again."""
+    K_t = _positive_target("--stiffness", stiffness)
+    new = dataclasses.replace(prob, stiffness_N_per_m=K_t, prior=())
+    return dataclasses.replace(new, prior=tuple(_prior_constraints(new)))
+
+
 def _closest_problem(prob: Problem) -> Problem:
     """The same problem with targets moved onto what the prior constraints allow."""
     F_t, K_t = prob.threshold_N, prob.stiffness_N_per_m

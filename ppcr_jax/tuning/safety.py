@@ -35,13 +35,13 @@ import os
 import jax.numpy as jnp
 import numpy as np
 
-from .. import analysis
+from .. import analysis, scenarios
 from ..analysis import safety as asafety
 from ..core import iso15066, jsonio
 from ..scenarios import collision
 from .evaluate import gains_params
 from .frontend import tune
-from .problem import GAINS, Problem, make_problem
+from .problem import Problem, retarget
 
 __all__ = [
     "INERTIA_MARGIN",
@@ -170,9 +170,10 @@ def _prior(robot, region: str, contact: str, speed, axis=None) -> tuple[list, fl
 
 
 def _base(problem: Problem, gains: dict):
+    """The robot's ``Params`` with ``gains`` (a tuner's gains dict; kv a scale on the
+    robot's K_v pattern): the base of every collision."""
     rb = problem.robot
-    g = {k: v for k, v in gains.items() if k in GAINS or k == "rho0"}
-    return gains_params(rb.params(jnp.float64), g, np.asarray(rb.kv_pattern, dtype=float))
+    return gains_params(rb.params(jnp.float64), gains, np.asarray(rb.kv_pattern, dtype=float))
 
 
 def _violation(reg, row) -> tuple[float, str | None]:
@@ -243,17 +244,7 @@ def tune_safe(
         K_now = res.achieved["K_reaction_N_per_m"]
         if not (K_now and math.isfinite(K_now)):
             break
-        prob = make_problem(
-            prob.threshold_N,
-            K_now * ROUND_MARGIN / ratio,
-            tune=prob.tune,
-            f_ref=prob.f_ref_N,
-            scenario=prob.scenario,
-            robot=prob.robot,
-            dt=prob.dt,
-            theorem1=prob.theorem1,
-            axis=prob.axis,
-        )
+        prob = retarget(prob, K_now * ROUND_MARGIN / ratio)
     binding = list(prior)
     base = _base(prob, res.gains)
     v_max = at = None
@@ -344,24 +335,21 @@ def _target(which, achieved, targets):
     }
 
 
-def nominal_stiffness(problem: Problem, gains: dict, m=None) -> float:
+def nominal_stiffness(problem: Problem, gains: dict, m) -> float:
     """K_nominal [N/m]: the median of F/max|e| at F = ¼ and ½ of the threshold on the
-    tuning scenario (two rollouts): the stiffness the comparison's stiff impedance gets."""
-    su = analysis.setup(problem.robot, problem.scenario, problem.dt, jnp.float64)
-    params = gains_params(
-        su.params,
-        {k: v for k, v in gains.items() if k in GAINS or k == "rho0"},
-        np.asarray(problem.robot.kv_pattern, dtype=float),
-    )
+    tuning scenario (two rollouts over its horizon, on model ``m``): the stiffness the
+    comparison's stiff impedance gets."""
+    rb = problem.robot
+    params = gains_params(problem.params, gains, np.asarray(rb.kv_pattern, dtype=float))
     r = analysis.stiffness_curve(
-        su.m if m is None else m,
+        m,
         params,
         np.array([0.25, 0.5]) * problem.threshold_N,
         problem.axis,
-        site=su.site,
-        duration=su.duration,
-        feedforward=su.feedforward,
-        mode_axes=su.mode_axes,
+        site=rb.site,
+        duration=float(scenarios.get(problem.scenario).duration(rb)),
+        feedforward=problem.cfg.feedforward,
+        mode_axes=problem.mode_axes,
     )
     return float(r.K_nominal_N_per_m)
 
