@@ -7,6 +7,28 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from ppcr_jax import robots
+
+# The built-in URDF robots: (file in example-robot-data, joints locked at 0) — the same
+# files the package loads through MuJoCo's URDF import.
+URDF_ROBOTS = {
+    "panda": ("panda_description/urdf/panda.urdf", ("panda_finger_joint1", "panda_finger_joint2")),
+    "ur5": ("ur_description/urdf/ur5_robot.urdf", ()),
+}
+
+
+def pinocchio_model(name: str):
+    """Pinocchio's model of the built-in robot ``name``, from the same URDF (fingers
+    reduced at 0) or MJCF the package loads; its end-effector frame is the robot's site."""
+    if name not in URDF_ROBOTS:
+        return pin.buildModelFromMJCF(str(robots.get(name).mjcf))
+    rel, locked = URDF_ROBOTS[name]
+    full = pin.buildModelFromUrdf(str(robots.example_robot_data(rel)))
+    if not locked:
+        return full
+    ids = [full.getJointId(j) for j in locked]
+    return pin.buildReducedModel(full, ids, pin.neutral(full))
+
 
 def pinocchio_terms(pm, frame: str, q, qd, v) -> dict:
     """{p, J, M, c_qr, G, jdot_v} stacked over the states (q, q̇, v), each (n, ·), at the

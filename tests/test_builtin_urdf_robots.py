@@ -11,11 +11,9 @@ steady-state Δ is conservative for a 0.3 s push), and K_nominal/K_reaction ≥ 
 from __future__ import annotations
 
 import json
-import os
-import subprocess
-import sys
 
 import pytest
+from ppcr_cli import run_ppcr
 
 from ppcr_jax import robots
 from ppcr_jax.robots import derive, panda
@@ -27,14 +25,7 @@ RUN_TIMEOUT_S = 300
 
 
 def _ppcr(*argv) -> dict:
-    env = dict(os.environ)
-    out = subprocess.run(
-        [sys.executable, "-m", "ppcr_jax.cli", "stiffness", *argv, "--json"],
-        capture_output=True,
-        text=True,
-        timeout=RUN_TIMEOUT_S,
-        env=env,
-    )
+    out = run_ppcr("stiffness", *argv, "--json", timeout=RUN_TIMEOUT_S)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout)
 
@@ -79,10 +70,9 @@ def test_missing_extra_names_it(monkeypatch):
 
 
 def test_sweep_runs_on_the_panda(tmp_path):
-    out = subprocess.run(
-        [sys.executable, "-m", "ppcr_jax.cli", "sweep", str(tmp_path / "p.zarr"), "--robot",
-         "panda", "--force", "10,40", "--duration", "1.0", "--no-progress", "--json"],
-        capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+    out = run_ppcr(
+        "sweep", str(tmp_path / "p.zarr"), "--robot", "panda", "--force", "10,40",
+        "--duration", "1.0", "--no-progress", "--json", timeout=RUN_TIMEOUT_S,
     )  # fmt: skip
     assert out.returncode == 0, out.stderr
     from ppcr_jax import sweep
@@ -95,10 +85,9 @@ def test_sweep_runs_on_the_panda(tmp_path):
 @pytest.mark.slow
 def test_tune_runs_on_the_panda():
     """~90 s: the tuner on the Panda gives finite gains and achieved values."""
-    out = subprocess.run(
-        [sys.executable, "-m", "ppcr_jax.cli", "tune", "--robot", "panda", "--threshold",
-         "30", "--stiffness", "2500", "--json", "--quiet"],
-        capture_output=True, text=True, timeout=RUN_TIMEOUT_S,
+    out = run_ppcr(
+        "tune", "--robot", "panda", "--threshold", "30", "--stiffness", "2500", "--json",
+        "--quiet", timeout=RUN_TIMEOUT_S,
     )  # fmt: skip
     assert out.returncode in (0, 1), out.stderr  # 1: infeasible, still a finite answer
     res = json.loads(out.stdout)

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import pytest
+from ppcr_cli import run_ppcr
 
 from ppcr_jax.analysis import safety
 from ppcr_jax.scenarios import collision
@@ -24,14 +23,7 @@ ACCEPT_STIFFNESS_REL = 0.05
 
 
 def _ppcr(*args, env):
-    r = subprocess.run(
-        [sys.executable, "-m", "ppcr_jax.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=900,
-    )
-    return r
+    return run_ppcr(*args, env=env)
 
 
 def _tune_then_resimulate(tmp_path, env, tune_flags, stiffness_flags, targets):

@@ -12,9 +12,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pinocchio as pin
 import pytest
-from pinocchio_terms import pinocchio_terms
+from pinocchio_terms import URDF_ROBOTS, pinocchio_model, pinocchio_terms
 
 from ppcr_jax import engine, robots
 from ppcr_jax.core import types
@@ -30,19 +29,6 @@ N_STATES = 50  # random configurations per robot (the issue's 50)
 QD_MAX = 2.0  # |q̇|, |v| up to this [rad/s]
 LOOP_STEPS = 1000  # 1 s at dt = 1 ms: the whole push (0.5-0.8 s) and 0.2 s after it
 PUSH_N = 30.0  # [N]: above the derived ~20 N design threshold, so the reaction mode runs
-URDF_ROBOTS = {
-    "panda": ("panda_description/urdf/panda.urdf", ("panda_finger_joint1", "panda_finger_joint2")),
-    "ur5": ("ur_description/urdf/ur5_robot.urdf", ()),
-}
-
-
-def _pinocchio(name):
-    rel, locked = URDF_ROBOTS[name]
-    full = pin.buildModelFromUrdf(str(robots.example_robot_data(rel)))
-    if not locked:
-        return full
-    ids = [full.getJointId(j) for j in locked]
-    return pin.buildReducedModel(full, ids, pin.neutral(full))
 
 
 def _states(mjm, n, seed):
@@ -70,7 +56,7 @@ def terms(request):
     orc = mjc.Oracle(mjm, robot.site)
     per = [orc.terms(*x) for x in zip(q, qd, v, strict=True)]
     mjc_t = {k: np.stack([t[k] for t in per]) for k in per[0]}
-    pm = _pinocchio(name)
+    pm = pinocchio_model(name)
     pin_t = pinocchio_terms(pm, robot.site, q, qd, v)
     return dict(name=name, mjm=mjm, pm=pm, mjx=mjx_t, mjc=mjc_t, pin=pin_t)
 

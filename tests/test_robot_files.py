@@ -10,13 +10,12 @@ from __future__ import annotations
 import concurrent.futures
 import json
 import math
-import os
 import subprocess
-import sys
 
 import mujoco
 import numpy as np
 import pytest
+from ppcr_cli import run_ppcr
 
 from ppcr_jax import robots
 
@@ -171,15 +170,7 @@ WORKERS = 2  # parallel refusal subprocesses (a 2-core machine)
 
 
 def ppcr(*argv: str, cwd, timeout: float) -> subprocess.CompletedProcess:
-    """``ppcr ARGV`` as a user runs it: a fresh interpreter, ``python -m ppcr_jax.cli``."""
-    return subprocess.run(
-        [sys.executable, "-m", "ppcr_jax.cli", *argv],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        env=dict(os.environ),
-    )
+    return run_ppcr(*argv, cwd=cwd, timeout=timeout)
 
 
 def full_m(model: mujoco.MjModel, q) -> np.ndarray:

@@ -12,14 +12,14 @@ from __future__ import annotations
 import importlib.resources
 import json
 import math
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pinocchio as pin
 import pytest
+from pinocchio_terms import pinocchio_model
+from ppcr_cli import run_ppcr
 
 from ppcr_jax import engine, robots
 from ppcr_jax.analysis import safety
@@ -109,29 +109,8 @@ def test_contact_metrics_on_a_hand_made_trace():
     assert not safety.contact_metrics(t, F, xi).returned[0]
 
 
-# Pinocchio models of the built-in URDF robots: (URDF in example-robot-data, locked
-# joints, frame of the end-effector) — the same files the package loads through MuJoCo.
-PIN_URDF = {
-    "panda": (
-        "panda_description/urdf/panda.urdf",
-        ("panda_finger_joint1", "panda_finger_joint2"),
-        "panda_hand",
-    ),
-}
-
-
-def _pin_model(name):
-    if name in PIN_URDF:
-        rel, locked, frame = PIN_URDF[name]
-        full = pin.buildModelFromUrdf(str(robots.example_robot_data(rel)))
-        ids = [full.getJointId(j) for j in locked]
-        return pin.buildReducedModel(full, ids, pin.neutral(full)), frame
-    rb = robots.get(name)
-    return pin.buildModelFromMJCF(str(rb.mjcf)), rb.site
-
-
 def _pin_reflected(name, q, d):
-    pm, frame = _pin_model(name)
+    pm, frame = pinocchio_model(name), robots.get(name).site
     pd = pm.createData()
     Mp = pin.crba(pm, pd, q)
     M = np.triu(Mp) + np.triu(Mp, 1).T
@@ -238,13 +217,7 @@ def test_collide_batch_equals_single_calls(arm3, free_hits):
 
 
 def _ppcr(*args, env=None):
-    return subprocess.run(
-        [sys.executable, "-m", "ppcr_jax.cli", *args],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
+    return run_ppcr(*args, env=env, timeout=600)
 
 
 @pytest.mark.parametrize(
