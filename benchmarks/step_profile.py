@@ -4,10 +4,9 @@
 Cumulative stages of one period of ``engine.simulate``, each jitted and vmapped over a batch
 of random states, timed as µs per env-step (best of ``--reps`` calls, after compile):
 
-1. ``stages``: MJX kinematics, com, composite inertia, transmission, com velocities, RNE
-   bias (``model.stages``);
-2. ``+ jac, M, chol``: the site position and Jacobian (``mjx.jac``), ``full_m`` and its
-   unrolled Cholesky factor;
+1. ``stages``: the engine's position stage and RNE bias (MJX: kinematics, com, composite
+   inertia, transmission, com velocities, RNE; chain: ``chain.stages``);
+2. ``+ jac, M, chol``: the site position and Jacobian, M and its unrolled Cholesky factor;
 3. ``+ controller``: the proposed law (27)-(28) with ``feedforward="full"``;
 4. ``+ finish``: actuation, ``qfrc_applied = JᵀF``, q̈ by the Cholesky solve, Euler.
 
@@ -19,7 +18,7 @@ printed: the "ops per step".
 Usage::
 
     python benchmarks/step_profile.py [--robot arm3] [--batch 4096] [--dtype float32]
-        [--reps 5] [--steps 100] [--json]
+        [--reps 5] [--steps 100] [--engine auto|mjx|chain] [--json]
 """
 
 from __future__ import annotations
@@ -51,6 +50,7 @@ def main(argv=None) -> int:
     p.add_argument("--dtype", default="float32", choices=("float32", "float64"))
     p.add_argument("--reps", type=int, default=5)
     p.add_argument("--steps", type=int, default=100, help="steps of the whole-rollout row")
+    p.add_argument("--engine", default="auto", choices=("auto", "mjx", "chain"))
     p.add_argument("--json", action="store_true")
     a = p.parse_args(argv)
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + XLA_CPU_FLAG).strip()
@@ -62,45 +62,39 @@ def main(argv=None) -> int:
 
     from ppcr_jax import engine, robots
     from ppcr_jax.core import types
-    from ppcr_jax.engine import controllers, linalg, model
-    from ppcr_jax.engine._mjx import mjx
+    from ppcr_jax.engine import backends, controllers, linalg
 
     dtype = getattr(jnp, a.dtype)
     mjm = robots.get(a.robot).load()
     m = engine.make_model(mjm, dtype, dt=1e-3)
     site = robots.get(a.robot).site
-    sid = model.site_id(m, site)
-    bid = int(np.asarray(m.site_bodyid)[sid])
     params = robots.get(a.robot).params(dtype)
-    cfg = types.Config(n_steps=1, site=site)
+    cfg = types.Config(n_steps=1, site=site, engine=a.engine)
+    eng = backends.make(m, cfg)
     rng = np.random.default_rng(0)
     q = jnp.asarray(np.asarray(params.q0) + 0.05 * rng.standard_normal((a.batch, mjm.nq)), dtype)
     qd = jnp.asarray(0.1 * rng.standard_normal((a.batch, mjm.nv)), dtype)
-    d0 = mjx.make_data(m)
-    d0 = jax.tree_util.tree_map(
-        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, d0
-    )
 
     def upto(level):
         def one(qi, qdi):
-            d = model.stages(m, d0.replace(qpos=qi, qvel=qdi))
+            d = eng.stages(qi, qdi)
             if level == 1:
-                return d.qfrc_bias, d.cdof_dot
-            p_, J = model.site_jac(m, d, sid, bid)
-            M = mjx.full_m(m, d)
+                return eng.bias(d)
+            p_, J = eng.site(d)
+            M = eng.mass(d)
             L = linalg.cholesky(M)
             if level == 2:
                 return p_, J, L
             t = jnp.asarray(0.5, dtype)
             st = controllers.State(
-                t=t, p=p_, J=J, M=M, L=L, bias=d.qfrc_bias, q=d.qpos, qd=d.qvel, t_contact=t
+                t=t, p=p_, J=J, M=M, L=L, bias=eng.bias(d), q=qi, qd=qdi, t_contact=t
             )
-            u, e, xi, rho = controllers.REGISTRY["proposed"](m, d, st, params, cfg, sid, bid)
+            u, e, xi, rho = controllers.REGISTRY["proposed"](eng, d, st, params, cfg)
             if level == 3:
                 return u, xi
             F = jnp.zeros(3, dtype)
-            dn = model.finish(m, d, u, F, J, L)
-            return dn.qpos, dn.qvel, xi
+            qn, qdn = eng.finish(d, u, F, J, M, L)
+            return qn, qdn, xi
 
         return jax.jit(jax.vmap(one))
 
@@ -117,7 +111,7 @@ def main(argv=None) -> int:
         rows[-1].update(_hlo_counts(c))
 
     bp = types.broadcast(params, a.batch)
-    rcfg = types.Config(n_steps=a.steps, record="summary", site=site)
+    rcfg = types.Config(n_steps=a.steps, record="summary", site=site, engine=a.engine)
     fn = engine.loop._compiled(m, rcfg, batched=True)
     t0 = time.perf_counter()
     c = fn.lower(bp).compile()

@@ -65,6 +65,7 @@ import time
 
 ROBOTS = ("arm3", "lwr4plus", "panda")  # panda needs pip install -e ".[robots]"
 DTYPES = ("float32", "float64")
+ENGINES = ("chain", "mjx")  # engine.backends; the first is the sharded/x64-off point's
 DT = 1e-3  # control period [s] (= the models' timestep; the paper's)
 # Control steps per call (the scan length is static: one compile per point). Batch 1 uses
 # BATCH1_STEPS (the paper's 3 s trajectory); larger batches use enough steps for half the
@@ -120,16 +121,18 @@ def _batch_params(robot, dtype, n):
 
 
 def _program(robot, dtype_name, batch, n_steps):
-    """(jitted batched rollout, its arguments) as ``engine.rollout_batch`` would run it."""
+    """(jitted batched rollout, its arguments) as ``engine.rollout_batch`` would run it;
+    ``dtype_name`` is "float32/chain"-style (dtype/engine)."""
     import jax.numpy as jnp
 
     from ppcr_jax import engine, robots
     from ppcr_jax.core import types
 
+    dtype_name, eng = dtype_name.split("/")
     dtype = getattr(jnp, dtype_name)
     m = engine.make_model(robots.get(robot).load(), dtype, dt=DT)
     params = _batch_params(robot, dtype, batch)
-    cfg = types.Config(n_steps=n_steps, record="summary", site=robots.get(robot).site)
+    cfg = types.Config(n_steps=n_steps, record="summary", site=robots.get(robot).site, engine=eng)
     engine.loop._validate(m, params, cfg)  # what rollout_batch checks before its jit
     # rollout_batch's own compiled entry (the model closed over): fn(params).
     return engine.loop._compiled(m, cfg, batched=True), (params,)
@@ -226,7 +229,7 @@ def _point_child(args):
     res["compile_s"] = time.perf_counter() - t0
     res["compile_cpu_s"] = time.process_time() - c0
     res["cost"] = _cost(compiled)
-    if dtype_name == "float32":
+    if dtype_name.startswith("float32"):
         # float64 values inside a float32 program (promotions under x64) cost speed.
         res["f64_tokens_in_float32_hlo"] = len(re.findall(r"\bf64\b", lowered.as_text()))
     if args.sharded:
@@ -464,6 +467,11 @@ def _parse(argv):
     p.add_argument("--batches", default="1,256,4096", help="comma list of batch sizes")
     p.add_argument("--dtypes", default=",".join(DTYPES), help="comma list (float32,float64)")
     p.add_argument(
+        "--engines",
+        default=",".join(ENGINES),
+        help="comma list of engines (chain,mjx); points are keyed dtype/engine",
+    )
+    p.add_argument(
         "--steps",
         type=int,
         default=None,
@@ -529,7 +537,13 @@ def _parse(argv):
     for d in a.dtypes:
         if d not in DTYPES:
             p.error(f"unknown dtype {d!r}")
-    if not a.robots or not a.dtypes or not a.batches or min(a.batches) < 1:
+    a.engines = [e.strip() for e in a.engines.split(",") if e.strip()]
+    for e in a.engines:
+        if e not in ENGINES:
+            p.error(f"unknown engine {e!r} (known: {', '.join(ENGINES)})")
+    if not a.point:
+        a.dtypes = [f"{d}/{e}" for d in a.dtypes for e in a.engines]
+    if not a.robots or not a.dtypes or not a.engines or not a.batches or min(a.batches) < 1:
         p.error("need at least one robot, dtype and batch size >= 1")
     if a.steps is not None and a.steps < 1:
         p.error("--steps must be >= 1")
@@ -581,7 +595,7 @@ def _strongest_peer(robot, python_peer, nat):
 
 def _table(result):
     hdr = (
-        f"{'robot':<9} {'dtype':<8} {'batch':>6} {'steps':>6} {'env-steps/s':>13} "
+        f"{'robot':<9} {'dtype/engine':<13} {'batch':>6} {'steps':>6} {'env-steps/s':>13} "
         f"{'x peer':>8} {'compile s':>10} {'peer/s':>8} {'x per CPU-s':>12} "
         f"{'x native':>9} {'x nat 1t':>9}"
     )
@@ -593,7 +607,7 @@ def _table(result):
         v = pt.get("env_steps_per_s")
         err = f"  {pt['error']}" if pt.get("error") else ""
         lines.append(
-            f"{pt['robot']:<9} {pt['dtype']:<8} {pt['batch']:>6} {pt['steps']:>6} "
+            f"{pt['robot']:<9} {pt['dtype']:<13} {pt['batch']:>6} {pt['steps']:>6} "
             f"{_fmt(v, '>13,.0f')} {_fmt(pt.get('ratio_vs_peer'), '>8.3g')} "
             f"{_fmt(pt.get('compile_s'), '>10.1f')} "
             f"{_fmt(pt.get('peer_env_steps_per_s'), '>8,.0f')} "
@@ -607,18 +621,18 @@ def _table(result):
             for pt in by_b.values():
                 row(pt)
         lines.append(
-            f"{robot:<9} {'peer':<8} {1:>6} {'':>6} "
+            f"{robot:<9} {'peer':<13} {1:>6} {'':>6} "
             f"{_fmt(result['peer_env_steps_per_s'].get(robot), '>13,.0f')}   "
             "(MuJoCo C + numpy, float64, best next to any point)"
         )
         nat = natives.get(robot)
         if isinstance(nat, dict) and nat.get("error"):
             lines.append(
-                f"{robot:<9} {'native':<8} {nat['batch']:>6} {nat['steps']:>6}   {nat['error']}"
+                f"{robot:<9} {'native':<13} {nat['batch']:>6} {nat['steps']:>6}   {nat['error']}"
             )
         for th, r in sorted(_native_rates(nat).items(), reverse=True):
             lines.append(
-                f"{robot:<9} {'native':<8} {nat['batch']:>6} {nat['steps']:>6} "
+                f"{robot:<9} {'native':<13} {nat['batch']:>6} {nat['steps']:>6} "
                 f"{_fmt(r['env_steps_per_s'], '>13,.0f')}   (the same loop in C + MuJoCo C, "
                 f"float64, {th} thread{'s' if th > 1 else ''})"
             )
@@ -755,7 +769,7 @@ def main(argv=None):
         sh = _run_point(
             args,
             "arm3",
-            "float32",
+            f"float32/{args.engines[0]}",
             SHARDED_BATCH,
             n,
             sharded=True,
@@ -767,15 +781,16 @@ def main(argv=None):
         }
         if sh.get("error"):
             entry["error"] = sh["error"]
-        result["sharded_env_steps_per_s"] = {"arm3": {"float32": entry}}
+        result["sharded_env_steps_per_s"] = {"arm3": {f"float32/{args.engines[0]}": entry}}
         _add_native_ratios(sh, natives.get("arm3"))
         run["sharded"] = sh
     if args.float32_x64_off and "arm3" in args.robots:
         b = max(args.batches)
-        r = points["arm3"].get("float32", {}).get(str(b))
+        r = points["arm3"].get(f"float32/{args.engines[0]}", {}).get(str(b))
         n = r["steps"] if r else _steps_for(b, None, args)
         log(f"[arm3 float32 {b} x64 off] {n} steps ...")
-        run["float32_x64_off"] = _run_point(args, "arm3", "float32", b, n, x64_off=True)
+        f32 = f"float32/{args.engines[0]}"
+        run["float32_x64_off"] = _run_point(args, "arm3", f32, b, n, x64_off=True)
         _add_native_ratios(run["float32_x64_off"], natives.get("arm3"))
 
     import jax

@@ -109,6 +109,14 @@ def terms(request, mj_models):
         )
     )
     jdot_jvp = np.asarray(fn_jvp(q, qd, v))
+    # The structure-of-arrays engine (engine.chain) at the same states.
+    fn_chain = jax.jit(
+        lambda a, b, c: jax.lax.map(
+            lambda x: engine.dynamics_terms(m, *x, site, engine="chain"), (a, b, c)
+        )
+    )
+    chain_terms = {k: np.asarray(x) for k, x in fn_chain(q, qd, v)._asdict().items()}
+    chain_terms["jdot_v_jvp"] = chain_terms["jdot_v"]
 
     orc = mjc.Oracle(mjm, site)
     per_state = [orc.terms(*x) for x in zip(q, qd, v, strict=True)]
@@ -119,7 +127,15 @@ def terms(request, mj_models):
     mjx_terms["jdot_v_jvp"] = jdot_jvp
     mjc_terms["jdot_v_jvp"] = mjc_terms["jdot_v"]
     pin_terms["jdot_v_jvp"] = pin_terms["jdot_v"]
-    return dict(name=name, mjm=mjm, pin_model=pm, mjx=mjx_terms, mjc=mjc_terms, pin=pin_terms)
+    return dict(
+        name=name,
+        mjm=mjm,
+        pin_model=pm,
+        mjx=mjx_terms,
+        chain=chain_terms,
+        mjc=mjc_terms,
+        pin=pin_terms,
+    )
 
 
 def _batched(params_list):
@@ -179,16 +195,18 @@ def test_pinocchio_gravity_matches_model(mj_models):
         assert (pm.nq, pm.nv) == (mjm.nq, mjm.nv)
 
 
+@pytest.mark.parametrize("eng", ["mjx", "chain"])
 @pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v", "jdot_v_jvp"])
-def test_terms_mjx_vs_mujoco_c(terms, key):
-    err = np.max(np.abs(terms["mjx"][key] - terms["mjc"][key]))
-    assert err <= TERMS_TOL, f"{terms['name']} {key}: MJX vs MuJoCo C max |diff| = {err:.3g}"
+def test_terms_vs_mujoco_c(terms, key, eng):
+    err = np.max(np.abs(terms[eng][key] - terms["mjc"][key]))
+    assert err <= TERMS_TOL, f"{terms['name']} {key}: {eng} vs MuJoCo C max |diff| = {err:.3g}"
 
 
+@pytest.mark.parametrize("eng", ["mjx", "chain"])
 @pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v", "jdot_v_jvp"])
-def test_terms_mjx_vs_pinocchio(terms, key):
-    err = np.max(np.abs(terms["mjx"][key] - terms["pin"][key]))
-    assert err <= TERMS_TOL, f"{terms['name']} {key}: MJX vs Pinocchio max |diff| = {err:.3g}"
+def test_terms_vs_pinocchio(terms, key, eng):
+    err = np.max(np.abs(terms[eng][key] - terms["pin"][key]))
+    assert err <= TERMS_TOL, f"{terms['name']} {key}: {eng} vs Pinocchio max |diff| = {err:.3g}"
 
 
 @pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v"])

@@ -53,12 +53,18 @@ def terms(request):
         lambda a, b, c: jax.lax.map(lambda x: engine.dynamics_terms(m, *x, robot.site), (a, b, c))
     )
     mjx_t = {k: np.asarray(x) for k, x in fn(q, qd, v)._asdict().items()}
+    fn_chain = jax.jit(
+        lambda a, b, c: jax.lax.map(
+            lambda x: engine.dynamics_terms(m, *x, robot.site, engine="chain"), (a, b, c)
+        )
+    )
+    chain_t = {k: np.asarray(x) for k, x in fn_chain(q, qd, v)._asdict().items()}
     orc = mjc.Oracle(mjm, robot.site)
     per = [orc.terms(*x) for x in zip(q, qd, v, strict=True)]
     mjc_t = {k: np.stack([t[k] for t in per]) for k in per[0]}
     pm = pinocchio_model(name)
     pin_t = pinocchio_terms(pm, robot.site, q, qd, v)
-    return dict(name=name, mjm=mjm, pm=pm, mjx=mjx_t, mjc=mjc_t, pin=pin_t)
+    return dict(name=name, mjm=mjm, pm=pm, mjx=mjx_t, chain=chain_t, mjc=mjc_t, pin=pin_t)
 
 
 def test_same_chain_as_pinocchio(terms):
@@ -71,17 +77,19 @@ def test_same_chain_as_pinocchio(terms):
     assert abs(pin_mass - float(mjm.body_mass[1:].sum())) < TERMS_TOL
 
 
+@pytest.mark.parametrize("eng", ["mjx", "chain"])
 @pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v"])
-def test_terms_mjx_vs_pinocchio(terms, key):
-    err = np.max(np.abs(terms["mjx"][key] - terms["pin"][key]))
-    print(f"{terms['name']} {key}: MJX vs Pinocchio max |diff| = {err:.3g}")
-    assert err <= TERMS_TOL, f"{terms['name']} {key}: MJX vs Pinocchio max |diff| = {err:.3g}"
+def test_terms_vs_pinocchio(terms, key, eng):
+    err = np.max(np.abs(terms[eng][key] - terms["pin"][key]))
+    print(f"{terms['name']} {key}: {eng} vs Pinocchio max |diff| = {err:.3g}")
+    assert err <= TERMS_TOL, f"{terms['name']} {key}: {eng} vs Pinocchio max |diff| = {err:.3g}"
 
 
+@pytest.mark.parametrize("eng", ["mjx", "chain"])
 @pytest.mark.parametrize("key", ["p", "J", "M", "c_qr", "G", "jdot_v"])
-def test_terms_mjx_vs_mujoco_c(terms, key):
-    err = np.max(np.abs(terms["mjx"][key] - terms["mjc"][key]))
-    assert err <= TERMS_TOL, f"{terms['name']} {key}: MJX vs MuJoCo C max |diff| = {err:.3g}"
+def test_terms_vs_mujoco_c(terms, key, eng):
+    err = np.max(np.abs(terms[eng][key] - terms["mjc"][key]))
+    assert err <= TERMS_TOL, f"{terms['name']} {key}: {eng} vs MuJoCo C max |diff| = {err:.3g}"
 
 
 def test_terms_are_not_trivial(terms):

@@ -27,6 +27,7 @@ __all__ = [
     "CONTROLLERS",
     "MODE_AXES",
     "FEEDFORWARDS",
+    "ENGINES",
     "JDOTS",
     "MAX_JOINT_SPEED",
     "SINGULAR_INV_COND",
@@ -65,6 +66,9 @@ FEEDFORWARDS = ("full", "gravity")
 # mj_jacDot; the default, cheapest); "jvp" = ``jax.jvp`` of q ↦ J(q)v along q̇ (a second
 # kinematics pass per step; kept as an independent check).
 JDOTS = ("mjx", "jvp")
+# Engines: "mjx" (MuJoCo MJX, the reference), "chain" (structure-of-arrays, fixed-base
+# trees of hinges), "auto" (chain where the model allows it, else mjx).
+ENGINES = ("auto", "mjx", "chain")
 # A rollout is flagged diverged when the state is non-finite or a joint speed exceeds
 # this [rad/s]: no arm of the paper moves faster than a few rad/s.
 MAX_JOINT_SPEED = 1.0e3
@@ -183,7 +187,9 @@ class Config:
       kind: transformation kind of h (``law.KINDS``).
       record: "full" returns every step's ``Obs``; "summary" only the running ``Summary``.
       site: name of the end-effector site.
-      jdot: how J̇·v is computed, one of ``JDOTS``.
+      jdot: how J̇·v is computed by the mjx engine, one of ``JDOTS`` (the chain engine
+        has one closed form).
+      engine: which engine simulates the arm, one of ``ENGINES`` (``engine.backends``).
     """
 
     n_steps: int
@@ -194,6 +200,7 @@ class Config:
     record: str = "full"
     site: str = "ee"
     jdot: str = "mjx"
+    engine: str = "auto"
 
     def __post_init__(self):
         checks.require(
@@ -214,6 +221,7 @@ class Config:
             ("kind", law.KINDS),
             ("record", ("full", "summary")),
             ("jdot", JDOTS),
+            ("engine", ENGINES),
         ):
             val = getattr(self, name)
             if val not in allowed:

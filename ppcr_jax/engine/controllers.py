@@ -1,7 +1,8 @@
 """The controllers, as a registry: name → function of the current state.
 
-Every controller has the signature ``f(m, d, st, params, cfg, sid, bid) -> (u, e, ξ, ρ)``
-(u (nv,) [N·m]; e, ξ, ρ (3,) for the report); the rollout looks its ``cfg.controller`` up
+Every controller has the signature ``f(eng, d, st, params, cfg) -> (u, e, ξ, ρ)``
+(``eng`` an engine of ``backends``, ``d`` its stage at the state; u (nv,) [N·m]; e, ξ, ρ
+(3,) for the report); the rollout looks its ``cfg.controller`` up
 in ``REGISTRY`` at trace time, so the scan holds no if-branches over controllers.
 
 ``proposed``   law (27)-(28): q̇_r = J⁺v_r, s_q = q̇ − q̇_r,
@@ -21,7 +22,7 @@ import jax.numpy as jnp
 from ..core import law
 from ..core.signals import quintic
 from ..core.types import Config, Params
-from . import linalg, model
+from . import linalg
 
 __all__ = ["REGISTRY", "State"]
 
@@ -40,7 +41,7 @@ class State(NamedTuple):
     t_contact: jax.Array  # first instant with ‖F‖ > contact_threshold (inf: none yet)
 
 
-def _proposed(m, d, st: State, params: Params, cfg: Config, sid, bid):
+def _proposed(eng, d, st: State, params: Params, cfg: Config):
     g = params.gains
     pd, pd_dot, _ = quintic(st.t, params.task)
     e = st.p - pd
@@ -54,17 +55,17 @@ def _proposed(m, d, st: State, params: Params, cfg: Config, sid, bid):
     vr, vr_dot = jax.jvp(vr_fn, (st.t, e), (jnp.ones_like(st.t), e_dot.astype(e.dtype)))
     qr = Jp @ vr
     s = st.qd - qr
-    G = model.gravity(m, d)
+    G = eng.gravity(d)
     u = -params.kv * s + params.g_scale * G
     if cfg.feedforward == "full":
-        jdot_qr = model.jdot_times(m, d, sid, bid, qr, cfg.jdot)
+        jdot_qr = eng.jdot_times(d, qr)
         qr_ddot = Jp @ (vr_dot - jdot_qr)
-        c_qr = model.coriolis_times(m, d, qr)
+        c_qr = eng.coriolis_times(d, qr)
         u = u + st.M @ qr_ddot + c_qr
     return u, e, e / rho, rho
 
 
-def _impedance_law(m, d, st: State, params: Params, cfg: Config, sid, bid, kp):
+def _impedance_law(eng, d, st: State, params: Params, cfg: Config, kp):
     imp = params.impedance
     pd, pd_dot, pd_ddot = quintic(st.t, params.task)
     e = st.p - pd  # reported with the paper's sign
@@ -75,9 +76,9 @@ def _impedance_law(m, d, st: State, params: Params, cfg: Config, sid, bid, kp):
     Lam = (V / w) @ V.T
     Lam_half = (V / jnp.sqrt(w)) @ V.T
     Kd = 2.0 * imp.zeta * jnp.sqrt(kp) * Lam_half
-    jdot_qd = model.jdot_times(m, d, sid, bid, st.qd, cfg.jdot)
+    jdot_qd = eng.jdot_times(d, st.qd)
     f = Lam @ (pd_ddot - jdot_qd) + Kd @ err_dot + kp * err
-    G = model.gravity(m, d)
+    G = eng.gravity(d)
     u = st.J.T @ f + st.bias - (1.0 - params.g_scale) * G
     # Null-space damping (redundant arms only; zero for a square J).
     Jbar = Minv_JT @ Lam  # dynamically consistent generalised inverse
@@ -88,14 +89,14 @@ def _impedance_law(m, d, st: State, params: Params, cfg: Config, sid, bid, kp):
     return u, e, e / rho, rho
 
 
-def _impedance(m, d, st: State, params: Params, cfg: Config, sid, bid):
-    return _impedance_law(m, d, st, params, cfg, sid, bid, params.impedance.kp_high)
+def _impedance(eng, d, st: State, params: Params, cfg: Config):
+    return _impedance_law(eng, d, st, params, cfg, params.impedance.kp_high)
 
 
-def _switched(m, d, st: State, params: Params, cfg: Config, sid, bid):
+def _switched(eng, d, st: State, params: Params, cfg: Config):
     imp = params.impedance
     kp = jnp.where(st.t >= st.t_contact + imp.delay, imp.kp_low, imp.kp_high)
-    return _impedance_law(m, d, st, params, cfg, sid, bid, kp)
+    return _impedance_law(eng, d, st, params, cfg, kp)
 
 
 REGISTRY = {"proposed": _proposed, "impedance": _impedance, "switched": _switched}

@@ -4,7 +4,9 @@ One control period = ``substeps`` physics steps of MuJoCo's semi-implicit Euler.
 start of a period the engine's position and velocity stages run once (``model.stages``);
 the controller (``controllers.REGISTRY[cfg.controller]``) reads the quantities of that
 state, and the same pass is then finished (``model.finish``). There is no second forward
-pass per step. Functions here are unbatched; ``rollout_batch`` vmaps over ``Params``.
+pass per step. The engine (``cfg.engine``: MJX or the structure-of-arrays ``chain``) is
+chosen at trace time through ``backends.make``; both give the same rollout (oracle tests).
+Functions here are unbatched; ``rollout_batch`` vmaps over ``Params``.
 """
 
 from __future__ import annotations
@@ -16,8 +18,7 @@ import numpy as np
 from ..core import checks, law, theorem1
 from ..core.signals import external_force, surface_step
 from ..core.types import MAX_JOINT_SPEED, SINGULAR_INV_COND, Config, Obs, Params, Rollout, Summary
-from . import controllers, linalg, model
-from ._mjx import mjx
+from . import backends, controllers, linalg, model
 
 __all__ = ["clear_cache", "program", "rollout", "rollout_batch", "simulate"]
 
@@ -72,38 +73,31 @@ def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
     )
 
 
-def _rollout(m, params: Params, cfg: Config):
-    sid = model.site_id(m, cfg.site)
-    bid = int(np.asarray(m.site_bodyid)[sid])
+def _parts(m, cfg: Config):
+    """(init, period) of the rollout: ``init(params) -> carry`` and
+    ``period(params, carry, i) -> (carry, obs or None)``, both unbatched."""
+    eng = backends.make(m, cfg)
     control = controllers.REGISTRY[cfg.controller]
     h = m.opt.timestep
     dt = h * cfg.substeps
     dtype = h.dtype
-    d0 = mjx.make_data(m)
-    d0 = jax.tree_util.tree_map(
-        lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, d0
-    )
-    # The scan carries only the state (q, q̇): every other Data field is recomputed from it
-    # each step (carrying and freezing the whole Data measured ≈ 4 % slower on arm3).
-    x0 = (params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
 
-    def state(x):
-        return d0.replace(qpos=x[0], qvel=x[1])
-
-    def period(carry, i):
+    # The scan carries only the state (q, q̇): every other quantity is recomputed from it
+    # each step (carrying and freezing MJX's whole Data measured ≈ 4 % slower on arm3).
+    def period(params, carry, i):
         x, summ, t_contact, env = carry
         t = i.astype(dtype) * dt
-        d = model.stages(m, state(x))
-        p, J = model.site_jac(m, d, sid, bid)
-        M = mjx.full_m(m, d)
+        d = eng.stages(*x)
+        p, J = eng.site(d)
+        M = eng.mass(d)
         L = linalg.cholesky(M)
         F = external_force(t, p, params, env[0])
         touched = jnp.linalg.norm(F) > params.impedance.contact_threshold
         t_contact = jnp.where((t_contact == jnp.inf) & touched, t, t_contact)
         st = controllers.State(
-            t=t, p=p, J=J, M=M, L=L, bias=d.qfrc_bias, q=d.qpos, qd=d.qvel, t_contact=t_contact
+            t=t, p=p, J=J, M=M, L=L, bias=eng.bias(d), q=x[0], qd=x[1], t_contact=t_contact
         )
-        u, e, xi, rho = control(m, d, st, params, cfg, sid, bid)
+        u, e, xi, rho = control(eng, d, st, params, cfg)
         pd = p - e
         inv_cond = linalg.inv_cond(J)
         obs = Obs(
@@ -115,25 +109,24 @@ def _rollout(m, params: Params, cfg: Config):
             rho=rho * jnp.ones(3, dtype),
             force=F,
             u=u,
-            q=d.qpos,
-            qd=d.qvel,
+            q=x[0],
+            qd=x[1],
             inv_cond=inv_cond,
             surface=env[0],
         )
-        d_new = model.finish(m, d, u, F, J, L)
+        x_new = eng.finish(d, u, F, J, M, L)
         env_new = surface_step(env, F, t, t_contact, params.wall, h)
 
         def sub(c, j):
             xc, ec = c
             tj = t + j.astype(dtype) * h
-            dc = model.stages(m, state(xc))
-            pj, Jj = model.site_jac(m, dc, sid, bid)
+            dc = eng.stages(*xc)
+            pj, Jj = eng.site(dc)
             Fj = external_force(tj, pj, params, ec[0])
             ec = surface_step(ec, Fj, tj, t_contact, params.wall, h)
-            dn = model.finish(m, dc, u, Fj, Jj, linalg.cholesky(mjx.full_m(m, dc)))
-            return ((dn.qpos, dn.qvel), ec), None
+            Mj = eng.mass(dc)
+            return (eng.finish(dc, u, Fj, Jj, Mj, linalg.cholesky(Mj)), ec), None
 
-        x_new = (d_new.qpos, d_new.qvel)
         if cfg.substeps > 1:
             (x_new, env_new), _ = jax.lax.scan(sub, (x_new, env_new), jnp.arange(1, cfg.substeps))
         ok = (
@@ -156,9 +149,42 @@ def _rollout(m, params: Params, cfg: Config):
             )
         return carry_new, out
 
-    zero = jnp.zeros((), dtype)
-    carry0 = (x0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
-    (_, summ, _, _), obs = jax.lax.scan(period, carry0, jnp.arange(cfg.n_steps))
+    def init(params):
+        x0 = (params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
+        zero = jnp.zeros((), dtype)
+        return (x0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
+
+    return init, period
+
+
+def _rollout(m, params: Params, cfg: Config):
+    init, period = _parts(m, cfg)
+    (_, summ, _, _), obs = jax.lax.scan(
+        lambda c, i: period(params, c, i), init(params), jnp.arange(cfg.n_steps)
+    )
+    return Rollout(obs=obs, summary=summ)
+
+
+def _rollout_batch(m, params: Params, cfg: Config):
+    """``vmap(_rollout)`` with the batch as the trailing axis of every carried and
+    intermediate array (structure of arrays): the scan steps [..., batch] arrays, so each
+    per-rollout scalar is one contiguous [batch] vector. Returns batch-leading leaves."""
+    init, period = _parts(m, cfg)
+
+    def last(x):
+        return jnp.moveaxis(x, 0, -1)
+
+    def first(x):
+        return jnp.moveaxis(x, -1, 0)
+
+    pT = jax.tree_util.tree_map(last, params)
+    carry0 = jax.vmap(init, in_axes=-1, out_axes=-1)(pT)
+    body = jax.vmap(period, in_axes=(-1, -1, None), out_axes=-1)
+    (_, summ, _, _), obs = jax.lax.scan(
+        lambda c, i: body(pT, c, i), carry0, jnp.arange(cfg.n_steps)
+    )
+    summ = jax.tree_util.tree_map(first, summ)
+    obs = None if obs is None else jax.tree_util.tree_map(first, obs)
     return Rollout(obs=obs, summary=summ)
 
 
@@ -200,7 +226,11 @@ def _compiled(m, cfg: Config, batched: bool, reduce=None):
             out = _rollout(m, params, cfg)
             return out if reduce is None else reduce(out)
 
-        return jax.jit(jax.vmap(one) if batched else one)
+        def batch(params):
+            out = _rollout_batch(m, params, cfg)
+            return out if reduce is None else jax.vmap(reduce)(out)
+
+        return jax.jit(batch if batched else one)
 
     return program(m, cfg, ("batch" if batched else "single", reduce), make)
 
@@ -239,6 +269,7 @@ def _validate(m, params: Params, cfg: Config) -> None:
     if np.shape(params.q0)[-1:] != (nq,):
         raise ValueError(f"q0 must have shape (..., {nq}), got {np.shape(params.q0)}")
     model.site_id(m, cfg.site)
+    backends.make(m, cfg)  # an engine that does not cover the model raises here
 
 
 def rollout_batch(m, params: Params, cfg: Config, *, reduce=None):

@@ -186,21 +186,26 @@ class Terms(NamedTuple):
     jdot_v: jax.Array
 
 
-def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx") -> Terms:
+def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx", engine: str = "mjx") -> Terms:
     """The controller's engine quantities at state (q, q̇) for a velocity v (e.g. q̇_r).
 
     Exposed for oracle tests against MuJoCo C and Pinocchio; the rollout uses the same
-    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,); jdot one of ``JDOTS``.
-    Returns ``Terms``.
+    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,); jdot one of ``JDOTS``;
+    engine one of ``ENGINES`` (``backends``). Returns ``Terms``.
     """
-    sid = site_id(m, site)
-    bid = int(np.asarray(m.site_bodyid)[sid])
-    d = mjx.make_data(m).replace(qpos=q, qvel=qd)
-    d = stages(m, d)
-    p, J = site_jac(m, d, sid, bid)
-    c = coriolis_times(m, d, v)
-    G = gravity(m, d)
+    from ..core.types import Config
+    from . import backends
+
     if jdot not in JDOTS:
         raise ValueError(f"jdot must be one of {JDOTS}, got {jdot!r}")
-    jd = jdot_times(m, d, sid, bid, v, jdot)
-    return Terms(p=p, J=J, M=mjx.full_m(m, d), c_qr=c, G=G, jdot_v=jd)
+    eng = backends.make(m, Config(n_steps=1, site=site, jdot=jdot, engine=engine))
+    d = eng.stages(q, qd)
+    p, J = eng.site(d)
+    return Terms(
+        p=p,
+        J=J,
+        M=eng.mass(d),
+        c_qr=eng.coriolis_times(d, v),
+        G=eng.gravity(d),
+        jdot_v=eng.jdot_times(d, v),
+    )
