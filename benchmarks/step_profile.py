@@ -77,7 +77,7 @@ def main(argv=None) -> int:
 
     def upto(level):
         def one(qi, qdi):
-            d = eng.stages(qi, qdi)
+            d = eng.stages(*eng.state(qi, qdi))
             if level == 1:
                 return eng.bias(d)
             p_, J = eng.site(d)
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
             if level == 3:
                 return u, xi
             F = jnp.zeros(3, dtype)
-            qn, qdn = eng.finish(d, u, F, J, M, L)
+            qn, qdn = eng.finish(d, u, F, J, M, L)[:2]
             return qn, qdn, xi
 
         return jax.jit(jax.vmap(one))

@@ -37,6 +37,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import trig
+
 __all__ = [
     "KINDS",
     "Gains",
@@ -178,7 +180,7 @@ def transform(xi, kind: str = "sine"):
     _check_kind(kind)
     x = jnp.clip(xi, -1.0, 1.0)
     if kind == "sine":
-        return jnp.sin(0.5 * jnp.pi * x)
+        return trig.sin(0.5 * jnp.pi * x)
     return 0.5 * (3.0 * x - x**3)
 
 
@@ -188,7 +190,7 @@ def transform_prime(xi, kind: str = "sine"):
     inside = jnp.abs(xi) < 1.0
     x = jnp.clip(xi, -1.0, 1.0)
     if kind == "sine":
-        tp = 0.5 * jnp.pi * jnp.cos(0.5 * jnp.pi * x)
+        tp = 0.5 * jnp.pi * trig.cos(0.5 * jnp.pi * x)
     else:
         tp = 1.5 * (1.0 - x * x)
     return jnp.where(inside, tp, 0.0)
@@ -210,7 +212,7 @@ def h(xi, kind: str = "sine"):
     _check_kind(kind)
     x = jnp.clip(xi, -1.0, 1.0)
     if kind == "sine":
-        val = 0.25 * jnp.pi * jnp.sin(jnp.pi * x)  # sin(π) ≈ 1.2e-16 ≠ 0 in float64
+        val = 0.25 * jnp.pi * trig.sin(jnp.pi * x)  # sin(π) ≈ 1.2e-16 ≠ 0 in float64
     else:
         val = 0.75 * (1.0 - x * x) * (3.0 * x - x**3)
     return jnp.where(jnp.abs(xi) < 1.0, val, 0.0)  # exactly 0 on D^c (10)
@@ -222,7 +224,7 @@ def h_dot(xi, kind: str = "sine"):
     inside = jnp.abs(xi) < 1.0
     x = jnp.clip(xi, -1.0, 1.0)
     if kind == "sine":
-        d = 0.25 * jnp.pi**2 * jnp.cos(jnp.pi * x)
+        d = 0.25 * jnp.pi**2 * trig.cos(jnp.pi * x)
     else:
         d = 0.75 * (3.0 - 12.0 * x * x + 5.0 * x**4)
     return jnp.where(inside, d, 0.0)

@@ -39,10 +39,16 @@ def impact_force(t, imp: Impact):
     return pulse(t, imp.amplitude, imp.t_on, imp.t_off, imp.steepness) * imp.direction
 
 
+def _dot3(a, b):
+    """a · b of two (3,) vectors as elementwise arithmetic (fuses into the step; an XLA
+    reduce would not)."""
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
 def wall_force(t, p, wall: Wall, s=0.0):
     """Force of the spring wall on the end-effector at p [m] (3,) [N]; s [m] is how far
     the surface has moved away (see ``Wall``)."""
-    depth = jnp.maximum(jnp.dot(wall.point - s * wall.normal - p, wall.normal), 0.0)
+    depth = jnp.maximum(_dot3(wall.point - s * wall.normal - p, wall.normal), 0.0)
     active = (t >= wall.t_on) & (t < wall.t_off)
     return jnp.where(active, wall.stiffness * depth, 0.0) * wall.normal
 
@@ -56,7 +62,7 @@ def external_force(t, p, params: Params, s=0.0):
 def surface_step(env, F, t, t_contact, wall: Wall, h):
     """Advance the wall's surface state (s, ṡ) over one physics step h (semi-implicit)."""
     s, sd = env
-    push = jnp.dot(F, wall.normal)  # ≥ 0: the force the robot exerts on the body
+    push = _dot3(F, wall.normal)  # ≥ 0: the force the robot exerts on the body
     acc = jnp.where(wall.mass > 0, push / jnp.where(wall.mass > 0, wall.mass, 1.0), 0.0)
     retreat = t >= t_contact + wall.retreat_delay
     sd = jnp.where(retreat, wall.retreat_speed, sd + h * acc)

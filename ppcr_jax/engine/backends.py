@@ -2,9 +2,10 @@
 ``chain`` (``engine.chain``, structure-of-arrays, for fixed-base trees of hinges).
 
 ``make(m, cfg)`` returns an object with the per-state quantities the rollout and the
-controllers read — ``stages(q, q̇) -> d``, ``site(d) -> (p (3,), J (3, nv))``,
+controllers read — ``state(q, q̇) -> x`` (the tuple the rollout carries: (q, q̇) and what
+the engine keeps with them), ``stages(*x) -> d``, ``site(d) -> (p (3,), J (3, nv))``,
 ``mass(d) -> M``, ``bias(d) -> b(q, q̇)``, ``gravity(d)``, ``coriolis_times(d, v)``,
-``jdot_times(d, v)``, ``finish(d, u, F, J, M, L) -> (q', q̇')`` — so that controllers and
+``jdot_times(d, v)``, ``finish(d, u, F, J, M, L) -> x'`` — so that controllers and
 the loop are written once. ``cfg.engine``: "mjx", "chain", or "auto" (chain where
 ``chain.supports(m)``, else mjx).
 """
@@ -16,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.types import ENGINES, Config
-from . import chain, model
+from . import chain, linalg, model
 from ._mjx import mjx
 
 __all__ = ["Chain", "MJX", "make", "resolve"]
@@ -36,6 +37,9 @@ class MJX:
         self.d0 = jax.tree_util.tree_map(
             lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, d0
         )
+
+    def state(self, q, qd):
+        return (q, qd)
 
     def stages(self, q, qd):
         return model.stages(self.m, self.d0.replace(qpos=q, qvel=qd))
@@ -60,7 +64,7 @@ class MJX:
 
     def finish(self, d, u, F, J, M, L):
         dn = model.finish(self.m, d, u, F, J, L)
-        return dn.qpos, dn.qvel
+        return self.state(dn.qpos, dn.qvel)
 
 
 class Chain:
@@ -73,8 +77,14 @@ class Chain:
         self.sid = model.site_id(m, site)
         self.h = m.opt.timestep
 
-    def stages(self, q, qd):
-        return chain.stages(self.s, q, qd)
+    def state(self, q, qd):
+        """(q, q̇, sin θ, cos θ), θ = q − qpos0: the joints' sines and cosines are computed
+        once, where the state is made, and carried; computed inside the step, XLA would
+        recompute them in every fusion that reads them (measured: 52 copies on arm3)."""
+        return (q, qd, *chain.joint_sincos(self.s, q))
+
+    def stages(self, q, qd, sin_th, cos_th):
+        return chain.stages(self.s, q, qd, sin_th, cos_th)
 
     def site(self, d):
         return chain.site(self.s, d, self.sid)
@@ -95,7 +105,7 @@ class Chain:
         return chain.jdot_times(self.s, d, self.sid, v)
 
     def finish(self, d, u, F, J, M, L):
-        return chain.step(self.s, d, u, J.T @ F, M, L, self.h)
+        return self.state(*chain.step(self.s, d, u, linalg.matvec(J.T, F), M, L, self.h))
 
 
 def resolve(m, engine: str) -> str:

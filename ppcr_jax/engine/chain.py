@@ -40,6 +40,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from ..core import trig
+
 __all__ = ["ChainData", "Spec", "spec", "supports"]
 
 # Model constants closer than this to 0 or ±1 (e.g. cos(π/2) = 6e-17 from a URDF's rpy)
@@ -415,16 +417,24 @@ class ChainData(NamedTuple):
     bias: jax.Array | None = None  # b(q, q̇) (nv,), filled by ``stages``
 
 
-def kinematics(s: Spec, q, qd) -> ChainData:
-    """Forward kinematics and world inertias of every link at q (nq,)."""
-    qs = [q[i] for i in range(s.nq)]
+def joint_sincos(s: Spec, q):
+    """(sin θ, cos θ) (nq,) of the joint angles θ = q − qpos0 (``trig``, vectorised)."""
+    q0 = [0.0] * s.nq
+    for ln in s.links:
+        q0[ln.qadr] = ln.qpos0
+    th = q - jnp.asarray(q0, q.dtype) if any(q0) else q
+    return trig.sincos(th)
+
+
+def kinematics(s: Spec, q, qd, sin_th, cos_th) -> ChainData:
+    """Forward kinematics and world inertias of every link at q (nq,), given
+    ``joint_sincos(s, q)``."""
     R, x, a, o, c, Iw = [], [], [], [], [], []
     for ln in s.links:
         Rp, xp = (_I3, _O3) if ln.parent < 0 else (R[ln.parent], x[ln.parent])
         Rpre = matmul(Rp, ln.R0)
         xpre = vadd(xp, matvec(Rp, ln.x0))
-        th = sub(qs[ln.qadr], ln.qpos0)
-        Ri = matmul(Rpre, hinge_rotation(ln.axis, jnp.cos(th), jnp.sin(th)))
+        Ri = matmul(Rpre, hinge_rotation(ln.axis, cos_th[ln.qadr], sin_th[ln.qadr]))
         oi = vadd(xpre, matvec(Rpre, ln.anchor))
         xi = vsub(oi, matvec(Ri, ln.anchor))
         R.append(Ri)
@@ -575,9 +585,10 @@ def passive(s: Spec, d: ChainData):
     return _stack(out, d.qd.dtype)
 
 
-def stages(s: Spec, q, qd) -> ChainData:
-    """The position stage at (q, q̇) and the plant's bias b(q, q̇) = C(q, q̇)q̇ + G(q)."""
-    d = kinematics(s, q, qd)
+def stages(s: Spec, q, qd, sin_th, cos_th) -> ChainData:
+    """The position stage at (q, q̇) and the plant's bias b(q, q̇) = C(q, q̇)q̇ + G(q);
+    ``sin_th``, ``cos_th`` from ``joint_sincos(s, q)``."""
+    d = kinematics(s, q, qd, sin_th, cos_th)
     return d._replace(bias=rne(s, d, qd, gravity=True))
 
 

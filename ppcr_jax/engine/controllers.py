@@ -51,17 +51,17 @@ def _proposed(eng, d, st: State, params: Params, cfg: Config):
         return law.reference_velocity(t, e_, quintic(t, params.task)[1], g, cfg.kind)
 
     Jp = linalg.pinv(st.J, params.damping)
-    e_dot = st.J @ st.qd - pd_dot
+    e_dot = linalg.matvec(st.J, st.qd) - pd_dot
     vr, vr_dot = jax.jvp(vr_fn, (st.t, e), (jnp.ones_like(st.t), e_dot.astype(e.dtype)))
-    qr = Jp @ vr
+    qr = linalg.matvec(Jp, vr)
     s = st.qd - qr
     G = eng.gravity(d)
     u = -params.kv * s + params.g_scale * G
     if cfg.feedforward == "full":
         jdot_qr = eng.jdot_times(d, qr)
-        qr_ddot = Jp @ (vr_dot - jdot_qr)
+        qr_ddot = linalg.matvec(Jp, vr_dot - jdot_qr)
         c_qr = eng.coriolis_times(d, qr)
-        u = u + st.M @ qr_ddot + c_qr
+        u = u + linalg.matvec(st.M, qr_ddot) + c_qr
     return u, e, e / rho, rho
 
 

@@ -12,7 +12,57 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["cho_solve", "cholesky", "inv_cond", "pinv", "sym3_eigvalsh"]
+__all__ = [
+    "cho_solve",
+    "cholesky",
+    "dot",
+    "gram",
+    "inv_cond",
+    "matvec",
+    "max_abs",
+    "norm",
+    "pinv",
+    "sym3_eigvalsh",
+]
+
+
+# Products and reductions over the small static axes, unrolled: under vmap a ``@`` or
+# ``jnp.max`` over 3 elements becomes an XLA reduce, which the CPU backend runs as a
+# separate library call (YNNPACK) that does not fuse into the step (``perf``: ~4 % of the
+# arm3 rollout in ``ynn::sum_k1``, plus the thread-pool hand-offs around it).
+
+
+def dot(a, b):
+    """a · b for vectors of one static length n. (n,), (n,) -> ()"""
+    return sum((a[i] * b[i] for i in range(1, a.shape[0])), a[0] * b[0])
+
+
+def matvec(A, x):
+    """A x, unrolled. A (m, n), x (n,) -> (m,)"""
+    return jnp.stack([dot(A[i], x) for i in range(A.shape[0])])
+
+
+def gram(J):
+    """J Jᵀ, unrolled. J (m, n) -> (m, m)"""
+    m = J.shape[0]
+    G = [[None] * m for _ in range(m)]
+    for i in range(m):
+        for k in range(i, m):
+            G[i][k] = G[k][i] = dot(J[i], J[k])
+    return jnp.stack([jnp.stack(row) for row in G])
+
+
+def norm(v):
+    """Euclidean norm of a small vector, unrolled. (n,) -> ()"""
+    return jnp.sqrt(dot(v, v))
+
+
+def max_abs(v):
+    """max |v_i| of a small vector, unrolled. (n,) -> ()"""
+    out = jnp.abs(v[0])
+    for i in range(1, v.shape[0]):
+        out = jnp.maximum(out, jnp.abs(v[i]))
+    return out
 
 
 def cholesky(A):
@@ -64,7 +114,7 @@ def sym3_eigvalsh(A):
 
 def inv_cond(J):
     """σ_min/σ_max of the (3, nv) site Jacobian (a diagnostic: no gradient flows)."""
-    A = jax.lax.stop_gradient(J @ J.T)
+    A = jax.lax.stop_gradient(gram(J))
     if A.shape == (3, 3):
         lo, hi = sym3_eigvalsh(A)
     else:
@@ -76,5 +126,5 @@ def inv_cond(J):
 def pinv(J, lam):
     """Damped pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ (= J⁻¹ for square J and λ = 0).
     J (m, n) -> (n, m)."""
-    A = J @ J.T + (lam**2) * jnp.eye(J.shape[0], dtype=J.dtype)
+    A = gram(J) + (lam**2) * jnp.eye(J.shape[0], dtype=J.dtype)
     return cho_solve(cholesky(A), J).T

@@ -52,22 +52,23 @@ def _axis(params: Params):
 def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
     n, t0 = _axis(params)
     after = o.t >= t0
-    e_ax = jnp.abs(jnp.dot(o.e, n))
-    xi_ax = jnp.abs(jnp.dot(o.xi, n))
-    fmag = jnp.linalg.norm(o.force)
-    react = jnp.any(jnp.abs(o.xi) >= 1.0)
+    e_ax = jnp.abs(linalg.dot(o.e, n))
+    xi_ax = jnp.abs(linalg.dot(o.xi, n))
+    fmag = linalg.norm(o.force)
+    xi_max = linalg.max_abs(o.xi)
+    react = xi_max >= 1.0
     better = fmag > s.peak_force
     return Summary(
         max_abs_e=jnp.maximum(s.max_abs_e, jnp.where(after, e_ax, 0.0)),
         max_abs_xi=jnp.maximum(s.max_abs_xi, jnp.where(after, xi_ax, 0.0)),
-        max_abs_xi_all=jnp.maximum(s.max_abs_xi_all, jnp.max(jnp.abs(o.xi))),
-        max_abs_e_all=jnp.maximum(s.max_abs_e_all, jnp.max(jnp.abs(o.e))),
+        max_abs_xi_all=jnp.maximum(s.max_abs_xi_all, xi_max),
+        max_abs_e_all=jnp.maximum(s.max_abs_e_all, linalg.max_abs(o.e)),
         peak_force=jnp.where(better, fmag, s.peak_force),
         t_peak_force=jnp.where(better, o.t, s.t_peak_force),
         reaction_time=s.reaction_time + jnp.where(react, dt, 0.0),
         last_reaction_t=jnp.where(react, o.t, s.last_reaction_t),
         min_inv_cond=jnp.minimum(s.min_inv_cond, o.inv_cond),
-        max_abs_u=jnp.maximum(s.max_abs_u, jnp.max(jnp.abs(o.u))),
+        max_abs_u=jnp.maximum(s.max_abs_u, linalg.max_abs(o.u)),
         singular=s.singular | (o.inv_cond < SINGULAR_INV_COND),
         diverged=s.diverged | diverged,
     )
@@ -82,8 +83,9 @@ def _parts(m, cfg: Config):
     dt = h * cfg.substeps
     dtype = h.dtype
 
-    # The scan carries only the state (q, q̇): every other quantity is recomputed from it
-    # each step (carrying and freezing MJX's whole Data measured ≈ 4 % slower on arm3).
+    # The scan carries only the state x = eng.state(q, q̇) (MJX: (q, q̇); chain: also the
+    # joints' sin/cos): every other quantity is recomputed from it each step (carrying and
+    # freezing MJX's whole Data measured ≈ 4 % slower on arm3).
     def period(params, carry, i):
         x, summ, t_contact, env = carry
         t = i.astype(dtype) * dt
@@ -92,7 +94,7 @@ def _parts(m, cfg: Config):
         M = eng.mass(d)
         L = linalg.cholesky(M)
         F = external_force(t, p, params, env[0])
-        touched = jnp.linalg.norm(F) > params.impedance.contact_threshold
+        touched = linalg.norm(F) > params.impedance.contact_threshold
         t_contact = jnp.where((t_contact == jnp.inf) & touched, t, t_contact)
         st = controllers.State(
             t=t, p=p, J=J, M=M, L=L, bias=eng.bias(d), q=x[0], qd=x[1], t_contact=t_contact
@@ -130,9 +132,8 @@ def _parts(m, cfg: Config):
         if cfg.substeps > 1:
             (x_new, env_new), _ = jax.lax.scan(sub, (x_new, env_new), jnp.arange(1, cfg.substeps))
         ok = (
-            jnp.all(jnp.isfinite(x_new[0]))
-            & jnp.all(jnp.isfinite(x_new[1]))
-            & jnp.all(jnp.abs(x_new[1]) < MAX_JOINT_SPEED)
+            jnp.isfinite(linalg.dot(x_new[0], x_new[0]))  # NaN/inf in any entry
+            & (linalg.max_abs(x_new[1]) < MAX_JOINT_SPEED)  # False for NaN too
             & ~summ.diverged
         )
         # A diverged rollout is frozen at its last good state: flagged, never NaN.
@@ -150,7 +151,7 @@ def _parts(m, cfg: Config):
         return carry_new, out
 
     def init(params):
-        x0 = (params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
+        x0 = eng.state(params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
         zero = jnp.zeros((), dtype)
         return (x0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
 

@@ -199,7 +199,7 @@ def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx", engine: str
     if jdot not in JDOTS:
         raise ValueError(f"jdot must be one of {JDOTS}, got {jdot!r}")
     eng = backends.make(m, Config(n_steps=1, site=site, jdot=jdot, engine=engine))
-    d = eng.stages(q, qd)
+    d = eng.stages(*eng.state(q, qd))
     p, J = eng.site(d)
     return Terms(
         p=p,
