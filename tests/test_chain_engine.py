@@ -39,9 +39,7 @@ CASES = {
 
 def _rollouts(robot, controller, substeps, n_steps):
     r = robots.get(robot)
-    mjm = r.load()
-    mjm.opt.timestep = 0.001 / substeps
-    m = engine.make_model(mjm, jnp.float64)
+    m = engine.make_model(r.load(), jnp.float64, dt=0.001, substeps=substeps)
     p = types.broadcast(r.params(jnp.float64), len(FORCES))
     p = types.replace(p, **{"impact.amplitude": np.array(FORCES)})
     out = {}

@@ -42,7 +42,7 @@ import numpy as np
 
 from ..core import trig
 
-__all__ = ["ChainData", "Spec", "spec", "supports"]
+__all__ = ["ChainData", "Spec", "clear_cache", "spec", "supports"]
 
 # Model constants closer than this to 0 or ±1 (e.g. cos(π/2) = 6e-17 from a URDF's rpy)
 # are snapped, so that they fold away; a change of ≤ 1e-14 in a unit rotation or an
@@ -270,7 +270,12 @@ def supports(m) -> bool:
     return not _unsupported(m)
 
 
-_SPECS: dict = {}
+_SPECS: dict = {}  # id(model) -> (model, Spec); the model kept so that its id stays unique
+
+
+def clear_cache() -> None:
+    """Forget the cached ``Spec`` of every model (``engine.clear_cache`` calls this)."""
+    _SPECS.clear()
 
 
 def spec(m) -> Spec:

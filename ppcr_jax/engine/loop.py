@@ -18,7 +18,7 @@ import numpy as np
 from ..core import checks, law, theorem1
 from ..core.signals import external_force, surface_step
 from ..core.types import MAX_JOINT_SPEED, SINGULAR_INV_COND, Config, Obs, Params, Rollout, Summary
-from . import backends, controllers, linalg, model
+from . import backends, chain, controllers, linalg, model
 
 __all__ = ["clear_cache", "program", "rollout", "rollout_batch", "simulate"]
 
@@ -237,8 +237,9 @@ def _compiled(m, cfg: Config, batched: bool, reduce=None):
 
 
 def clear_cache() -> None:
-    """Forget every compiled program (and the models they hold)."""
+    """Forget every compiled program (and the models they and the chain engine hold)."""
     _COMPILED.clear()
+    chain.clear_cache()
 
 
 def rollout(m, params: Params, cfg: Config) -> Rollout:

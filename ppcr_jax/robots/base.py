@@ -7,6 +7,7 @@ accepts its name. Nothing about a robot lives outside its ``Robot`` value.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 import pathlib
@@ -119,8 +120,9 @@ class Robot:
     # -- the asset
     def load(self) -> mujoco.MjModel:
         """The MuJoCo C model (``mujoco.MjModel``), checked against the asset contract
-        (``check_contract``). Pass it to ``engine.make_model`` for MJX."""
-        model = _load_checked(self.mjcf, self.site, self.name)
+        (``check_contract``). Pass it to ``engine.make_model`` for MJX. Each call returns
+        its own copy of the (cached) parsed model, so changing it changes nothing else."""
+        model = copy.copy(_load_checked(self.mjcf, self.site, self.name))
         if model.nq != len(self.q0):
             raise ValueError(f"robot {self.name!r}: q0 has {len(self.q0)} entries, nq = {model.nq}")
         check_q0(model, self.q0, self.name)
