@@ -10,8 +10,9 @@ Usage:
   python benchmarks/science.py record OUT.json
   python benchmarks/science.py compare BASELINE.json [NEW.json]   (NEW: run now)
 
-``compare`` prints every number that differs by more than REL_TOL (relative) — or, for the
-tuner's gains, in its 4 printed significant digits — and exits 1 if any does.
+``compare`` prints every number that differs by more than REL_TOL (relative) and ABS_TOL
+(absolute) — or, for the tuner's gains, in its 4 printed significant digits — and exits 1
+if any does.
 """
 
 from __future__ import annotations
@@ -26,6 +27,11 @@ import tempfile
 # Same science means equal to round-off: float64 rollouts of the same program agree to
 # ~1e-15; 1e-9 leaves room for a reordered sum in a restructured (but equivalent) program.
 REL_TOL = 1e-9
+# Numbers that are themselves round-off (a final |e| of 1e-16 m, a joint range of 3e-19
+# deg) have no relative precision: they differ only if also by more than ABS_TOL (in the
+# quantities' SI units / degrees; 1e-12 is above the ~1e-16 of float64 round-off at these
+# scales and far below anything physical: ρ∞ is ~1e-3 m, forces ~1-100 N).
+ABS_TOL = 1e-12
 TUNER_DIGITS = 4  # the tuner's gains are compared at the digits its report prints
 # keys whose values are timings or paths, not science
 SKIP = ("seconds", "time_s", "wall_s", "figures", "compile_s", "elapsed")
@@ -101,7 +107,7 @@ def compare(old: dict, new: dict, sections=None) -> list[str]:
             if math.isnan(va) and math.isnan(vb):
                 continue
             scale = max(abs(va), abs(vb), 1e-300)
-            if abs(va - vb) / scale > REL_TOL and abs(va - vb) > 1e-300:
+            if abs(va - vb) / scale > REL_TOL and abs(va - vb) > ABS_TOL:
                 bad.append(f"{sec}: {key}: {va!r} -> {vb!r} (rel {abs(va - vb) / scale:.2e})")
     return bad
 
@@ -128,7 +134,10 @@ def main(argv=None) -> int:
     n = sum(1 for s in old for _ in _flatten(old[s]))
     for line in bad:
         print(line)
-    print(f"{n} numbers compared, {len(bad)} differ (rel tol {REL_TOL:g}; tuner 4 digits)")
+    print(
+        f"{n} numbers compared, {len(bad)} differ (rel tol {REL_TOL:g}, abs tol {ABS_TOL:g}; "
+        "tuner 4 digits)"
+    )
     return 1 if bad else 0
 
 
