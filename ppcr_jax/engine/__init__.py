@@ -1,7 +1,9 @@
-"""The MJX engine: per-step model quantities, small linear algebra, the controllers, the
-rollout and its one compiled-program cache.
+"""The engines (MJX and the structure-of-arrays ``chain``): per-step model quantities,
+small linear algebra, the controllers, the rollout and its one compiled-program cache.
 
-``model``        ``make_model``, the engine stages, J, M, C(q, q̇)v, G, J̇v, ``dynamics_terms``
+``backends``     the engine interface: ``make(m, cfg)`` → MJX or Chain (``cfg.engine``)
+``chain``        fixed-base trees of hinges in scalar arithmetic (the default where it applies)
+``model``        ``make_model``, MJX's stages, J, M, C(q, q̇)v, G, J̇v, ``dynamics_terms``
 ``linalg``       unrolled Cholesky/solve, damped pseudo-inverse, 3 × 3 eigenvalues
 ``controllers``  ``REGISTRY``: "proposed" (27)-(28), "impedance", "switched"
 ``loop``         ``rollout``, ``rollout_batch``, ``simulate``, ``program``, ``clear_cache``

@@ -457,13 +457,6 @@ def _stack(v, dtype):
     return jnp.stack([jnp.asarray(e, dtype) for e in v])
 
 
-def _dof_vector(s: Spec, per_link, dtype):
-    out = [0.0] * s.nv
-    for ln, val in zip(s.links, per_link, strict=True):
-        out[ln.dof] = val
-    return _stack(out, dtype)
-
-
 def site(s: Spec, d: ChainData, sid: int):
     """Site position p (3,) [m] and translational Jacobian J (3, nv)."""
     dtype = d.qd.dtype

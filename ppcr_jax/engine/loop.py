@@ -1,4 +1,4 @@
-"""The MJX closed loop: one rollout of the controller on an arm, and its program cache.
+"""The closed loop: one rollout of the controller on an arm (either engine), and its program cache.
 
 One control period = ``substeps`` physics steps of MuJoCo's semi-implicit Euler. At the
 start of a period the engine's position and velocity stages run once (``model.stages``);
