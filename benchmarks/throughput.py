@@ -16,7 +16,8 @@ rollout of ``engine.rollout_batch`` (controller "proposed", feedforward "full",
   (the better of the two is that point's peer and ``ratio_vs_peer`` divides by it;
   ``peer_env_steps_per_s`` is the robot's best). ``run.points`` also has both rates per
   process-CPU second and their ratio, which depend less on other load on the machine;
-* the sharded figure: batch 4096, float32, arm3 with the batch sharded over 2 host CPU
+* the sharded figures: batch 4096, each of ``--dtypes``, the first of ``--engines``, arm3
+  with the batch sharded over 2 host CPU
   devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2`` set before JAX starts;
   ``NamedSharding`` over a 1-D mesh of ``jax.devices()``, ``PartitionSpec("batch")`` on
   every parameter leaf's leading axis, the model replicated);
@@ -636,8 +637,10 @@ def _table(result):
                 f"{_fmt(r['env_steps_per_s'], '>13,.0f')}   (the same loop in C + MuJoCo C, "
                 f"float64, {th} thread{'s' if th > 1 else ''})"
             )
-    if run.get("sharded"):
-        row(run["sharded"], f"  (sharded over {run['sharded'].get('devices')} CPU devices)")
+    for sh in (
+        run.get("sharded_all") or {"": run["sharded"]} if run.get("sharded") else {}
+    ).values():
+        row(sh, f"  (sharded over {sh.get('devices')} CPU devices)")
     if run.get("float32_x64_off"):
         row(run["float32_x64_off"], "  (x64 off)")
     if run.get("native_skipped"):
@@ -651,7 +654,7 @@ def _table(result):
             for pt in by_b.values()
             if pt.get("env_steps_per_s")
         ]
-        extra = [run.get("sharded"), run.get("float32_x64_off")]
+        extra = [*(run.get("sharded_all") or {}).values(), run.get("float32_x64_off")]
         best += [pt for pt in extra if pt and pt["robot"] == robot and pt.get("env_steps_per_s")]
         line = f"{robot}: strongest peer = {sp['peer']} ({sp['env_steps_per_s']:,.0f} env-steps/s)"
         if best:
@@ -760,30 +763,36 @@ def main(argv=None):
         "native_steps": args.native_steps,
         "native_reps": args.native_reps,
     }
-    ref = points.get("arm3", {}).get("float32", {}).get(str(SHARDED_BATCH))
     if not args.no_sharded:
-        n = ref["steps"] if ref else _steps_for(SHARDED_BATCH, None, args)
-        # Two devices should not be 10x slower than one.
-        t = max(ref["call_s"]) if ref and ref.get("call_s") else args.point_timeout / 10
-        log(f"[arm3 float32 {SHARDED_BATCH} sharded] {n} steps, {SHARDED_DEVICES} devices ...")
-        sh = _run_point(
-            args,
-            "arm3",
-            f"float32/{args.engines[0]}",
-            SHARDED_BATCH,
-            n,
-            sharded=True,
-            point_timeout=max(120.0, 10.0 * t),
-        )
-        entry = {
-            str(SHARDED_BATCH): sh.get("env_steps_per_s"),
-            "devices": sh.get("devices", SHARDED_DEVICES),
-        }
-        if sh.get("error"):
-            entry["error"] = sh["error"]
-        result["sharded_env_steps_per_s"] = {"arm3": {f"float32/{args.engines[0]}": entry}}
-        _add_native_ratios(sh, natives.get("arm3"))
-        run["sharded"] = sh
+        # arm3 at SHARDED_BATCH over both cores, in each precision, on the first engine.
+        result["sharded_env_steps_per_s"] = {"arm3": {}}
+        run["sharded_all"] = {}
+        for base in dict.fromkeys(d.split("/")[0] for d in args.dtypes):
+            key = f"{base}/{args.engines[0]}"
+            ref = points.get("arm3", {}).get(key, {}).get(str(SHARDED_BATCH))
+            n = ref["steps"] if ref else _steps_for(SHARDED_BATCH, None, args)
+            # Two devices should not be 10x slower than one.
+            t = max(ref["call_s"]) if ref and ref.get("call_s") else args.point_timeout / 10
+            log(f"[arm3 {key} {SHARDED_BATCH} sharded] {n} steps, {SHARDED_DEVICES} devices ...")
+            sh = _run_point(
+                args,
+                "arm3",
+                key,
+                SHARDED_BATCH,
+                n,
+                sharded=True,
+                point_timeout=max(120.0, 10.0 * t),
+            )
+            entry = {
+                str(SHARDED_BATCH): sh.get("env_steps_per_s"),
+                "devices": sh.get("devices", SHARDED_DEVICES),
+            }
+            if sh.get("error"):
+                entry["error"] = sh["error"]
+            result["sharded_env_steps_per_s"]["arm3"][key] = entry
+            _add_native_ratios(sh, natives.get("arm3"))
+            run["sharded_all"][key] = sh
+            run.setdefault("sharded", sh)  # the first precision's, as before
     if args.float32_x64_off and "arm3" in args.robots:
         b = max(args.batches)
         r = points["arm3"].get(f"float32/{args.engines[0]}", {}).get(str(b))

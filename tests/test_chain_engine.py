@@ -51,7 +51,15 @@ def _rollouts(robot, controller, substeps, n_steps):
     return out
 
 
-@pytest.fixture(scope="module", params=list(CASES))
+# The Panda case compiles both engines for a 7-DOF arm (~45 s): slow. The default run
+# still checks the Panda's chain rollout against MuJoCo C (test_oracles_urdf.py).
+SLOW_CASES = {"panda-proposed"}
+
+
+@pytest.fixture(
+    scope="module",
+    params=[pytest.param(c, marks=pytest.mark.slow) if c in SLOW_CASES else c for c in CASES],
+)
 def pair(request):
     return request.param, _rollouts(*CASES[request.param])
 
