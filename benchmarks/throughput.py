@@ -637,9 +637,7 @@ def _table(result):
                 f"{_fmt(r['env_steps_per_s'], '>13,.0f')}   (the same loop in C + MuJoCo C, "
                 f"float64, {th} thread{'s' if th > 1 else ''})"
             )
-    for sh in (
-        run.get("sharded_all") or {"": run["sharded"]} if run.get("sharded") else {}
-    ).values():
+    for sh in (run.get("sharded_all") or {}).values():
         row(sh, f"  (sharded over {sh.get('devices')} CPU devices)")
     if run.get("float32_x64_off"):
         row(run["float32_x64_off"], "  (x64 off)")

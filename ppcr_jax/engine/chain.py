@@ -41,6 +41,7 @@ import mujoco
 import numpy as np
 
 from ..core import trig
+from . import linalg
 
 __all__ = ["ChainData", "Spec", "clear_cache", "spec", "supports"]
 
@@ -600,8 +601,6 @@ def step(s: Spec, d: ChainData, u, qfrc_applied, M, L, h):
     """One semi-implicit Euler step of MuJoCo (damping implicit unless ``eulerdamp`` is
     disabled): M q̈ = passive − b + actuation + applied, q̇' = q̇ + h q̈, q' = q + h q̇'.
     M (nv, nv) and its Cholesky factor L; h: the physics step [s]. -> (q', q̇')"""
-    from . import linalg
-
     f = passive(s, d) - d.bias + actuation(s, u) + qfrc_applied
     if s.eulerdamp:
         L = linalg.cholesky(M + jnp.diag(h * jnp.asarray(s.damping, d.qd.dtype)))

@@ -18,7 +18,6 @@ import mujoco
 import numpy as np
 
 from ..core import checks
-from ..core.types import JDOTS
 from . import linalg
 from ._mjx import mjx
 
@@ -196,8 +195,6 @@ def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx", engine: str
     from ..core.types import Config
     from . import backends
 
-    if jdot not in JDOTS:
-        raise ValueError(f"jdot must be one of {JDOTS}, got {jdot!r}")
     eng = backends.make(m, Config(n_steps=1, site=site, jdot=jdot, engine=engine))
     d = eng.stages(*eng.state(q, qd))
     p, J = eng.site(d)
