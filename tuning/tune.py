@@ -9,7 +9,10 @@ A config has ``defaults`` (f_ref, scenario, robot, dt, theorem1 — any ``make_p
 keyword; robot a registered name, scenario one with a force pulse) and ``cases``, each
 with name, threshold [N], stiffness [N/m], tune (list of gains) and optionally
 method ("grad" or "grid": overrides ``--method`` for that case), expect_feasible (a
-bool, or {theorem1 model: bool}) and per-case overrides of the defaults.
+bool, or {theorem1 model: bool}) and per-case overrides of the defaults. A case with
+``plant`` (a plant spec, ``ppcr_jax.core.plantspec``) is tuned robustly
+(``tuning.robust.tune_robust``: ``quantile``, ``samples``, ``validate`` keys; its
+validation on fresh plants replaces ``--verify``).
 ``--theorem1`` overrides the config's Theorem-1 model.
 
 ``--verify`` re-simulates the returned gains with a fresh ``analysis.stiffness_curve``
@@ -34,7 +37,9 @@ from ppcr_jax import runtime
 runtime.configure("float64")  # x64, the compilation cache, XLA's CPU flag
 
 from ppcr_jax import tuning  # noqa: E402
+from ppcr_jax.core import plantspec  # noqa: E402
 from ppcr_jax.tuning.result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N  # noqa: E402
+from ppcr_jax.tuning.robust import tune_robust  # noqa: E402
 
 KEYS = ("f_ref", "scenario", "robot", "dt", "theorem1", "duration", "axis")
 
@@ -62,6 +67,9 @@ def run_case(
     kw = {k: v for k, v in {**defaults, **case}.items() if k in KEYS}
     if theorem1 is not None:
         kw["theorem1"] = theorem1
+    spec = plantspec.parse(case["plant"]) if "plant" in case else None
+    if spec is not None:
+        kw["max_delay"] = spec.max_delay
     problem = tuning.make_problem(
         case["threshold"], case["stiffness"], tune=case.get("tune", tuning.DEFAULT_TUNE), **kw
     )
@@ -71,7 +79,25 @@ def run_case(
         methods = (case["method"],)
     for method in methods:
         extra = {"max_iter": max_iter} if method == "grad" else {}
-        res = tuning.tune(m, problem, method, **extra).to_dict(history=True)
+        if spec is not None:  # robust: the targets hold on a quantile of sampled plants
+            rres = tune_robust(
+                m,
+                problem,
+                spec,
+                quantile=case.get("quantile", 0.95),
+                samples=case.get("samples", 32),
+                validate=case.get("validate", 256),
+                method=method,
+                progress=lambda msg: print(f"  {msg}", file=sys.stderr, flush=True),
+                **extra,
+            )
+            res = rres.nominal.to_dict(history=True)
+            res["feasible"] = rres.feasible
+            res["robust"] = {k: v for k, v in rres.to_dict().items() if k != "nominal"}
+            verify_this = False  # the validation on fresh plants is the independent check
+        else:
+            res = tuning.tune(m, problem, method, **extra).to_dict(history=True)
+            verify_this = verify
         rec = {
             "case": case["name"],
             "robot": problem.robot.name,
@@ -79,7 +105,7 @@ def run_case(
             "theorem1": problem.theorem1,
             **res,
         }
-        if verify and res["feasible"]:
+        if verify_this and res["feasible"]:
             t0 = time.perf_counter()
             thr, K, _ = tuning.resimulate(
                 res["gains"],
@@ -104,7 +130,7 @@ def run_case(
         if isinstance(expect, dict):
             expect = expect.get(problem.theorem1)
         ok = expect is None or res["feasible"] == expect
-        if verify and res["feasible"]:
+        if verify_this and res["feasible"]:
             ok = ok and rec["resimulated"]["within_acceptance"]
         rec["as_expected"] = bool(ok)
         out.append(rec)

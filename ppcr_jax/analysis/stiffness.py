@@ -201,6 +201,7 @@ def stiffness_curve(
     substeps: int = 1,
     feedforward: str = "full",
     mode_axes: str = "axis",
+    max_delay: int = 0,
 ) -> StiffnessResult:
     """Fig. 6: pulses of amplitude ``forces`` along ``axis``; stiffness, modes, threshold.
 
@@ -217,6 +218,8 @@ def stiffness_curve(
         that takes any axis out of its funnel). ``max_abs_xi_all`` spans the whole run, so
         "any" assumes the arm is inside its funnel before the pulse (true for the
         defaults: e(0) inside ρ0 and, on the LWR4+, e(0) = 0).
+      max_delay: ``Config.max_delay`` for a perturbed plant in ``params.plant`` (≥ its
+        delay).
     Returns:
       ``StiffnessResult``. Threshold bisection reuses the compiled batch of size n.
     """
@@ -241,6 +244,7 @@ def stiffness_curve(
         feedforward=feedforward,
         record="summary",
         site=site,
+        max_delay=max_delay,
     )
     n = forces.size
     base = replace(params, **{"impact.direction": direction})

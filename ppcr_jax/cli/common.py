@@ -8,10 +8,13 @@ import sys
 __all__ = [
     "Parser",
     "add_gain_args",
+    "add_plant_arg",
     "add_robot_args",
     "apply_gains",
     "dumps",
+    "load_plant_spec",
     "parse_kv",
+    "plant_defaults",
     "resolve_robot",
 ]
 
@@ -153,3 +156,45 @@ def resolve_robot(args, dt: float = 1e-3) -> str:
     robot = load(getattr(args, f), point, lock=lock, q0_deg=q0_deg, dt=dt)
     robots.register(robot, replace=True)
     return robot.name
+
+
+PLANT_HELP = (
+    "the plant that differs from the controller's model: key=value,... (e.g. "
+    "payload=0:1.5,payload_com=0.1,link_mass=0.1,coulomb=0:0.5,viscous=0:0.1,delay=0:2,"
+    "q_counts=2**19,q_noise=1e-5,qd_filter_hz=100) or a .json/.toml file of the same keys; "
+    "a:b is a uniform range; torque/rate/speed limits default to the robot's own (see "
+    "ppcr_jax.core.plantspec for every key and unit)"
+)
+
+
+def add_plant_arg(p: argparse.ArgumentParser, required: bool = False, what: str = "") -> None:
+    """``--plant SPEC`` (``core.plantspec``)."""
+    p.add_argument(
+        "--plant", metavar="SPEC", default=None, required=required, help=PLANT_HELP + what
+    )
+
+
+def load_plant_spec(text: str):
+    """``--plant``: a ``PlantSpec`` from text or a file; ``ValueError`` naming the flag."""
+    from ..core import plantspec
+    from ..core.types import MAX_DELAY
+
+    try:
+        spec = plantspec.load(text)
+    except FileNotFoundError as exc:
+        raise ValueError(f"--plant: no such file {exc.filename or text!r}") from None
+    except ValueError as exc:
+        raise ValueError(f"--plant: {exc}") from None
+    if spec.max_delay > MAX_DELAY:
+        raise ValueError(
+            f"--plant: delay must be at most {MAX_DELAY} control periods, got {spec.max_delay}"
+        )
+    return spec
+
+
+def plant_defaults(robot) -> dict:
+    """The robot's own limits for ``PlantSpec.sample(defaults=...)``."""
+    from .. import robots
+
+    lim = robots.limits(robot)
+    return {"tau_max": lim.tau_max, "tau_rate": lim.tau_rate, "speed_limit": lim.speed_limit}

@@ -6,7 +6,16 @@ from __future__ import annotations
 import os
 import sys
 
-from .common import add_gain_args, add_robot_args, apply_gains, dumps, resolve_robot
+from .common import (
+    add_gain_args,
+    add_plant_arg,
+    add_robot_args,
+    apply_gains,
+    dumps,
+    load_plant_spec,
+    plant_defaults,
+    resolve_robot,
+)
 
 
 def add_parser(sub) -> None:
@@ -50,6 +59,10 @@ def add_parser(sub) -> None:
         default=None,
         help="a gains file of ppcr tune --save: its robot, dt, scenario and gains (flags given "
         "here override them)",
+    )
+    add_plant_arg(
+        s,
+        what="; here one plant: the centre of each range (ppcr robustness samples the spec)",
     )
     s.add_argument("--json", action="store_true", help="print one JSON object (NaN as null)")
     s.add_argument("--plot", metavar="DIR", default=None, help="write Figs. 4-6 as PNG")
@@ -95,6 +108,13 @@ def cmd_stiffness(args) -> int:
             f"{rb.name}), got {duration:g} s"
         )
     analysis.check_gains(rb, params, args.dt)
+    spec = None
+    if args.plant is not None:
+        if args.plot:
+            raise ValueError("--plot goes without --plant (the figures show the ideal plant)")
+        spec = load_plant_spec(args.plant)
+        nominal = spec.nominal(int(su.m.nv), plant_defaults(rb), dtype=dtype)
+        params = params._replace(plant=nominal)
     res = analysis.stiffness_curve(
         su.m,
         params,
@@ -104,6 +124,7 @@ def cmd_stiffness(args) -> int:
         duration=duration,
         feedforward=feedforward,
         mode_axes=su.mode_axes,
+        max_delay=0 if spec is None else spec.max_delay,
     )
     n_div = int(np.sum(res.diverged))
     if n_div:
@@ -127,6 +148,8 @@ def cmd_stiffness(args) -> int:
         "kv": np.asarray(params.kv).tolist(),
         "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
         "robot_notes": list(rb.notes),
+        "engine": "auto",
+        "plant": None if spec is None else spec.describe() + " (the centre of each range)",
     }
     if args.plot:
         out["figures"] = _figures(args.plot, su, params, res, forces, axis, duration, feedforward)
@@ -173,8 +196,9 @@ def _apply_gains_file(args) -> None:
     for flag in ("k", "ks", "rho0", "rho_inf", "l"):
         if getattr(args, flag) is None:
             setattr(args, flag, float(g[flag]))
-    if args.kv is None:
-        args.kv = repr(float(g["kv"]))
+    if args.kv is None:  # K_v itself (kv is a scale on the pattern the file was tuned on)
+        vec = d.get("kv_vector")
+        args.kv = ",".join(map(repr, vec)) if vec and len(vec) > 1 else repr(float(g["kv"]))
 
 
 def _figures(folder, su, params, res, forces, axis, duration, feedforward) -> list[str]:
@@ -225,6 +249,8 @@ def _print(out: dict, res) -> None:
     by = "any axis" if out["mode_axes"] == "any" else "the force axis"
     for line in out["robot_notes"]:
         print(line)
+    if out.get("plant"):
+        print(f"plant != model: {out['plant']}")
     print(
         f"{out['robot']}: {out['axis']}-pulses ({out['scenario']}), {out['feedforward']} "
         f"feed-forward, {out['duration_s']:g} s, mode from {by}"

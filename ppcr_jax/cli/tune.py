@@ -129,6 +129,30 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="R1,R2",
         help="regions of the report's speed table (default: --region, lower_arm, chest, back)",
     )
+    from .common import add_plant_arg
+
+    rg = p.add_argument_group(
+        "robust tuning: the targets must hold on sampled plants (plant != model), not on "
+        "the nominal one"
+    )
+    add_plant_arg(rg)
+    rg.add_argument(
+        "--quantile",
+        type=float,
+        default=None,
+        help="fraction of plants that must meet both targets (threshold >= target - 1 N, K "
+        "within +-10 %%), in (0, 1] (default 0.95 with --plant)",
+    )
+    rg.add_argument("--worst", action="store_true", help="every tuning plant must meet them")
+    rg.add_argument("--samples", type=int, default=32, help="tuning plants (32)")
+    rg.add_argument(
+        "--validate",
+        type=int,
+        default=256,
+        metavar="M",
+        help="fresh plants the tuner never saw, for the final check (256; 0: none)",
+    )
+    rg.add_argument("--seed", type=int, default=0, help="the tuning plants' seed (0)")
     p.add_argument(
         "--save",
         metavar="FILE",
@@ -168,6 +192,9 @@ def cmd_tune(args) -> int:
     if args.max_iter < 0:
         raise ValueError(f"--max-iter must be >= 0, got {args.max_iter}")
     safety = _check_safety_args(args)
+    spec = _check_robust_args(args)
+    if spec is not None and safety:
+        raise ValueError("--plant goes without --region (robust collision tuning is not built)")
     if args.save is not None:
         _writable_file(args.save, "--save")
     if not args.quiet and not any(isinstance(h, _StderrHandler) for h in log.handlers):
@@ -186,6 +213,7 @@ def cmd_tune(args) -> int:
         dt=args.dt,
         theorem1=args.theorem1,
         axis=args.axis,
+        max_delay=0 if spec is None else spec.max_delay,
     )
     m = setup(problem.robot, problem.dt)
     if args.optimizer not in OPTIMIZERS:
@@ -195,6 +223,8 @@ def cmd_tune(args) -> int:
     kw = {"max_iter": args.max_iter, "optimizer": args.optimizer} if args.method == "grad" else {}
     if safety:
         return _tune_safe(args, problem, m, kw)
+    if spec is not None:
+        return _tune_robust(args, problem, m, spec, kw)
     res = tune(m, problem, args.method, **kw)
     if args.save:
         _save(args, problem, res.to_dict())
@@ -357,3 +387,96 @@ def _tune_safe(args, problem, m, kw) -> int:
     if args.report:
         print(f"wrote {args.report}/safety.md, safety.json, safety_force.png")
     return 0 if sres.feasible else 1
+
+
+def _check_robust_args(args):
+    """Validate the robust-tuning flags; the ``PlantSpec`` (None without --plant)."""
+    from .common import load_plant_spec
+
+    given = [f for f in ("quantile",) if getattr(args, f) is not None]
+    if args.worst:
+        given.append("worst")
+    if args.plant is None:
+        if given:
+            raise ValueError(f"--{given[0]} goes with --plant")
+        return None
+    if args.worst and args.quantile is not None:
+        raise ValueError("give --quantile or --worst, not both")
+    if args.quantile is not None and not 0.0 < args.quantile <= 1.0:
+        raise ValueError(f"--quantile must be in (0, 1], got {args.quantile}")
+    if args.samples < 1:
+        raise ValueError(f"--samples must be >= 1, got {args.samples}")
+    if args.validate < 0:
+        raise ValueError(f"--validate must be >= 0, got {args.validate}")
+    if args.seed < 0:
+        raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if not args.worst and args.quantile is None:
+        args.quantile = 0.95
+    return load_plant_spec(args.plant)
+
+
+def _tune_robust(args, problem, m, spec, kw) -> int:
+    from ..tuning.robust import tune_robust
+
+    def say(msg):
+        if not args.quiet:
+            sys.stderr.write(f"ppcr tune: {msg}\n")
+
+    rres = tune_robust(
+        m,
+        problem,
+        spec,
+        quantile=None if args.worst else args.quantile,
+        samples=args.samples,
+        validate=args.validate,
+        seed=args.seed,
+        method=args.method,
+        progress=say,
+        **kw,
+    )
+    out = rres.to_dict()
+    out["plant_spec"] = spec.to_dict()
+    out["plant_spec_text"] = spec.describe()
+    if args.save:
+        nominal = rres.nominal.to_dict()
+        # the targets are the robust ones (the nominal tune aimed at the moved goals)
+        nominal["targets"] = problem.targets
+        nominal["robust"] = {k: v for k, v in out.items() if k != "nominal"}
+        _save(args, rres.problem, nominal)  # the shaped problem: its pattern is kv's
+    if args.json:
+        print(dumps(out))
+        return 0 if rres.feasible else 1
+    q = "every plant" if rres.quantile is None else f"{100 * rres.quantile:g} % of plants"
+    print(
+        f"{problem.robot.name} / {problem.scenario}, robust ({q} of {spec.describe()}): "
+        f"{'FEASIBLE' if rres.feasible else 'INFEASIBLE'}"
+    )
+    print("gains: " + ", ".join(f"{k} = {v:.6g}" for k, v in rres.gains.items()))
+    me = out["model_error"]
+    print(
+        f"model error: Delta_model = {me['delta_model_m_per_s']:.4f} m/s along the path, "
+        f"{me['threshold_share_N']:.2f} N of the threshold (Theorem 1, static, worst sign); "
+        f"sampled-loop limits for a delay of {rres.max_delay} periods (inner loop <= "
+        f"{rres.inner_loop_limit:.3g})"
+    )
+    for r in out["rounds"]:
+        print(
+            f"  round {r['round']}: nominal goals {r['nominal_goal_threshold_N']:.2f} N / "
+            f"{r['nominal_goal_stiffness_N_per_m']:.0f} N/m -> plants' threshold "
+            f"{r['quantile_threshold_N']:.2f} N, median K {r['median_K_N_per_m']:.0f} N/m, "
+            f"{100 * r['fraction_meeting']:.1f} % meet"
+        )
+    for name in ("tuning_plants", "validation_plants"):
+        st = out[name]
+        if st is None:
+            continue
+        thr, K = st["threshold_N"], st["K_ref_N_per_m"]
+        print(
+            f"{name.replace('_', ' ')} ({st['n_plants']}): threshold worst {thr['worst']:.2f} "
+            f"N, 5 % {thr['q05']:.2f} N; K 5-95 % {K['q05']:.0f}-{K['q95']:.0f} N/m; "
+            f"{100 * st['fraction_meeting_targets']:.1f} % meet the targets"
+        )
+    if rres.binding_constraint:
+        print(f"binding: {rres.binding_constraint}")
+    print(f"{rres.seconds:.1f} s")
+    return 0 if rres.feasible else 1

@@ -28,6 +28,7 @@ __all__ = [
     "check_discretisation",
     "check_inner_loop",
     "discretisation_ratio",
+    "inner_loop_limit_delayed",
     "inner_loop_ratio",
     "invariant_set",
     "remark2_rho0_min",
@@ -164,6 +165,17 @@ def inner_loop_ratio(kv, M, dt):
     # λ(M⁻¹K) = λ(K^½ M⁻¹ K^½): symmetric, so eigvalsh.
     A = s[:, None] * np.linalg.inv(M) * s[None, :]
     return float(dt * np.max(np.linalg.eigvalsh(0.5 * (A + np.swapaxes(A, -1, -2)))))
+
+
+def inner_loop_limit_delayed(delay: int) -> float:
+    """The largest stable inner-loop ratio r with the torque applied ``delay`` control
+    periods late: s_{i+1} = s_i − r·s_{i−d} is stable iff r < 2 sin(π/(2(2d + 1)))
+    (2 for d = 0, 1 for d = 1, 0.618 for d = 2; the roots of z^{d+1} − z^d + r reach the
+    unit circle there). Tested against ``numpy.roots``."""
+    d = int(delay)
+    if d < 0:
+        raise ValueError(f"delay must be >= 0 control periods, got delay = {delay}")
+    return float(2.0 * np.sin(np.pi / (2.0 * (2 * d + 1))))
 
 
 def check_inner_loop(kv, M, dt, limit: float = INNER_LOOP_LIMIT) -> None:

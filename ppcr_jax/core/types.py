@@ -20,6 +20,7 @@ import jax
 import jax.numpy as jnp
 
 from . import checks, law
+from .plant import Plant, PlantSummary
 
 __all__ = [
     "AXES",
@@ -29,6 +30,7 @@ __all__ = [
     "FEEDFORWARDS",
     "ENGINES",
     "JDOTS",
+    "MAX_DELAY",
     "MAX_JOINT_SPEED",
     "SINGULAR_INV_COND",
     "Config",
@@ -76,6 +78,9 @@ MAX_JOINT_SPEED = 1.0e3
 # below this. Theorem 2 assumes "motion away from singular positions"; the paper's arm
 # starts at ≈ 0.2 and J⁺ amplifies errors by 1/σ_min, so 1e-2 (cond > 100) is flagged.
 SINGULAR_INV_COND = 1.0e-2
+# The longest control delay a program may hold [control periods] (the delay buffer is
+# carried per rollout: D·nv numbers; a 1 kHz arm two periods late is the issue's case).
+MAX_DELAY = 16
 
 
 class Task(NamedTuple):
@@ -160,6 +165,9 @@ class Params(NamedTuple):
       q0: initial configuration (nq,) [rad]; the arm starts at rest.
       task: ``Task``; impact: ``Impact``; wall: ``Wall``; impedance: ``Impedance``.
       damping: λ of the damped pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ () [m] (0: exact).
+      plant: ``core.plant.Plant`` — how the plant differs from the controller's model
+        (payload, friction, limits, delay, noise); None (the default): the plant is the
+        model, the paper's case (a separate program: the ideal loop is not touched).
     """
 
     gains: law.Gains
@@ -171,6 +179,7 @@ class Params(NamedTuple):
     wall: Wall
     impedance: Impedance
     damping: jax.Array
+    plant: Plant | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,6 +199,8 @@ class Config:
       jdot: how J̇·v is computed by the mjx engine, one of ``JDOTS`` (the chain engine
         has one closed form).
       engine: which engine simulates the arm, one of ``ENGINES`` (``engine.backends``).
+      max_delay: D, the longest control delay (in control periods) a perturbed plant
+        (``Params.plant``) may have; the delay itself is data in 0..D.
     """
 
     n_steps: int
@@ -201,6 +212,7 @@ class Config:
     site: str = "ee"
     jdot: str = "mjx"
     engine: str = "auto"
+    max_delay: int = 0
 
     def __post_init__(self):
         checks.require(
@@ -214,6 +226,12 @@ class Config:
             "substeps",
             "an int > 0",
             self.substeps,
+        )
+        checks.require(
+            isinstance(self.max_delay, int) and 0 <= self.max_delay <= MAX_DELAY,
+            "max_delay",
+            f"an int in 0..{MAX_DELAY} (control periods)",
+            self.max_delay,
         )
         for name, allowed in (
             ("controller", CONTROLLERS),
@@ -285,10 +303,12 @@ class Summary(NamedTuple):
 
 class Rollout(NamedTuple):
     """Result of ``rollout``: ``obs`` (stacked ``Obs``, leading axis n_steps, or None
-    when ``record="summary"``) and ``summary`` (``Summary``)."""
+    when ``record="summary"``), ``summary`` (``Summary``) and, for a perturbed plant
+    (``Params.plant``), ``plant`` (``core.plant.PlantSummary``; None otherwise)."""
 
     obs: Obs | None
     summary: Summary
+    plant: PlantSummary | None = None
 
 
 def broadcast(params: Params, n: int) -> Params:
@@ -304,6 +324,8 @@ def replace(params: Params, **paths) -> Params:
         if not hasattr(params, head):
             raise ValueError(f"unknown parameter {path!r}")
         sub = getattr(params, head)
+        if sub is None:
+            raise ValueError(f"parameter {path!r}: params.{head} is None (set it first)")
         if rest:
             new = replace(sub, **{".".join(rest): value})
         else:

@@ -63,7 +63,11 @@ class MJX:
         return model.jdot_times(self.m, d, self.sid, self.bid, v, self.jdot)
 
     def finish(self, d, u, F, J, M, L):
-        dn = model.finish(self.m, d, u, F, J, L)
+        return self.finish_applied(d, u, J.T @ F, M, L)
+
+    def finish_applied(self, d, u, qfrc, M, L):
+        """``finish`` with the applied joint torque qfrc (nv,) given directly."""
+        dn = model.finish(self.m, d, u, qfrc, L)
         return self.state(dn.qpos, dn.qvel)
 
 
@@ -72,9 +76,9 @@ class Chain:
 
     name = "chain"
 
-    def __init__(self, m, site: str):
-        self.m, self.s = m, chain.spec(m)
-        self.sid = model.site_id(m, site)
+    def __init__(self, m, site: str | None, s=None, sid: int | None = None):
+        self.m, self.s = m, chain.spec(m) if s is None else s
+        self.sid = model.site_id(m, site) if sid is None else sid
         self.h = m.opt.timestep
 
     def state(self, q, qd):
@@ -105,7 +109,11 @@ class Chain:
         return chain.jdot_times(self.s, d, self.sid, v)
 
     def finish(self, d, u, F, J, M, L):
-        return self.state(*chain.step(self.s, d, u, linalg.matvec(J.T, F), M, L, self.h))
+        return self.finish_applied(d, u, linalg.matvec(J.T, F), M, L)
+
+    def finish_applied(self, d, u, qfrc, M, L):
+        """``finish`` with the applied joint torque qfrc (nv,) given directly."""
+        return self.state(*chain.step(self.s, d, u, qfrc, M, L, self.h))
 
 
 def resolve(m, engine: str) -> str:

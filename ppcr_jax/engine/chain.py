@@ -176,7 +176,8 @@ class Link(NamedTuple):
 @dataclass(frozen=True)
 class Spec:
     """The constants of a tree of hinge links (hashable, static). ``site_link``: the
-    link carrying each site (-1: welded to the world), ``site_pos`` in its frame."""
+    link carrying each site (-1: welded to the world), ``site_pos`` in its frame and
+    ``site_R`` its orientation there (3 × 3)."""
 
     nq: int
     nv: int
@@ -190,6 +191,7 @@ class Spec:
     actuators: tuple  # (dof, gear·gain, (lo, hi) or None) per actuator
     gravity: tuple
     eulerdamp: bool
+    site_R: tuple = ()
 
     def ancestors(self, i: int) -> tuple:
         """Link indices from the root to link i (inclusive)."""
@@ -361,11 +363,12 @@ def _build(m) -> Spec:
                 inertia=_snap(0.5 * (Ic + Ic.T)),
             )
         )
-    site_link, site_pos = [], []
-    for sb, sp in zip(np.asarray(m.site_bodyid), A(m.site_pos), strict=True):
+    site_link, site_pos, site_R = [], [], []
+    for sb, sp, sq in zip(np.asarray(m.site_bodyid), A(m.site_pos), A(m.site_quat), strict=True):
         lk, R, x = frame[int(sb)]
         site_link.append(lk)
         site_pos.append(_snap(x + R @ sp))
+        site_R.append(_snap(R @ _quat2mat(sq)))
     flags = int(m.opt.disableflags)
     dis = mujoco.mjtDisableBit
     nv = int(m.nv)
@@ -401,6 +404,7 @@ def _build(m) -> Spec:
         actuators=tuple(acts),
         gravity=_snap(grav),
         eulerdamp=not flags & dis.mjDSBL_EULERDAMP and bool(np.any(damping > 0)),
+        site_R=tuple(site_R),
     )
 
 

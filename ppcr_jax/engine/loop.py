@@ -16,9 +16,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core import checks, law, theorem1
+from ..core import plant as plant_core
+from ..core.plant import PlantSummary
 from ..core.signals import external_force, surface_step
 from ..core.types import MAX_JOINT_SPEED, SINGULAR_INV_COND, Config, Obs, Params, Rollout, Summary
 from . import backends, chain, controllers, linalg, model
+from . import plant as plant_engine
 
 __all__ = ["clear_cache", "program", "rollout", "rollout_batch", "simulate"]
 
@@ -74,6 +77,80 @@ def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
     )
 
 
+def _obs(t, p, e, xi, rho, F, u, x, J, env, dtype) -> Obs:
+    """What a period records: the controller's p, e, ξ, ρ and J (the plant's own in the
+    ideal loop), the external force F, the applied torque u and the true state x."""
+    return Obs(
+        t=t,
+        p=p,
+        pd=p - e,
+        e=e,
+        xi=xi,
+        rho=rho * jnp.ones(3, dtype),
+        force=F,
+        u=u,
+        q=x[0],
+        qd=x[1],
+        inv_cond=linalg.inv_cond(J),
+        surface=env[0],
+    )
+
+
+def _stage(eng, x, t, params, env, t_contact):
+    """The plant's stage at its state x and period start t: (d, p, J, M, L = chol(M), the
+    external force F at p, the first-contact instant updated)."""
+    d = eng.stages(*x)
+    p, J = eng.site(d)
+    M = eng.mass(d)
+    L = linalg.cholesky(M)
+    F = external_force(t, p, params, env[0])
+    touched = linalg.norm(F) > params.impedance.contact_threshold
+    t_contact = jnp.where((t_contact == jnp.inf) & touched, t, t_contact)
+    return d, p, J, M, L, F, t_contact
+
+
+def _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish):
+    """Physics steps 1..substeps−1 of a control period (the control held): each re-reads
+    the external force at its own state; ``finish(d, F, J, M, L, x) -> x'`` integrates one."""
+    if cfg.substeps == 1:
+        return x_new, env_new
+
+    def sub(c, j):
+        xc, ec = c
+        tj = t + j.astype(dtype) * h
+        dc = eng.stages(*xc)
+        pj, Jj = eng.site(dc)
+        Fj = external_force(tj, pj, params, ec[0])
+        ec = surface_step(ec, Fj, tj, t_contact, params.wall, h)
+        Mj = eng.mass(dc)
+        return (finish(dc, Fj, Jj, Mj, linalg.cholesky(Mj), xc), ec), None
+
+    (x_new, env_new), _ = jax.lax.scan(sub, (x_new, env_new), jnp.arange(1, cfg.substeps))
+    return x_new, env_new
+
+
+def _freeze(x_new, x, diverged):
+    """(next state, ok): a diverged rollout is frozen at its last good state — flagged,
+    never NaN."""
+    ok = (
+        jnp.isfinite(linalg.dot(x_new[0], x_new[0]))  # NaN/inf in any entry
+        & (linalg.max_abs(x_new[1]) < MAX_JOINT_SPEED)  # False for NaN too
+        & ~diverged
+    )
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), x_new, x), ok
+
+
+def _typed(carry_new, carry, out, dtype):
+    """Keep the carry's dtypes: with x64 on, MJX's own constants are float64 and would
+    promote a float32 model's state (for true float32 arithmetic run without x64)."""
+    carry_new = jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), carry_new, carry)
+    if out is not None:
+        out = jax.tree_util.tree_map(
+            lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, out
+        )
+    return carry_new, out
+
+
 def _parts(m, cfg: Config):
     """(init, period) of the rollout: ``init(params) -> carry`` and
     ``period(params, carry, i) -> (carry, obs or None)``, both unbatched."""
@@ -89,66 +166,23 @@ def _parts(m, cfg: Config):
     def period(params, carry, i):
         x, summ, t_contact, env = carry
         t = i.astype(dtype) * dt
-        d = eng.stages(*x)
-        p, J = eng.site(d)
-        M = eng.mass(d)
-        L = linalg.cholesky(M)
-        F = external_force(t, p, params, env[0])
-        touched = linalg.norm(F) > params.impedance.contact_threshold
-        t_contact = jnp.where((t_contact == jnp.inf) & touched, t, t_contact)
+        d, p, J, M, L, F, t_contact = _stage(eng, x, t, params, env, t_contact)
         st = controllers.State(
             t=t, p=p, J=J, M=M, L=L, bias=eng.bias(d), q=x[0], qd=x[1], t_contact=t_contact
         )
         u, e, xi, rho = control(eng, d, st, params, cfg)
-        pd = p - e
-        inv_cond = linalg.inv_cond(J)
-        obs = Obs(
-            t=t,
-            p=p,
-            pd=pd,
-            e=e,
-            xi=xi,
-            rho=rho * jnp.ones(3, dtype),
-            force=F,
-            u=u,
-            q=x[0],
-            qd=x[1],
-            inv_cond=inv_cond,
-            surface=env[0],
-        )
+        obs = _obs(t, p, e, xi, rho, F, u, x, J, env, dtype)
         x_new = eng.finish(d, u, F, J, M, L)
         env_new = surface_step(env, F, t, t_contact, params.wall, h)
 
-        def sub(c, j):
-            xc, ec = c
-            tj = t + j.astype(dtype) * h
-            dc = eng.stages(*xc)
-            pj, Jj = eng.site(dc)
-            Fj = external_force(tj, pj, params, ec[0])
-            ec = surface_step(ec, Fj, tj, t_contact, params.wall, h)
-            Mj = eng.mass(dc)
-            return (eng.finish(dc, u, Fj, Jj, Mj, linalg.cholesky(Mj)), ec), None
+        def finish(dc, Fj, Jj, Mj, Lj, xc):
+            return eng.finish(dc, u, Fj, Jj, Mj, Lj)
 
-        if cfg.substeps > 1:
-            (x_new, env_new), _ = jax.lax.scan(sub, (x_new, env_new), jnp.arange(1, cfg.substeps))
-        ok = (
-            jnp.isfinite(linalg.dot(x_new[0], x_new[0]))  # NaN/inf in any entry
-            & (linalg.max_abs(x_new[1]) < MAX_JOINT_SPEED)  # False for NaN too
-            & ~summ.diverged
-        )
-        # A diverged rollout is frozen at its last good state: flagged, never NaN.
-        x_next = jax.tree_util.tree_map(lambda a, b: jnp.where(ok, a, b), x_new, x)
+        x_new, env_new = _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish)
+        x_next, ok = _freeze(x_new, x, summ.diverged)
         summ = _summary_update(summ, obs, params, dt, ~ok)
         out = obs if cfg.record == "full" else None
-        # Keep the carry's dtypes: with x64 on, MJX's own constants are float64 and would
-        # promote a float32 model's state (for true float32 arithmetic run without x64).
-        carry_new = (x_next, summ, t_contact, env_new)
-        carry_new = jax.tree_util.tree_map(lambda n, o: n.astype(o.dtype), carry_new, carry)
-        if out is not None:
-            out = jax.tree_util.tree_map(
-                lambda x: x.astype(dtype) if jnp.issubdtype(x.dtype, jnp.floating) else x, out
-            )
-        return carry_new, out
+        return _typed((x_next, summ, t_contact, env_new), carry, out, dtype)
 
     def init(params):
         x0 = eng.state(params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
@@ -158,19 +192,148 @@ def _parts(m, cfg: Config):
     return init, period
 
 
+def _plant_summary_init(dtype):
+    z = jnp.zeros((), dtype)
+    return PlantSummary(
+        saturation_time=z,
+        rate_limited_time=z,
+        max_speed_ratio=z,
+        over_speed=jnp.zeros((), bool),
+        max_abs_u_cmd=z,
+        max_abs_e_settled=z,
+        max_abs_xi_before=z,
+    )
+
+
+def _parts_plant(m, cfg: Config):
+    """(init, period) of the rollout with a perturbed plant (``Params.plant``, the steps
+    of ``core.plant``): the controller reads its model (the nominal one, with the known
+    part of the payload) at the measured state; the plant integrates its own inertias,
+    friction and the delayed, rate-limited, saturated torque at the true state. The carry
+    adds the measurement filter's state, the delay buffer (D, nv) and the last torque."""
+    base = backends.make(m, cfg)
+    control = controllers.REGISTRY[cfg.controller]
+    h = m.opt.timestep
+    dt = h * cfg.substeps
+    dtype = h.dtype
+    nv, D = int(m.nv), cfg.max_delay
+
+    def engines(pl):
+        known = pl.payload_known
+        ctrl = plant_engine.perturb(
+            base, payload=(known * pl.payload_mass, pl.payload_com, known * pl.payload_inertia)
+        )
+        plant = plant_engine.perturb(
+            base,
+            payload=(pl.payload_mass, pl.payload_com, pl.payload_inertia),
+            link_scale=pl.link_scale,
+            armature=pl.armature,
+        )
+        return ctrl, plant
+
+    def period(params, carry, i):
+        x, summ, psumm, t_contact, env, meas, buf, u_prev = carry
+        pl = params.plant
+        ctrl, eng = engines(pl)
+        t = i.astype(dtype) * dt
+        noise = plant_core.noise(pl.seed, i, nv, dtype)
+        (q_m, qd_m), meas = plant_core.measure(pl, x[0], x[1], noise, meas, i, dt)
+        # The controller's view: its model at the measured state.
+        dc = ctrl.stages(*ctrl.state(q_m, qd_m))
+        pc, Jc = ctrl.site(dc)
+        Mc = ctrl.mass(dc)
+        # The plant: its own inertias at the true state.
+        d, p, J, M, L, F, t_contact = _stage(eng, x, t, params, env, t_contact)
+        st = controllers.State(
+            t=t,
+            p=pc,
+            J=Jc,
+            M=Mc,
+            L=linalg.cholesky(Mc),
+            bias=ctrl.bias(dc),
+            q=q_m,
+            qd=qd_m,
+            t_contact=t_contact,
+        )
+        u_cmd, e, xi, rho = control(ctrl, dc, st, params, cfg)
+        u, buf, rate_limited, saturated = plant_core.actuate(pl, u_cmd, buf, u_prev, i, dt)
+        obs = _obs(t, pc, e, xi, rho, F, u, x, Jc, env, dtype)
+
+        def applied(Jj, Fj, qd):  # JᵀF − τ_f(q̇) at the start of a physics step
+            return linalg.matvec(Jj.T, Fj) - plant_core.friction(pl, qd)
+
+        x_new = eng.finish_applied(d, u, applied(J, F, x[1]), M, L)
+        env_new = surface_step(env, F, t, t_contact, params.wall, h)
+
+        def finish(dj, Fj, Jj, Mj, Lj, xc):
+            return eng.finish_applied(dj, u, applied(Jj, Fj, xc[1]), Mj, Lj)
+
+        x_new, env_new = _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish)
+        x_next, ok = _freeze(x_new, x, summ.diverged)
+        summ = _summary_update(summ, obs, params, dt, ~ok)
+        ratio = linalg.max_abs(x[1] / pl.speed_limit)
+        before = t < params.impact.t_on
+        settled = before & (t >= plant_core.SETTLE_RHO_TAU / jnp.max(params.gains.l))
+        psumm = PlantSummary(
+            saturation_time=psumm.saturation_time + jnp.where(saturated, dt, 0.0),
+            rate_limited_time=psumm.rate_limited_time + jnp.where(rate_limited, dt, 0.0),
+            max_speed_ratio=jnp.maximum(psumm.max_speed_ratio, ratio),
+            over_speed=psumm.over_speed | (ratio > 1.0),
+            max_abs_u_cmd=jnp.maximum(psumm.max_abs_u_cmd, linalg.max_abs(u_cmd)),
+            max_abs_e_settled=jnp.maximum(
+                psumm.max_abs_e_settled, jnp.where(settled, linalg.max_abs(e), 0.0)
+            ),
+            max_abs_xi_before=jnp.maximum(
+                psumm.max_abs_xi_before, jnp.where(before, linalg.max_abs(xi), 0.0)
+            ),
+        )
+        out = obs if cfg.record == "full" else None
+        carry_new = (x_next, summ, psumm, t_contact, env_new, meas, buf, u)
+        return _typed(carry_new, carry, out, dtype)
+
+    def init(params):
+        q0 = params.q0.astype(dtype)
+        x0 = base.state(q0, jnp.zeros(m.nv, dtype))
+        zero = jnp.zeros((), dtype)
+        zv = jnp.zeros(nv, dtype)
+        return (
+            x0,
+            _summary_init(dtype),
+            _plant_summary_init(dtype),
+            jnp.asarray(jnp.inf, dtype),
+            (zero, zero),
+            (q0, zv),
+            jnp.zeros((D, nv), dtype),
+            zv,
+        )
+
+    return init, period
+
+
+def _split(m, params: Params, cfg: Config):
+    """(init, period, unpack) for ``params``: the ideal loop (``Params.plant`` None) or the
+    perturbed one; ``unpack(carry) -> (summary, plant summary or None)``."""
+    if params.plant is None:
+        init, period = _parts(m, cfg)
+        return init, period, lambda c: (c[1], None)
+    init, period = _parts_plant(m, cfg)
+    return init, period, lambda c: (c[1], c[2])
+
+
 def _rollout(m, params: Params, cfg: Config):
-    init, period = _parts(m, cfg)
-    (_, summ, _, _), obs = jax.lax.scan(
+    init, period, unpack = _split(m, params, cfg)
+    carry, obs = jax.lax.scan(
         lambda c, i: period(params, c, i), init(params), jnp.arange(cfg.n_steps)
     )
-    return Rollout(obs=obs, summary=summ)
+    summ, psumm = unpack(carry)
+    return Rollout(obs=obs, summary=summ, plant=psumm)
 
 
 def _rollout_batch(m, params: Params, cfg: Config):
     """``vmap(_rollout)`` with the batch as the trailing axis of every carried and
     intermediate array (structure of arrays): the scan steps [..., batch] arrays, so each
     per-rollout scalar is one contiguous [batch] vector. Returns batch-leading leaves."""
-    init, period = _parts(m, cfg)
+    init, period, unpack = _split(m, params, cfg)
 
     def last(x):
         return jnp.moveaxis(x, 0, -1)
@@ -181,12 +344,10 @@ def _rollout_batch(m, params: Params, cfg: Config):
     pT = jax.tree_util.tree_map(last, params)
     carry0 = jax.vmap(init, in_axes=-1, out_axes=-1)(pT)
     body = jax.vmap(period, in_axes=(-1, -1, None), out_axes=-1)
-    (_, summ, _, _), obs = jax.lax.scan(
-        lambda c, i: body(pT, c, i), carry0, jnp.arange(cfg.n_steps)
-    )
-    summ = jax.tree_util.tree_map(first, summ)
+    carry, obs = jax.lax.scan(lambda c, i: body(pT, c, i), carry0, jnp.arange(cfg.n_steps))
+    summ, psumm = jax.tree_util.tree_map(first, unpack(carry))
     obs = None if obs is None else jax.tree_util.tree_map(first, obs)
-    return Rollout(obs=obs, summary=summ)
+    return Rollout(obs=obs, summary=summ, plant=psumm)
 
 
 # ------------------------------------------------------------------------- public API
@@ -271,7 +432,11 @@ def _validate(m, params: Params, cfg: Config) -> None:
     if np.shape(params.q0)[-1:] != (nq,):
         raise ValueError(f"q0 must have shape (..., {nq}), got {np.shape(params.q0)}")
     model.site_id(m, cfg.site)
-    backends.make(m, cfg)  # an engine that does not cover the model raises here
+    eng = backends.make(m, cfg)  # an engine that does not cover the model raises here
+    if params.plant is not None:
+        plant_core.validate(params.plant, int(m.nv), cfg.max_delay)
+        if np.any(np.asarray(params.plant.payload_mass) > 0):
+            plant_engine.check_payload_site(eng)
 
 
 def rollout_batch(m, params: Params, cfg: Config, *, reduce=None):

@@ -129,16 +129,20 @@ def jdot_times(m, d, sid, bid, v, how: str):
     return jax.jvp(lambda q: jac_times(m, d, sid, bid, q, v), (d.qpos,), (d.qvel,))[1]
 
 
-def stages(m, d):
+def stages(m, d, patch=None):
     """The stages of MJX's ``fwd_position`` that a contact-free, camera-free arm needs
     (kinematics, com, [tendons], composite inertia, transmission — not ``factor_m``: M is
     factorised by ``linalg.cholesky``; not collision/constraint: the closed loop integrates
     ``qacc_smooth``, and the assets disable contacts and constraints), then
-    ``fwd_velocity``. Skipping the no-op stages measured 1.4× the env-steps/s (arm3)."""
+    ``fwd_velocity``. Skipping the no-op stages measured 1.4× the env-steps/s (arm3).
+    ``patch``: an optional ``Data -> Data`` applied after ``com_pos`` (the perturbed
+    plant's inertias, ``engine.plant``)."""
     from mujoco.mjx._src import smooth
 
     d = smooth.kinematics(m, d)
     d = smooth.com_pos(m, d)
+    if patch is not None:
+        d = patch(d)
     if m.ntendon:
         d = smooth.tendon(m, d)
     d = smooth.crb(m, d)
@@ -148,10 +152,11 @@ def stages(m, d):
     return mjx.fwd_velocity(m, d)
 
 
-def finish(m, d, u, F, J, L):
-    """Actuate, apply F at the site (qfrc_applied = JᵀF), solve M q̈ = f with M = LLᵀ,
-    and integrate one semi-implicit Euler step (MJX's ``fwd_actuation``, ``euler``)."""
-    d = d.replace(ctrl=u, qfrc_applied=J.T @ F)
+def finish(m, d, u, qfrc_applied, L):
+    """Actuate, apply ``qfrc_applied`` (nv,) (e.g. JᵀF of a force F at the site), solve
+    M q̈ = f with M = LLᵀ, and integrate one semi-implicit Euler step (MJX's
+    ``fwd_actuation``, ``euler``)."""
+    d = d.replace(ctrl=u, qfrc_applied=qfrc_applied)
     d = mjx.fwd_actuation(m, d)
     f = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied  # no xfrc
     d = d.replace(qfrc_smooth=f, qacc_smooth=linalg.cho_solve(L, f))

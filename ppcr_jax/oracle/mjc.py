@@ -39,7 +39,9 @@ __all__ = [
 
 # The divergence rule and controller names are the engine's (the data types are shared;
 # the arithmetic is not).
+from ..core.plant import noise_table  # noqa: E402
 from ..core.types import CONTROLLERS, FEEDFORWARDS, MAX_JOINT_SPEED  # noqa: E402
+from . import plant as _plant  # noqa: E402
 
 # ----------------------------------------------------------------- law, numpy re-write
 
@@ -282,7 +284,22 @@ def rollout(
     P = _np_params(params)
     h = float(mj_model.opt.timestep)
     period = h * substeps
-    orc = Oracle(mj_model, site)
+    perturbed = P.plant is not None
+    if perturbed:
+        # The controller reads its model at the measured state, the plant steps its own.
+        sid = Oracle(mj_model, site).sid
+        ctrl_model, plant_model = _plant.models(mj_model, P.plant, sid)
+        ctrl, orc = Oracle(ctrl_model, site), Oracle(plant_model, site)
+        seed = int(P.plant.seed)
+        sensor = _plant.Sensor(P.plant, noise_table(seed, n_steps, mj_model.nv), period)
+        actuator = _plant.Actuator(P.plant, period)
+        plant_log = {
+            k: np.zeros(n_steps, bool) for k in ("saturated", "rate_limited", "over_speed")
+        }
+        plant_log["u_cmd"] = np.zeros((n_steps, mj_model.nv))
+    else:
+        orc = Oracle(mj_model, site)
+        ctrl = orc
     m, d = orc.model, orc.data
     nv = m.nv
     if P.q0.shape != (m.nq,):
@@ -320,42 +337,49 @@ def rollout(
         orc.stages()
         q, qd = d.qpos.copy(), d.qvel.copy()
         p, J = orc.site()
-        F = _external_force(t, p, P, env[0])
+        p_true, J_true = p, J
+        if perturbed:
+            q_m, qd_m = sensor(i, q, qd)
+            ctrl.set_state(q_m, qd_m)
+            p, J = ctrl.site()
+        else:
+            qd_m = qd
+        F = _external_force(t, p_true, P, env[0])
         if t_contact == np.inf and np.linalg.norm(F) > imp.contact_threshold:
             t_contact = t
         surface = env[0]
         env = _surface(env, F, t, t_contact, P.wall, h)
         pd, pd_dot, pd_ddot = _quintic(t, p0, pf, T)
         e = p - pd
-        e_dot = J @ qd - pd_dot
+        e_dot = J @ qd_m - pd_dot
         if controller == "proposed":
             vr, vr_dot, rho = _vr(t, e, e_dot, pd_dot, pd_ddot, gains)
             Jp = _pinv(J, lam)
             qr = Jp @ vr
-            G = orc.gravity(qd)
-            u = -kv * (qd - qr) + g_scale * G
+            G = ctrl.gravity(qd_m)
+            u = -kv * (qd_m - qr) + g_scale * G
             if feedforward == "full":
-                qr_ddot = Jp @ (vr_dot - orc.jdot(qr))
-                u = u + orc.mass() @ qr_ddot + orc.coriolis(qd, qr)
+                qr_ddot = Jp @ (vr_dot - ctrl.jdot(qr))
+                u = u + ctrl.mass() @ qr_ddot + ctrl.coriolis(qd_m, qr)
         else:
             if controller == "impedance" or t < t_contact + imp.delay:
                 kp = float(imp.kp_high)
             else:
                 kp = float(imp.kp_low)
             rho = _rho_terms(t, g.rho0, g.rho_inf, g.l)[0]
-            bias = d.qfrc_bias.copy()  # b(q, q̇) of the plant, from mj_fwdVelocity
-            M = orc.mass()
+            bias = ctrl.data.qfrc_bias.copy()  # b(q, q̇) of the controller's model
+            M = ctrl.mass()
             Minv_JT = np.linalg.solve(M, J.T)
             lam_inv = J @ Minv_JT
             w, V = np.linalg.eigh(0.5 * (lam_inv + lam_inv.T))
             Lam = (V / w) @ V.T
             Lam_half = (V / np.sqrt(w)) @ V.T
             Kd = 2.0 * imp.zeta * np.sqrt(kp) * Lam_half
-            f = Lam @ (pd_ddot - orc.jdot(qd)) + Kd @ (-e_dot) + kp * (-e)
-            G = orc.gravity(qd)
+            f = Lam @ (pd_ddot - ctrl.jdot(qd_m)) + Kd @ (-e_dot) + kp * (-e)
+            G = ctrl.gravity(qd_m)
             u = J.T @ f + bias - (1.0 - g_scale) * G
             Jbar = Minv_JT @ Lam
-            u = u - (eye - J.T @ Jbar.T) @ (kv * qd)
+            u = u - (eye - J.T @ Jbar.T) @ (kv * qd_m)
         rho = rho * np.ones(3)
         out["t"][i] = t
         out["p"][i] = p
@@ -370,8 +394,19 @@ def rollout(
         out["manip"][i] = np.sqrt(max(np.linalg.det(J @ J.T), 0.0))
         out["surface"][i] = surface
 
+        if perturbed:
+            plant_log["u_cmd"][i] = u
+            u = actuator(u)
+            plant_log["saturated"][i] = actuator.saturated
+            plant_log["rate_limited"][i] = actuator.rate_limited
+            plant_log["over_speed"][i] = bool(np.any(np.abs(qd) > P.plant.speed_limit))
+            out["u"][i] = u
+
+        def tau_f(v):
+            return _plant.friction(P.plant, v) if perturbed else 0.0
+
         d.ctrl[:] = u
-        d.qfrc_applied[:] = J.T @ F
+        d.qfrc_applied[:] = J_true.T @ F - tau_f(d.qvel)
         mujoco.mj_step(m, d)
         for j in range(1, substeps):
             tj = t + j * h
@@ -379,7 +414,7 @@ def rollout(
             pj, Jj = orc.site()
             Fj = _external_force(tj, pj, P, env[0])
             env = _surface(env, Fj, tj, t_contact, P.wall, h)
-            d.qfrc_applied[:] = Jj.T @ Fj
+            d.qfrc_applied[:] = Jj.T @ Fj - tau_f(d.qvel)
             mujoco.mj_step(m, d)
         # (NaN compares False, so the max test also catches a non-finite q̇.)
         ok = not diverged and np.abs(d.qvel).max() < MAX_JOINT_SPEED and np.isfinite(d.qpos).all()
@@ -388,6 +423,8 @@ def rollout(
             d.qpos[:] = q
             d.qvel[:] = qd
     out["diverged"] = np.asarray(diverged)
+    if perturbed:
+        out.update(plant_log)
     return out
 
 

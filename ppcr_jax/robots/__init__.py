@@ -8,11 +8,14 @@ know it. Built in: ``arm3`` (the paper's 3-DOF arm, section 4.1), ``lwr4plus`` (
 section 4.2), and — with the optional package ``example-robot-data``
 (``pip install -e ".[robots]"``) — ``panda`` (Franka Emika Panda) and ``ur5``, built from
 their URDFs on first use with derived gains. Your own arm: ``from_urdf`` / ``from_mjcf``.
+``limits(robot)``: its joint torque, torque-rate and speed limits where known
+(``limits.py``; for a simulated plant, the closed loop never clips).
 
     from ppcr_jax import robots
     r = robots.get("arm3")
     mj = r.load()                    # mujoco.MjModel (contract-checked)
     p = r.params(jnp.float64)        # its default Params
+    lim = robots.limits(r)           # JointLimits(tau_max, tau_rate, speed_limit, source)
 """
 
 from __future__ import annotations
@@ -29,9 +32,11 @@ from .base import (
     unregister,
 )
 from .contract import check_contract
+from .limits import JointLimits, limits
 from .loaders import example_robot_data, from_mjcf, from_urdf
 
 __all__ = [
+    "JointLimits",
     "Robot",
     "StiffnessTest",
     "check_contract",
@@ -39,6 +44,7 @@ __all__ = [
     "from_mjcf",
     "from_urdf",
     "get",
+    "limits",
     "load_xml",
     "names",
     "register",

@@ -83,6 +83,12 @@ class Robot:
       source: where the numbers come from (one line).
       notes: lines for the user: defaults the package derived (with their reasons) and
         what the model has that the law ignores (damping, armature, friction).
+      limits: the joint limits a real plant applies (the closed loop never clips), or
+        None: a dict with keys ``tau_max`` [N·m], ``tau_rate`` [N·m/s] and
+        ``speed_limit`` [rad/s] (N, N/s, m/s for slide joints), each a tuple of one
+        value > 0 per joint (inf: that joint has no figure) or None (unknown), and
+        ``source`` (str, where the given ones come from). ``robots.limits(robot)`` reads
+        it first and falls back to the model's torque ranges (``limits.py``).
     """
 
     name: str
@@ -99,6 +105,7 @@ class Robot:
     damping: float = 0.0
     source: str = ""
     notes: tuple = ()
+    limits: dict | None = None
 
     def __post_init__(self):
         missing = set(law.Gains._fields) - set(self.gains)
@@ -116,6 +123,9 @@ class Robot:
             raise ValueError(f"robot {self.name!r}: stiffness.axis must be one of x, y, z")
         if self.stiffness.mode_axes not in MODE_AXES:
             raise ValueError(f"robot {self.name!r}: stiffness.mode_axes must be one of {MODE_AXES}")
+        from .limits import validate
+
+        validate(self.limits, len(self.kv_pattern), self.name)
 
     # -- the asset
     def load(self) -> mujoco.MjModel:

@@ -8,6 +8,10 @@ joint (unlimited, gear 1), semi-implicit Euler at the control period, contacts,
 constraints and Euler damping off, and a site at the end-effector link's origin. An MJCF is
 taken as it is, with the same options set; its joints must each have a motor or be
 locked. The model is built in memory at full precision (nothing is re-printed to text).
+The file's joint limits go into ``Robot.limits`` (``robots.limits``): a URDF's
+``<limit effort velocity>`` per kept joint, an MJCF's torque ranges (``actuatorfrcrange``,
+actuator ``forcerange`` / ``ctrlrange`` × gear), which are then switched off in the model
+(the closed loop never clips the law's torques; a simulated plant applies them).
 Gains the file does not have are derived (``derive``). Anything the closed loop cannot
 simulate is refused with one line (``ValueError``) naming the element.
 """
@@ -23,6 +27,7 @@ import numpy as np
 from .base import Robot, StiffnessTest, check_q0
 from .contract import check_contract
 from .derive import DESIGN_THRESHOLD_N, derive, model_notes
+from .limits import merge, model_torque_limits
 
 __all__ = ["example_robot_data", "from_mjcf", "from_urdf"]
 
@@ -142,9 +147,11 @@ def _finish(
     dt,
     design_threshold,
     axis,
+    limits=None,
 ) -> Robot:
     """The ``Robot`` of a loaded file (``kind`` "URDF" | "MJCF"): contract, q0, derived
-    defaults; name and description default to the file's."""
+    defaults, ``limits`` (a ``Robot.limits`` dict or None); name and description default
+    to the file's."""
     name = name or path.stem
     description = description or f"{path.name} ({kind}, end-effector {site})"
     source = f"{kind} {path}"
@@ -162,6 +169,7 @@ def _finish(
         task=(None, None, 1.0),
         source=source,
         notes=tuple(notes) + q_notes + model_notes(model) + d_notes,
+        limits=limits,
         **fields,
     )
 
@@ -178,6 +186,7 @@ def from_urdf(
     design_threshold: float = DESIGN_THRESHOLD_N,
     axis: str = "x",
     description: str | None = None,
+    limits: dict | None = None,
 ) -> Robot:
     """A ``Robot`` from a URDF file (see the module docstring).
 
@@ -188,6 +197,9 @@ def from_urdf(
         configuration of the remaining joints (default: the zero pose, joints whose range
         excludes 0 at mid-range). dt: control period [s]. design_threshold [N], axis: the
         derived gains' design point (``derive``). description: one line.
+      limits: a ``Robot.limits`` dict whose given fields override the file's
+        (``<limit effort>`` → tau_max [N·m], ``<limit velocity>`` → speed_limit [rad/s],
+        per kept joint in the model's joint order; a joint without one holds inf).
     Returns: the ``Robot`` (not registered; ``robots.register`` it to use it by name).
     Raises: ``ValueError`` naming the file, link or joint at fault.
     """
@@ -248,6 +260,7 @@ def from_urdf(
     notes = (
         (f"locked at 0 (not on the chain to {ee} or asked): {', '.join(locked)}",) if locked else ()
     )
+    file_limits = _urdf_limits(model, joints, path)
     return _finish(
         model,
         "URDF",
@@ -261,7 +274,36 @@ def from_urdf(
         dt=dt,
         design_threshold=design_threshold,
         axis=axis,
+        limits=merge(file_limits, limits),
     )
+
+
+def _urdf_limits(model: mujoco.MjModel, joints: dict, path) -> dict | None:
+    """The URDF's ``<limit effort velocity>`` of the model's joints, in its joint order
+    (MuJoCo's import keeps the URDF's joint names but drops the velocity); a joint
+    without a figure (absent or 0) holds inf."""
+    vals = {"tau_max": [], "speed_limit": []}
+    for j in range(model.njnt):
+        jn = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+        lim = joints[jn].find("limit") if jn in joints else None
+        for field, attr in (("tau_max", "effort"), ("speed_limit", "velocity")):
+            text = None if lim is None else lim.get(attr)
+            try:
+                v = abs(float(text)) if text is not None else 0.0
+            except ValueError:
+                raise ValueError(
+                    f"URDF {path}: joint {jn!r}: <limit {attr}={text!r}> is not a number"
+                ) from None
+            vals[field].append(v if v > 0 else np.inf)
+    given = {f: tuple(v) for f, v in vals.items() if np.any(np.isfinite(v))}
+    if not given:
+        return None
+    what = ", ".join(
+        f"<limit {a}>"
+        for f, a in (("tau_max", "effort"), ("speed_limit", "velocity"))
+        if f in given
+    )
+    return {**given, "source": f"{', '.join(given)}: URDF {path} ({what})"}
 
 
 def from_mjcf(
@@ -276,11 +318,15 @@ def from_mjcf(
     design_threshold: float = DESIGN_THRESHOLD_N,
     axis: str = "x",
     description: str | None = None,
+    limits: dict | None = None,
 ) -> Robot:
     """A ``Robot`` from an MJCF file whose joints each have a motor (or are in ``lock``,
     which removes them at 0). Arguments as ``from_urdf``, with ``site`` the end-effector
     site. Integrator, timestep and the contact/constraint/Euler-damping flags are set as
-    the closed loop needs them. Raises ``ValueError`` naming the element at fault."""
+    the closed loop needs them. The file's torque ranges (``robots.limits``'s model
+    sources) become ``Robot.limits``'s tau_max and are switched off in the model; the
+    ``limits`` argument overrides them field by field. Raises ``ValueError`` naming the
+    element at fault."""
     path, _ = _read(path, "MJCF")
     try:
         spec = mujoco.MjSpec.from_file(str(path))
@@ -301,6 +347,31 @@ def from_mjcf(
     _set_options(spec, dt)
     model = _compile(spec, f"MJCF {path}")
     notes = (f"locked (removed at 0): {', '.join(lock)}",) if lock else ()
+    tau, fields = model_torque_limits(model)
+    file_limits = (
+        None
+        if tau is None
+        else {
+            "tau_max": tuple(tau.tolist()),
+            "source": f"tau_max: MJCF {path} ({fields})",
+        }
+    )
+    if (
+        np.any(model.jnt_actfrclimited)
+        or np.any(model.actuator_forcelimited)
+        or np.any(model.actuator_ctrllimited)
+    ):
+        off = mujoco.mjtLimited.mjLIMITED_FALSE
+        for j in spec.joints:
+            j.actfrclimited = off
+        for a in spec.actuators:
+            a.ctrllimited = off
+            a.forcelimited = off
+        model = _compile(spec, f"MJCF {path}")
+        notes += (
+            f"torque limits of the file ({fields or 'zero ranges'}) switched off in the model "
+            "(the closed loop does not clip the law's torques); robots.limits keeps them",
+        )
     return _finish(
         model,
         "MJCF",
@@ -314,4 +385,5 @@ def from_mjcf(
         dt=dt,
         design_threshold=design_threshold,
         axis=axis,
+        limits=merge(file_limits, limits),
     )

@@ -10,7 +10,11 @@ funnel through x first); the experimental gravity-only feed-forward u = −K_v s
 
 from __future__ import annotations
 
+import importlib.resources
+import json
 import pathlib
+
+import numpy as np
 
 from .base import Robot, StiffnessTest
 
@@ -31,6 +35,26 @@ Q_PUSH = (
     0.16587831378621493,
     -0.15690509975429023,
 )
+
+
+def _limits() -> dict:
+    """Torque [N·m] and speed [rad/s] limits: the KUKA-manual figures (via Piaggio) that
+    ``ppcr_jax/data/lwr4plus.json`` recommends (``meta.recommended_choice``; SOURCES.md §1
+    "Limits"), 176/176/100/100/100/38/38 N·m and 110/110/128/128/204/184/184 deg/s. No
+    torque-rate figure is known."""
+    data = json.loads(
+        (importlib.resources.files("ppcr_jax") / "data" / "lwr4plus.json").read_text()
+    )["joint_limits"]
+    tau = data["torque_Nm"]["kuka_manual_per_Piaggio"]
+    vel = np.deg2rad(data["velocity_deg_s"]["kuka_manual_per_Piaggio"])
+    return {
+        "tau_max": tuple(float(x) for x in tau),
+        "tau_rate": None,
+        "speed_limit": tuple(float(x) for x in vel),
+        "source": "tau_max, speed_limit: ppcr_jax/data/lwr4plus.json joint_limits "
+        "(KUKA manual via Piaggio @00915b5; SOURCES.md §1 Limits)",
+    }
+
 
 ROBOT = Robot(
     name="lwr4plus",
@@ -54,4 +78,5 @@ ROBOT = Robot(
     ),
     impedance_kp=(10073.0, 204.0),
     source="the paper, section 4.2 (gains, push test); AUTh-ARL inertials; standard DH",
+    limits=_limits(),
 )

@@ -1,7 +1,9 @@
 """Universal Robots UR5 (6-DOF), from ``example-robot-data``'s ``ur5_robot.urdf``: the
 end-effector is ``tool0`` (the tool flange), q0 the usual "home" pose with the upper arm
 up and the forearm level (the zero pose is stretched out, at the elbow singularity). Gains,
-K_v and the push test are derived (``derive``)."""
+K_v and the push test are derived (``derive``). Limits (``robots.limits``): torque and
+speed from the URDF's ``<limit effort velocity>`` (150/28 N·m, 3.15/3.2 rad/s); no
+torque-rate figure."""
 
 from __future__ import annotations
 

@@ -307,7 +307,7 @@ def check_gains(problem: Problem, gains: dict) -> dict:
     ratio = float(core_theorem1.discretisation_ratio(g["k"], g["rho_inf"], problem.dt, KIND))
     out["discretisation"] = {"ratio": ratio, "limit": L, "holds": bool(ratio <= L * (1 + 1e-6))}
     # dt·λ_max(M⁻¹K_v) along the path is linear in kv and equals the limit at kv_hi
-    L_in = float(core_theorem1.INNER_LOOP_LIMIT)
+    L_in = float(problem.inner_loop_limit)
     inner = g["kv"] / float(sp.kv_hi) * L_in
     out["inner_loop"] = {
         "ratio": inner,

@@ -123,6 +123,10 @@ class Problem:
       e0: e(0) = p_e(q0) − p_d(0) [m]; lam_min_M: min eigenvalue of M along the path.
       prior: constraints violated before any simulation (empty: none).
       axis: "x" | "y" | "z", the pulse's direction (default: the robot's stiffness axis).
+      max_delay: the control delay [periods] the sampled-loop limits are derived for;
+        inner_loop_limit: the inner loop's limit on dt·λ_max(M⁻¹K_v) for it
+        (``delay_limits``); path_q: (W, nq) the nominal path's configurations over the
+        pulse window [rad].
     """
 
     threshold_N: float
@@ -141,6 +145,9 @@ class Problem:
     lam_min_M: float
     prior: tuple
     axis: str = "x"
+    max_delay: int = 0
+    inner_loop_limit: float = core_theorem1.INNER_LOOP_LIMIT
+    path_q: np.ndarray | None = None
 
     @property
     def targets(self) -> dict:
@@ -192,7 +199,8 @@ def _path(robot: robots.Robot, params: Params, dt, duration):
 
     Returns (jtn (W, nv) = J(q_t)ᵀn, minv (W, nv, nv) = M(q_t)⁻¹, pulse (W,) = |F(t)|/F_E
     over the pulse window's W control periods; M (S, nv, nv) at every sampled point of the
-    whole path; lam_min = min eig M over it [kg·m²]; e0 = p_e(q0) − p_d(0) (3,) [m]).
+    whole path; lam_min = min eig M over it [kg·m²]; e0 = p_e(q0) − p_d(0) (3,) [m];
+    q_win (W, nq) the window's configurations [rad]).
     M is ``robot.inertia`` (MuJoCo C), J the site's translational Jacobian.
     """
     model = robot.load()
@@ -204,7 +212,7 @@ def _path(robot: robots.Robot, params: Params, dt, duration):
     t_all = np.arange(int(round(duration / dt))) * dt
     t0w, t1w = float(imp.t_on) - WINDOW_BEFORE_S, float(imp.t_off) + WINDOW_AFTER_S
     q = np.asarray(params.q0, dtype=float)
-    jtn, minv, t_win, Ms = [], [], [], []
+    jtn, minv, t_win, Ms, q_win = [], [], [], [], []
     nv = model.nv
     for i, t in enumerate(t_all):
         in_win = t0w <= t <= t1w
@@ -222,13 +230,30 @@ def _path(robot: robots.Robot, params: Params, dt, duration):
             jtn.append(jacp.T @ n)
             minv.append(np.linalg.inv(M))
             t_win.append(t)
+            q_win.append(q.copy())
     prof = np.abs(
         np.asarray(pulse(np.array(t_win), 1.0, imp.t_on, imp.t_off, imp.steepness), dtype=float)
     )
     Ms = np.array(Ms)
     lam_min = float(np.min(np.linalg.eigvalsh(Ms)[:, 0]))
     e0 = robot.hold_point(params.q0) - np.asarray(quintic(0.0, task)[0])
-    return np.array(jtn), np.array(minv), prof, Ms, lam_min, e0
+    return np.array(jtn), np.array(minv), prof, Ms, lam_min, e0, np.array(q_win)
+
+
+def delay_limits(max_delay: int = 0) -> tuple[float, float]:
+    """(discretisation limit, inner-loop limit) for a loop whose torque arrives up to
+    ``max_delay`` control periods late: the delay-free limits (``DISCRETISATION_LIMIT``,
+    ``INNER_LOOP_LIMIT``, each half of the explicit step's stability limit 2) scaled by the
+    delayed loop's stability limit 2 sin(π/(2(2d + 1))) over 2
+    (``core.theorem1.inner_loop_limit_delayed``): the same factor-2 margin (d = 1: 0.5,
+    d = 2: 0.309)."""
+    r = core_theorem1.inner_loop_limit_delayed(max_delay) / core_theorem1.inner_loop_limit_delayed(
+        0
+    )
+    return (
+        float(core_theorem1.DISCRETISATION_LIMIT) * r,
+        float(core_theorem1.INNER_LOOP_LIMIT) * r,
+    )
 
 
 def make_problem(
@@ -243,6 +268,7 @@ def make_problem(
     theorem1: str = DEFAULT_THEOREM1,
     duration: float | None = None,
     axis: str | None = None,
+    max_delay: int = 0,
 ) -> Problem:
     """Validate the request and build the ``Problem`` (no rollout; ~1 s of IK on host).
 
@@ -259,6 +285,8 @@ def make_problem(
       duration: the trajectory's span used for the path checks [s] (default: the
         scenario's horizon on the robot).
       axis: "x", "y" or "z": the pulse's direction (default: the robot's stiffness axis).
+      max_delay: the largest control delay [periods] of the plant: the discretisation
+        and inner-loop limits are those of ``delay_limits(max_delay)``.
     Raises:
       ValueError: non-positive targets, unknown gain/robot/scenario/model, a scenario
         without a force pulse, or fixed gains that violate the discretisation limits
@@ -308,11 +336,13 @@ def make_problem(
         record="summary",
         site=rb.site,
     )
-    jtn, minv, pulse_w, Ms, lam_min, e0 = _path(rb, params, dt, duration)
+    jtn, minv, pulse_w, Ms, lam_min, e0, q_win = _path(rb, params, dt, duration)
+    if not (isinstance(max_delay, int) and max_delay >= 0):
+        raise ValueError(f"max_delay must be an int >= 0 (control periods), got {max_delay!r}")
+    limit, inner_limit = delay_limits(max_delay)
 
     g = params.gains
     kv_pattern = np.asarray(rb.kv_pattern, dtype=float)
-    limit = float(core_theorem1.DISCRETISATION_LIMIT)
     rho0 = float(g.rho0)
     fixed = np.array([float(g.k), float(g.k_s), float(g.rho_inf), float(rb.kv), float(g.l)])
     rho_inf_hi = RHO_INF_MAX_FRACTION * rho0 if "rho_inf" in names else fixed[2]
@@ -324,7 +354,7 @@ def make_problem(
     )
     # inner loop: dt·λ_max(M⁻¹K_v) ≤ L along the whole path; linear in kv
     inner_unit = core_theorem1.inner_loop_ratio(kv_pattern, Ms, dt)
-    kv_hi = core_theorem1.INNER_LOOP_LIMIT / inner_unit / (1.0 + BOUND_EPS)
+    kv_hi = inner_limit / inner_unit / (1.0 + BOUND_EPS)
     spec = _Spec(
         f_guard=F_t,
         dt=dt,
@@ -359,16 +389,27 @@ def make_problem(
         lam_min_M=lam_min,
         prior=(),
         axis=axis,
+        max_delay=max_delay,
+        inner_loop_limit=inner_limit,
+        path_q=q_win,
     )
     _check_fixed(prob)
+    prob = _with_kv_lo(prob, min(KV_MIN_FRACTION * rb.kv, 0.5 * kv_hi))
+    return dataclasses.replace(prob, prior=tuple(_prior_constraints(prob)))
+
+
+def _with_kv_lo(prob: Problem, kv_lo_box: float) -> Problem:
+    """``prob`` with kv's lower bound: the box's ``kv_lo_box`` or, when kv is tuned with
+    Theorem 1 on, the kv below which k's box [k_min(kv), k_cap] would be empty (k_min(kv)
+    grows as kv shrinks; k fixed: Theorem 1 bounds kv instead of k)."""
+    names, theorem1 = prob.tune, prob.theorem1
+    prob = dataclasses.replace(prob, spec=prob.spec._replace(kv_lo=jnp.float64(kv_lo_box)))
     if "kv" in names and ("k" in names or theorem1 != "off"):
-        # k_min(kv) grows as kv shrinks: bound kv from below so that k's box
-        # [k_min(kv), k_cap] is never empty (k fixed: Theorem 1 bounds kv instead of k)
-        k_cap = 0.999 * k_hi if "k" in names else fixed[0]
+        k_cap = 0.999 * float(prob.spec.k_hi) if "k" in names else float(prob.spec.fixed[0])
         model, factor = ("static", K_OFF_FRACTION) if theorem1 == "off" else (theorem1, 1.0)
         kv_lo = _kv_for_theorem1(prob, k_cap, model, factor)
         prob = dataclasses.replace(prob, spec=prob.spec._replace(kv_lo=jnp.float64(kv_lo)))
-    return dataclasses.replace(prob, prior=tuple(_prior_constraints(prob)))
+    return prob
 
 
 def _check_fixed(prob: Problem):
@@ -379,7 +420,7 @@ def _check_fixed(prob: Problem):
         raise ValueError(
             f"fixed kv = {fx[3]:g} (K_v = kv * the K_v pattern of {prob.robot.name}) breaks "
             f"the inner-loop limit dt*lambda_max(M^-1 K_v) <= "
-            f"{core_theorem1.INNER_LOOP_LIMIT:g} along the path (kv <= "
+            f"{prob.inner_loop_limit:g} along the path (kv <= "
             f"{float(prob.spec.kv_hi):.3g}); tune kv or lower it"
         )
     if "k" not in prob.tune and "rho_inf" not in prob.tune:
@@ -452,11 +493,19 @@ def _prior_constraints(prob: Problem) -> list:
     return out
 
 
-def retarget(prob: Problem, stiffness: float) -> Problem:
-    """``prob`` with another stiffness target [N/m] (and its a-priori constraints
-    re-checked); the path data do not depend on it, so no IK runs again."""
+def retarget(prob: Problem, stiffness: float, threshold: float | None = None) -> Problem:
+    """``prob`` with another stiffness target [N/m] and, if given, threshold target [N]
+    (Theorem 1's guarded force and kv's Theorem-1 bound follow it; the a-priori
+    constraints are re-checked); the path data do not depend on them, so no IK runs."""
     K_t = _positive_target("--stiffness", stiffness)
     new = dataclasses.replace(prob, stiffness_N_per_m=K_t, prior=())
+    if threshold is not None:
+        F_t = _positive_target("--threshold", threshold)
+        kv_lo_box = min(KV_MIN_FRACTION * prob.robot.kv, 0.5 * float(prob.spec.kv_hi))
+        new = dataclasses.replace(
+            new, threshold_N=F_t, spec=new.spec._replace(f_guard=jnp.float64(F_t))
+        )
+        new = _with_kv_lo(new, kv_lo_box)
     return dataclasses.replace(new, prior=tuple(_prior_constraints(new)))
 
 

@@ -1,0 +1,337 @@
+"""Robustness of given gains over sampled plants (``core.plantspec``): the stiffness test of
+a robot on N perturbed plants at once, with each plant's threshold, K(F_ref), tracking
+error, torque saturation and speed flags, and their distribution.
+
+One compiled program runs the whole grid: N plants × n forces as one batch
+(``engine.rollout_batch`` with ``Params.plant`` batched), and the thresholds of all plants
+are refined together by the same batched bisection as ``stiffness_curve`` (each round
+evaluates n forces inside every plant's bracket, in the same program). A plant that leaves
+its funnel before any pulse (max |ξ_i| ≥ 1 for t < t_on) has no nominal mode: its
+threshold is 0.
+
+Units: N, m, s, N/m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..core import plant as plant_core
+from ..core.types import AXES, MODE_AXES, Config, Params, replace
+from ..engine import rollout_batch
+from . import metrics
+from .stiffness import Setup
+
+__all__ = [
+    "QUANTILES",
+    "RobustnessResult",
+    "Targets",
+    "robustness",
+]
+
+# The quantiles every report states (5 %, median, 95 %).
+QUANTILES = (0.05, 0.5, 0.95)
+# Rollouts end this long after the pulse unless a duration is given: max|e| and max|ξ| peak
+# by t_off + 0.1 s in every case seen (the tuner's horizon, ``tuning.problem``).
+HORIZON_AFTER_PULSE_S = 0.3
+# Forces per plant in each bisection round (a second compiled batch, N × this): a 5 N grid
+# step closes to 0.1 N in three rounds.
+BISECT_PER_PLANT = 4
+# Default tolerances of the targets: threshold ≥ target − 1 N, K within ±10 %.
+THRESHOLD_TOL_N = 1.0
+STIFFNESS_TOL_REL = 0.10
+
+
+@dataclasses.dataclass(frozen=True)
+class Targets:
+    """What each plant must meet: threshold ≥ ``threshold_N`` − ``threshold_tol_N`` and
+    |K(F_ref)/``stiffness_N_per_m`` − 1| ≤ ``stiffness_tol`` (either may be None)."""
+
+    threshold_N: float | None = None
+    stiffness_N_per_m: float | None = None
+    threshold_tol_N: float = THRESHOLD_TOL_N
+    stiffness_tol: float = STIFFNESS_TOL_REL
+
+    def meets(self, threshold, K) -> np.ndarray:
+        ok = np.ones(np.shape(threshold), bool)
+        if self.threshold_N is not None:
+            ok &= np.asarray(threshold) >= self.threshold_N - self.threshold_tol_N
+        if self.stiffness_N_per_m is not None:
+            K_t = self.stiffness_N_per_m  # |K − K_t| ≤ tol·K_t, a few ulps of slack at ±tol
+            ok &= np.abs(np.asarray(K) - K_t) <= self.stiffness_tol * K_t * (1.0 + 1e-12)
+        return ok
+
+
+@dataclasses.dataclass
+class RobustnessResult:
+    """Per-plant results (arrays of length N) and what they were computed for.
+
+    threshold_N: the largest nominal force (0: no nominal mode; the grid's largest force
+    when every force stayed nominal, flagged by ``threshold_open``); K_ref_N_per_m:
+    F_ref / max |e·n| at F_ref; reaction_at_ref: whether F_ref left the funnel;
+    tracking_m: max ‖e‖∞ after the funnel's transient, before the pulse;
+    saturation_time_s: the longest torque-saturation time over the forces; over_speed,
+    diverged, no_nominal_mode (bool). ``plants``: the sampled ``Plant`` (numpy leaves).
+    """
+
+    robot: str
+    scenario: str
+    axis: str
+    f_ref: float
+    forces: np.ndarray
+    gains: dict
+    kv: list
+    plants: plant_core.Plant
+    threshold_N: np.ndarray
+    threshold_open: np.ndarray
+    K_ref_N_per_m: np.ndarray
+    reaction_at_ref: np.ndarray
+    tracking_m: np.ndarray
+    saturation_time_s: np.ndarray
+    over_speed: np.ndarray
+    diverged: np.ndarray
+    no_nominal_mode: np.ndarray
+    n_rollouts: int
+    targets: Targets | None = None
+    spec: dict | None = None
+    spec_text: str = ""
+
+    @property
+    def n(self) -> int:
+        return int(self.threshold_N.size)
+
+    def meets(self) -> np.ndarray:
+        """Per plant: meets the targets (all True without targets); diverged never does."""
+        ok = ~self.diverged
+        if self.targets is not None:
+            ok &= self.targets.meets(self.threshold_N, self.K_ref_N_per_m)
+        return ok
+
+    def stats(self) -> dict:
+        """Worst case, quantiles and the fraction meeting the targets (JSON-ready)."""
+
+        def dist(x, worst):
+            x = np.asarray(x, float)[~self.diverged]
+            if not x.size:
+                return {"worst": None}
+            out = {"worst": float(worst(x)), "min": float(x.min()), "max": float(x.max())}
+            for q in QUANTILES:
+                out[f"q{int(round(q * 100)):02d}"] = float(np.quantile(x, q))
+            return out
+
+        return {
+            "n_plants": self.n,
+            "threshold_N": dist(self.threshold_N, np.min),
+            "K_ref_N_per_m": dist(self.K_ref_N_per_m, np.max),
+            "tracking_m": dist(self.tracking_m, np.max),
+            "saturation_time_s": dist(self.saturation_time_s, np.max),
+            "fraction_no_nominal_mode": float(np.mean(self.no_nominal_mode)),
+            "fraction_over_speed": float(np.mean(self.over_speed)),
+            "fraction_diverged": float(np.mean(self.diverged)),
+            "fraction_meeting_targets": float(np.mean(self.meets())),
+        }
+
+    def failing(self) -> list[dict]:
+        """The plants that miss the targets (or diverged), with what they are."""
+        rows = []
+        P = self.plants
+        for i in np.flatnonzero(~self.meets()):
+            rows.append(
+                {
+                    "plant": int(i),
+                    "threshold_N": float(self.threshold_N[i]),
+                    "K_ref_N_per_m": float(self.K_ref_N_per_m[i]),
+                    "payload_kg": float(P.payload_mass[i]),
+                    "payload_com_m": [float(v) for v in P.payload_com[i]],
+                    "delay_periods": int(P.delay[i]),
+                    "no_nominal_mode": bool(self.no_nominal_mode[i]),
+                    "diverged": bool(self.diverged[i]),
+                }
+            )
+        return rows
+
+    def to_dict(self) -> dict:
+        t = self.targets
+        return {
+            "robot": self.robot,
+            "scenario": self.scenario,
+            "axis": self.axis,
+            "f_ref_N": self.f_ref,
+            "forces_N": self.forces.tolist(),
+            "gains": self.gains,
+            "kv": self.kv,
+            "plant_spec": self.spec,
+            "plant_spec_text": self.spec_text,
+            "targets": None if t is None else dataclasses.asdict(t),
+            "stats": self.stats(),
+            "rollouts": self.n_rollouts,
+            "failing": self.failing(),
+            "per_plant": {
+                "threshold_N": self.threshold_N.tolist(),
+                "threshold_open": self.threshold_open.tolist(),
+                "K_ref_N_per_m": self.K_ref_N_per_m.tolist(),
+                "reaction_at_ref": self.reaction_at_ref.tolist(),
+                "tracking_m": self.tracking_m.tolist(),
+                "saturation_time_s": self.saturation_time_s.tolist(),
+                "over_speed": self.over_speed.tolist(),
+                "diverged": self.diverged.tolist(),
+                "payload_kg": np.asarray(self.plants.payload_mass).tolist(),
+                "payload_com_m": np.asarray(self.plants.payload_com).tolist(),
+                "delay_periods": np.asarray(self.plants.delay).tolist(),
+            },
+        }
+
+
+def _take(tree, idx):
+    return jax.tree_util.tree_map(lambda x: x[idx], tree)
+
+
+def robustness(
+    su: Setup,
+    params: Params,
+    plants: plant_core.Plant,
+    *,
+    forces=None,
+    axis: str | None = None,
+    f_ref: float = 40.0,
+    duration: float | None = None,
+    tol: float = 0.1,
+    max_delay: int = 0,
+    targets: Targets | None = None,
+    engine: str = "auto",
+    progress=None,
+) -> RobustnessResult:
+    """The stiffness test of ``su`` (robot × scenario) with ``params``'s gains on each of
+    the N ``plants``.
+
+    Args:
+      su: ``analysis.setup(robot, scenario, dt)``.
+      params: unbatched ``Params`` (the gains to test; its ``plant`` is ignored).
+      plants: a ``Plant`` with leaves of leading axis N (``PlantSpec.sample``).
+      forces: (n,) increasing pulse amplitudes [N] (default: the robot's stiffness test);
+        F_ref is added if missing.
+      axis: "x" | "y" | "z" (default: the robot's); f_ref [N]: where K is read.
+      duration [s]: default the pulse's end + ``HORIZON_AFTER_PULSE_S`` (or the
+        scenario's horizon if shorter); tol [N]: threshold resolution.
+      max_delay: ``Config.max_delay`` (≥ the plants' largest delay).
+      targets: ``Targets`` for ``meets``/``failing``; engine: ``Config.engine``.
+      progress: an optional callable(str) told of each stage.
+    Returns:
+      ``RobustnessResult``.
+    """
+    rb = su.robot
+    axis = axis or rb.stiffness.axis
+    if axis not in AXES:
+        raise ValueError(f"axis must be one of x, y, z, got {axis!r}")
+    if su.mode_axes not in MODE_AXES:
+        raise ValueError(f"mode_axes must be one of {MODE_AXES}, got {su.mode_axes!r}")
+    from ..core.checks import parse_range
+
+    grid = parse_range(rb.stiffness.forces, "forces") if forces is None else forces
+    grid = np.unique(np.append(np.asarray(grid, float), float(f_ref)))
+    if np.any(grid <= 0):
+        raise ValueError(f"forces must be > 0 N, got {grid[grid <= 0]}")
+    n_f = grid.size
+    j_ref = int(np.flatnonzero(grid == float(f_ref))[0])
+    P = jax.tree_util.tree_map(np.asarray, plants)
+    N = int(np.shape(P.payload_mass)[0])
+    plant_core.validate(P, int(su.m.nv), max_delay, su.dt)
+    t_off = float(np.max(np.asarray(params.impact.t_off)))
+    duration = float(duration or min(su.duration, t_off + HORIZON_AFTER_PULSE_S))
+    if not duration > t_off:
+        raise ValueError(f"duration must be > the pulse's end t_off = {t_off:g} s, got {duration}")
+    cfg = Config(
+        n_steps=int(round(duration / su.dt)),
+        record="summary",
+        site=rb.site,
+        feedforward=su.feedforward,
+        max_delay=int(max_delay),
+        engine=engine,
+    )
+    dtype = jnp.asarray(params.kv).dtype
+    base = replace(params._replace(plant=None), **{"impact.direction": np.asarray(AXES[axis])})
+    counter = {"rollouts": 0}
+    batches = {}
+
+    def run(F):  # (N, b) forces -> summaries with leaves (N, b)
+        b = F.shape[1]
+        if b not in batches:
+            rows = np.repeat(np.arange(N), b)
+            bt = jax.tree_util.tree_map(
+                lambda x: jnp.broadcast_to(jnp.asarray(x), (N * b,) + jnp.shape(x)), base
+            )
+            plant = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows], dtype), P)
+            batches[b] = bt._replace(plant=plant)
+        p = replace(batches[b], **{"impact.amplitude": jnp.asarray(np.ravel(F), dtype)})
+        out = rollout_batch(su.m, p, cfg)
+        counter["rollouts"] += N * b
+        return jax.tree_util.tree_map(
+            lambda x: np.asarray(x).reshape((N, b) + np.shape(x)[1:]), (out.summary, out.plant)
+        )
+
+    def mode_xi(s):
+        return s.max_abs_xi if su.mode_axes == "axis" else s.max_abs_xi_all
+
+    say = progress or (lambda msg: None)
+    say(f"{N} plants x {n_f} forces = {N * n_f} rollouts of {duration:g} s")
+    s, ps = run(np.broadcast_to(grid, (N, n_f)))
+    xi = mode_xi(s)
+    diverged = s.diverged.any(axis=1)
+    no_nominal = (ps.max_abs_xi_before >= 1.0).any(axis=1)
+    lo = np.zeros(N)
+    hi = np.full(N, np.inf)
+    for i in range(N):
+        lo[i], hi[i] = metrics.threshold_from_grid(grid, xi[i])
+    lo[no_nominal] = 0.0
+    hi[no_nominal] = 0.0
+    # Batched bisection of every open bracket at once (one compiled batch of N × b).
+    b = min(BISECT_PER_PLANT, n_f)
+    k = np.arange(1, b + 1) / (b + 1)
+    rounds = 0
+    while True:
+        active = np.isfinite(hi) & (hi - lo > tol) & ~diverged
+        if not active.any():
+            break
+        rounds += 1
+        say(f"bisection round {rounds}: {int(active.sum())} brackets wider than {tol:g} N")
+        width = np.where(active, hi - lo, 0.0)
+        F = np.where(active[:, None], lo[:, None] + width[:, None] * k, grid[:b])
+        sb, _ = run(F)
+        react = mode_xi(sb) >= 1.0
+        diverged |= active & sb.diverged.any(axis=1)
+        for i in np.flatnonzero(active):
+            r = react[i]
+            if r.any():
+                j = int(np.argmax(r))
+                hi[i] = F[i, j]
+                lo[i] = F[i, j - 1] if j > 0 else lo[i]
+            else:
+                lo[i] = F[i, -1]
+    e_ref = s.max_abs_e[:, j_ref]
+    K_ref = np.where(e_ref > 0, f_ref / np.where(e_ref > 0, e_ref, 1.0), np.inf)
+    g = params.gains
+    return RobustnessResult(
+        robot=rb.name,
+        scenario=su.scenario.name,
+        axis=axis,
+        f_ref=float(f_ref),
+        forces=grid,
+        gains={f: np.asarray(getattr(g, f)).tolist() for f in g._fields},
+        kv=np.asarray(params.kv).tolist(),
+        plants=P,
+        threshold_N=lo,
+        threshold_open=~np.isfinite(hi),
+        K_ref_N_per_m=K_ref,
+        reaction_at_ref=s.max_abs_xi[:, j_ref] >= 1.0,
+        tracking_m=ps.max_abs_e_settled[:, 0],
+        saturation_time_s=ps.saturation_time.max(axis=1),
+        over_speed=ps.over_speed.any(axis=1),
+        diverged=diverged,
+        no_nominal_mode=no_nominal,
+        n_rollouts=counter["rollouts"],
+        targets=targets,
+    )

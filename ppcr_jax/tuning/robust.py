@@ -1,0 +1,406 @@
+"""Robust tuning: gains whose targets hold for a quantile (or the worst case) of sampled
+plants (``core.plantspec``), not for the nominal one.
+
+Why the nominal targets move: the law's model is the nominal robot, so the plant's model
+error (an unknown payload's weight, link-mass errors, friction) is a joint disturbance
+τ_d — the same channel as an impact (``DESIGN.md`` §9). Theorem 1 then needs
+Δ = F·δ(K_v) + Δ_model < h_M·k with Δ_model = max_t |nᵀ J K_v⁻¹ τ_d| (the static
+model, worst sign per joint), i.e. the model error takes Δ_model/δ newtons of the
+threshold (``model_error``). The sampled-loop limits are those of the spec's largest
+delay (``problem.delay_limits``).
+
+The tuner (``tune_robust``) is an outer loop around the nominal tuners (``grad`` or
+``grid``, unchanged): round 0 asks the nominal plant for F_t + Δ_model/δ (Theorem 1 with
+the model error) and K_t; each round then measures the tuned gains on the ``samples``
+tuning plants (``analysis.robustness``, one batch of plants × forces), moves the nominal
+targets by what the plants lost — F_goal up when F*_q < F_t (F*_q the (1 − q) quantile
+of the plants' thresholds, or their minimum for ``worst``), down otherwise, and
+K_goal ·= K_t / median K — and
+re-tunes, until the fraction of plants meeting both targets reaches q (the threshold goal by
+bisection of its bracket [F_t, 0.9·F_ref]: F*_q jumps where plants lose their nominal mode;
+K by the ratio, at most ×2 a round, over the plants in reaction mode at F_ref). The gains are then
+validated on ``validate`` fresh plants (another seed) that the tuner never saw.
+
+Units: N, m, s, N/m.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import mujoco
+import numpy as np
+
+from .. import analysis, robots
+from ..analysis.robustness import Targets, robustness
+from ..core.theorem1 import inner_loop_ratio
+from .evaluate import gains_params
+from .frontend import tune
+from .problem import Problem, retarget
+
+__all__ = ["RobustResult", "model_error", "tune_robust"]
+
+GRAVITY = 9.81  # [m/s²] (the models' own |g|; the bound needs no more digits)
+MAX_ROUNDS = 10
+# The nominal threshold goal never goes below the target itself, nor above this share of
+# F_ref (the a-priori reaction-mode constraint of ``problem``).
+F_REF_SHARE = 0.9
+# The goal's bracket is bisected down to this [N] (the targets' tolerance is 1 N).
+GOAL_RESOLUTION_N = 0.25
+# K_goal moves by at most this factor per round (the plants' median K is a noisy guide).
+K_STEP_MAX = 2.0
+
+
+def model_error(problem: Problem, bounds: dict, kv_vec=None) -> dict:
+    """The worst joint disturbance the spec's model error adds along the nominal path, and
+    what it costs in Theorem 1.
+
+    Args:
+      problem: a ``Problem`` (its path over the pulse window, ``path_q``).
+      bounds: ``PlantSpec.bounds()`` (payload, payload_com radius, link_mass scale,
+        coulomb, viscous).
+      kv_vec: K_v (nv,) [N·m·s/rad] (default: the problem's default kv·pattern).
+    Returns a dict: tau_d_max_Nm (nv,) the worst |τ_d,j| over the path [N·m] — payload
+    weight at the worst com in the ball (the 6 axis points and the centre), link-mass
+    errors on each body's own weight, Coulomb + viscous friction at the path's joint
+    speeds; delta_model_m_per_s Δ_model on the impact axis n; delta_model_axes_m_per_s on
+    x, y, z; delta_per_N_m_per_s δ (static, the pulse's peak); threshold_share_N: what the
+    nominal threshold goal must add to F_t so that k covers both — F·δ ≥ F_t·δ + Δ_n and
+    F·δ ≥ max_i Δ_i (an unforced axis must keep its funnel under the model error alone).
+    """
+    rb = problem.robot
+    mjm = rb.load()
+    d = mujoco.MjData(mjm)
+    sid = mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_SITE, rb.site)
+    bid = int(mjm.site_bodyid[sid])
+    nv = mjm.nv
+    qs = np.asarray(problem.path_q)
+    jtn = np.asarray(problem.spec.jtn)
+    kv_vec = (
+        float(problem.robot.kv) * np.asarray(problem.spec.kv_pattern)
+        if kv_vec is None
+        else np.asarray(kv_vec, float)
+    )
+    mp = float(bounds.get("payload", (0.0, 0.0))[1])
+    r = float(bounds.get("payload_com", (0.0, 0.0))[1])
+    f_link = float(bounds.get("link_mass", (1.0, 1.0))[1]) - 1.0
+    coul = float(bounds.get("coulomb", (0.0, 0.0))[1])
+    visc = float(bounds.get("viscous", (0.0, 0.0))[1])
+    g = np.array([0.0, 0.0, -GRAVITY])
+    pts = [np.zeros(3)] + [s * r * e for e in np.eye(3) for s in (1.0, -1.0)]
+    qdot = np.gradient(qs, problem.dt, axis=0) if len(qs) > 1 else np.zeros_like(qs)
+    jacp = np.zeros((3, nv))
+    tau = np.zeros((len(qs), nv))
+    Js = np.zeros((len(qs), 3, nv))
+    for t, q in enumerate(qs):
+        d.qpos[:] = q
+        mujoco.mj_forward(mjm, d)
+        mujoco.mj_jacSite(mjm, d, Js[t], None, sid)
+        worst = np.zeros(nv)
+        for c in pts:
+            x = d.site_xpos[sid] + d.site_xmat[sid].reshape(3, 3) @ c
+            mujoco.mj_jac(mjm, d, jacp, None, x, bid)
+            worst = np.maximum(worst, np.abs(jacp.T @ (mp * g)))
+        links = np.zeros(nv)
+        for b in range(1, mjm.nbody):
+            mujoco.mj_jac(mjm, d, jacp, None, d.xipos[b], b)
+            links += np.abs(jacp.T @ (mjm.body_mass[b] * g))
+        tau[t] = worst + f_link * links + coul + visc * np.abs(qdot[t])
+    pulse = np.asarray(problem.spec.pulse)
+    # Δ_model on the impact axis n and on each task axis e_i (Theorem 1 holds per axis:
+    # with the "any" mode reading an axis without force must keep its funnel too).
+    delta_m = float(np.max(np.sum(np.abs(jtn) * tau / kv_vec, axis=1)))
+    delta_axes = np.max(np.sum(np.abs(Js) * tau[:, None, :] / kv_vec, axis=2), axis=0)
+    delta_u = float(np.max(pulse * np.sum(jtn**2 / kv_vec, axis=1)))
+    # Nominal threshold goal: F·δ ≥ max(F_t·δ + Δ_n, max_i Δ_i) (the k Theorem 1 needs)
+    share = max(delta_m, float(np.max(delta_axes)) - problem.threshold_N * delta_u) / delta_u
+    return {
+        "tau_d_max_Nm": tau.max(axis=0).tolist(),
+        "delta_model_m_per_s": delta_m,
+        "delta_model_axes_m_per_s": delta_axes.tolist(),
+        "delta_per_N_m_per_s": delta_u,
+        "threshold_share_N": max(share, 0.0),
+        "kv": kv_vec.tolist(),
+    }
+
+
+@dataclasses.dataclass
+class RobustResult:
+    """Outcome of ``tune_robust``; ``to_dict()`` is the CLI's JSON object.
+
+    gains: the robust gains {k, ks, rho_inf, kv, l, rho0}; nominal: the last round's
+    ``TuneResult``; rounds: per round the nominal goals, what the nominal plant reached
+    and the tuning plants' quantile threshold, median K and fraction meeting the targets;
+    model_error: ``model_error`` at the final gains; tuning, validation: the stats of
+    ``analysis.robustness`` on the tuning and the fresh plants; feasible: the validation
+    meets the quantile; binding_constraint: why not (None when feasible).
+    """
+
+    gains: dict
+    targets: dict
+    quantile: float | None
+    nominal: object
+    rounds: list
+    model_error: dict
+    tuning: object
+    validation: object
+    feasible: bool
+    binding_constraint: str | None
+    max_delay: int
+    inner_loop_limit: float
+    seconds: float
+    kv_pattern: list | None = None
+    problem: object = None
+
+    def to_dict(self) -> dict:
+        return {
+            "gains": self.gains,
+            "kv_pattern": self.kv_pattern,
+            "kv_vector": None
+            if self.kv_pattern is None
+            else (float(self.gains["kv"]) * np.asarray(self.kv_pattern)).tolist(),
+            "targets": self.targets,
+            "quantile": self.quantile,
+            "worst_case": self.quantile is None,
+            "feasible": self.feasible,
+            "binding_constraint": self.binding_constraint,
+            "rounds": self.rounds,
+            "model_error": self.model_error,
+            "max_delay": self.max_delay,
+            "inner_loop_limit": self.inner_loop_limit,
+            "tuning_plants": self.tuning.stats(),
+            "validation_plants": None if self.validation is None else self.validation.stats(),
+            "validation_failing": [] if self.validation is None else self.validation.failing(),
+            "nominal": self.nominal.to_dict(),
+            "seconds": self.seconds,
+        }
+
+
+def _evaluate(su, problem, gains, plants, spec, targets, forces, progress):
+    params = gains_params(su.params, gains, np.asarray(problem.robot.kv_pattern, float))
+    return robustness(
+        su,
+        params,
+        plants,
+        forces=forces,
+        axis=problem.axis,
+        f_ref=problem.f_ref_N,
+        max_delay=spec.max_delay,
+        targets=targets,
+        progress=progress,
+    )
+
+
+def _quantile_threshold(res, quantile):
+    thr = res.threshold_N[~res.diverged]
+    if not thr.size:
+        return 0.0
+    return float(thr.min() if quantile is None else np.quantile(thr, 1.0 - quantile))
+
+
+def tune_robust(
+    m,
+    problem: Problem,
+    spec,
+    *,
+    quantile: float | None = 0.95,
+    samples: int = 32,
+    validate: int = 256,
+    seed: int = 0,
+    method: str = "grad",
+    rounds: int = MAX_ROUNDS,
+    forces=None,
+    progress=None,
+    shape_kv: bool = True,
+    **tune_kwargs,
+) -> RobustResult:
+    """Tune ``problem``'s targets to hold on the ``quantile`` of plants drawn from
+    ``spec`` (None: the worst case), then validate on ``validate`` fresh plants.
+
+    Args:
+      m: the tuner's ``mjx.Model`` (``problem.setup``); problem: from ``make_problem``
+        with ``max_delay = spec.max_delay``; spec: a ``PlantSpec``.
+      quantile: in (0, 1] — the fraction of plants that must meet both targets
+        (threshold ≥ target − 1 N, K within ±10 %); None: every tuning plant (worst).
+      samples: tuning plants; validate: fresh plants for the final check (0: none);
+      seed: the tuning plants' seed (validation: seed + 1); method: "grad" or "grid";
+      rounds: at most this many nominal tunes; forces: the robustness grid [N].
+      progress: callable(str) for status lines; tune_kwargs: to the nominal tuner.
+      shape_kv: let the K_v pattern move per joint where the spec's model error asks for
+        it (``_shaped``); the result's ``kv_pattern`` is the pattern the gains' kv scales.
+    """
+    if quantile is not None and not 0.0 < quantile <= 1.0:
+        raise ValueError(f"--quantile must be in (0, 1], got {quantile}")
+    if not isinstance(samples, int) or samples < 1:
+        raise ValueError(f"--samples must be an int >= 1, got {samples!r}")
+    if spec.max_delay > problem.max_delay:
+        raise ValueError(
+            f"the plant spec's delay reaches {spec.max_delay} periods but the problem's "
+            f"limits are for {problem.max_delay}; make_problem(max_delay={spec.max_delay})"
+        )
+    say = progress or (lambda msg: None)
+    t0 = time.perf_counter()
+    if shape_kv:
+        problem = _shaped(problem, spec, say)
+    rb = problem.robot
+    su = analysis.setup(rb, problem.scenario, problem.dt)
+    lim = robots.limits(rb)
+    defaults = {"tau_max": lim.tau_max, "tau_rate": lim.tau_rate, "speed_limit": lim.speed_limit}
+    nv = int(su.m.nv)
+    plants = spec.sample(samples, nv=nv, seed=seed, defaults=defaults)
+    targets = Targets(problem.threshold_N, problem.stiffness_N_per_m)
+    need = 1.0 if quantile is None else quantile
+    F_t, K_t = problem.threshold_N, problem.stiffness_N_per_m
+    err0 = model_error(problem, spec.bounds())
+    F_cap = F_REF_SHARE * problem.f_ref_N
+    F_goal = min(F_t + err0["threshold_share_N"], F_cap)
+    K_goal = K_t
+    lo_goal, hi_goal = F_t, F_cap  # bracket of the nominal threshold goal
+    history = []
+    best = None
+    res = rob = None
+    for r in range(rounds):
+        say(f"round {r}: nominal goals {F_goal:.2f} N, {K_goal:.0f} N/m")
+        prob = retarget(problem, K_goal, F_goal)
+        res = tune(m, prob, method, **tune_kwargs)
+        rob = _evaluate(su, problem, res.gains, plants, spec, targets, forces, say)
+        F_q = _quantile_threshold(rob, quantile)
+        ok = ~rob.diverged & rob.reaction_at_ref  # K is a reaction-mode figure
+        K_med = float(np.median(rob.K_ref_N_per_m[ok])) if ok.any() else float("nan")
+        frac = float(np.mean(rob.meets()))
+        rec = {
+            "round": r,
+            "nominal_goal_threshold_N": F_goal,
+            "nominal_goal_stiffness_N_per_m": K_goal,
+            "nominal_achieved": res.achieved,
+            "nominal_feasible": res.feasible,
+            "quantile_threshold_N": F_q,
+            "median_K_N_per_m": K_med,
+            "fraction_meeting": frac,
+            "gains": res.gains,
+        }
+        history.append(rec)
+        say(
+            f"round {r}: plants' threshold q = {F_q:.2f} N, median K = {K_med:.0f} N/m, "
+            f"{100 * frac:.1f} % meet the targets"
+        )
+        if best is None or frac > best[0]:
+            best = (frac, res, rob)
+        if frac >= need:
+            break
+        # F*_q grows with the nominal goal but jumps where plants lose their nominal mode
+        # (threshold 0): bisection on the goal's bracket, not a secant step.
+        if F_q < F_t:
+            if F_goal >= F_cap * (1 - 1e-9):
+                break  # the goal is at its cap and the plants still fall short
+            lo_goal = max(lo_goal, F_goal)
+        else:
+            hi_goal = min(hi_goal, F_goal)
+        F_new = 0.5 * (lo_goal + hi_goal)
+        ratio = K_t / K_med if np.isfinite(K_med) and K_med > 0 else 1.0
+        K_new = K_goal * float(np.clip(ratio, 1.0 / K_STEP_MAX, K_STEP_MAX))
+        if hi_goal - lo_goal < GOAL_RESOLUTION_N and abs(K_new / K_goal - 1) < 0.005:
+            break  # the goals stopped moving: the loop has converged to what it can reach
+        F_goal, K_goal = F_new, K_new
+    frac, res, rob = best
+    binding = None
+    if frac < need:
+        binding = _binding(history, res, F_cap, rob, targets, quantile)
+    val = None
+    if validate:
+        say(f"validation on {validate} fresh plants (seed {seed + 1})")
+        fresh = spec.sample(validate, nv=nv, seed=seed + 1, defaults=defaults)
+        val = _evaluate(su, problem, res.gains, fresh, spec, targets, forces, say)
+        if float(np.mean(val.meets())) < need and binding is None:
+            binding = "validation"
+    kv_vec = float(res.gains["kv"]) * np.asarray(problem.robot.kv_pattern, float)
+    return RobustResult(
+        gains=res.gains,
+        targets={"threshold_N": F_t, "stiffness_N_per_m": K_t, "f_ref_N": problem.f_ref_N},
+        quantile=quantile,
+        nominal=res,
+        rounds=history,
+        model_error=model_error(problem, spec.bounds(), kv_vec),
+        tuning=rob,
+        validation=val,
+        feasible=binding is None,
+        binding_constraint=binding,
+        max_delay=problem.max_delay,
+        inner_loop_limit=problem.inner_loop_limit,
+        seconds=time.perf_counter() - t0,
+        kv_pattern=list(problem.robot.kv_pattern),
+        problem=problem,
+    )
+
+
+def _shaped(problem: Problem, spec, say) -> Problem:
+    """``problem`` on a K_v pattern ∝ diag(M) (the path's mean over the pulse window) with
+    the old pattern's inner-loop ratio dt·λ_max(M⁻¹K_v), when that lowers the threshold
+    share of the spec's model error. A fixed pattern may starve a joint the model error
+    loads (the LWR4+'s paper pattern gives its wrist 0.25 and 0.025 N·m·s/rad); where the
+    inner loop already binds on that joint, nothing can be gained and the pattern stays.
+    The kv scale and its inner-loop box are then the tuner's, on the new pattern
+    (``make_problem`` again, same targets and limits)."""
+
+    from .problem import make_problem
+
+    if "kv" not in problem.tune:
+        return problem  # the pattern's scale is fixed: moving the pattern would move K_v
+    P = np.asarray(problem.robot.kv_pattern, float)
+    Ms = np.linalg.inv(np.asarray(problem.spec.minv))
+    Mdiag = np.mean(np.diagonal(Ms, axis1=1, axis2=2), 0)
+    dt = problem.dt
+    r_old = inner_loop_ratio(P, Ms, dt)
+    new = Mdiag * (r_old / inner_loop_ratio(Mdiag, Ms, dt))  # same inner-loop ratio
+    kv = float(problem.robot.kv)
+    b = spec.bounds()
+    old_share = model_error(problem, b, kv * P)["threshold_share_N"]
+    new_share = model_error(problem, b, kv * new)["threshold_share_N"]
+    if not new_share < old_share:
+        return problem
+    say(
+        f"K_v pattern shaped to diag(M): {np.round(P, 4).tolist()} -> {np.round(new, 4).tolist()} "
+        f"(model error's threshold share {old_share:.2f} -> {new_share:.2f} N at kv = {kv:g})"
+    )
+    rb = dataclasses.replace(problem.robot, kv_pattern=tuple(float(v) for v in new))
+    return make_problem(
+        problem.threshold_N,
+        problem.stiffness_N_per_m,
+        tune=problem.tune,
+        f_ref=problem.f_ref_N,
+        scenario=problem.scenario,
+        robot=rb,
+        dt=problem.dt,
+        theorem1=problem.theorem1,
+        axis=problem.axis,
+        max_delay=problem.max_delay,
+    )
+
+
+def _binding(history, res, F_cap, rob, targets, quantile) -> str:
+    """Why the quantile was not reached, as a name with its numbers: the plants' K spread
+    (their thresholds meet the target but K(F_ref) spans more than the ±tol band), the
+    reaction-mode cap on the nominal goal (the plants need a nominal threshold beyond
+    0.9·F_ref), or the nominal tuner's own binding constraint."""
+    last = history[-1]
+    F_q = _quantile_threshold(rob, quantile)
+    ok = ~rob.diverged & rob.reaction_at_ref
+    if F_q >= targets.threshold_N - targets.threshold_tol_N and ok.any():
+        lo, hi = np.quantile(rob.K_ref_N_per_m[ok], [0.05, 0.95])
+        band = (1 + targets.stiffness_tol) / (1 - targets.stiffness_tol)
+        frac = float(np.mean(rob.meets()))
+        return (
+            f"plant_spread: the plants' thresholds meet the target but only "
+            f"{100 * frac:.1f} % meet both; K({rob.f_ref:g} N) 5-95 % = {lo:.0f}-{hi:.0f} "
+            f"N/m (a ratio of {hi / lo:.2f}; the +-{100 * targets.stiffness_tol:g} % band "
+            f"spans {band:.2f})"
+        )
+    if last["nominal_goal_threshold_N"] >= F_cap * (1 - 1e-9):
+        return (
+            f"reaction_mode_at_f_ref: the plants' threshold stays below the target with the "
+            f"nominal goal at its cap 0.9 * F_ref = {F_cap:g} N"
+        )
+    if not res.feasible and res.binding_constraint:
+        return f"nominal:{res.binding_constraint}"
+    return "plant_spread"
