@@ -85,3 +85,67 @@ def test_bad_quantile_and_delay_are_refused(problem):
         tune_robust(None, problem, spec, quantile=0.0)
     with pytest.raises(ValueError, match=r"delay reaches 1 periods.*max_delay=1"):
         tune_robust(None, problem, spec)
+
+
+def _candidate(thr, K, diverged=None):
+    """The fields of a ``RobustnessResult`` that ``closest_feasible`` reads."""
+    from types import SimpleNamespace
+
+    thr, K = np.asarray(thr, float), np.asarray(K, float)
+    dv = np.zeros(thr.shape, bool) if diverged is None else np.asarray(diverged)
+    return SimpleNamespace(threshold_N=thr, K_ref_N_per_m=K, diverged=dv, n=thr.size)
+
+
+def _met(c, F, K):
+    """Fraction of ``c``'s plants meeting (F, K) with the search's tightened tolerances,
+    written out from the definition."""
+    from ppcr_jax.tuning import robust
+
+    tF = 1.0 - robust.PAIR_MARGIN_THRESHOLD_N
+    tK = 0.1 - robust.PAIR_MARGIN_STIFFNESS_REL
+    ok = (c.threshold_N >= F - tF - 1e-9) & (np.abs(c.K_ref_N_per_m - K) <= tK * K * (1 + 1e-12))
+    return float(np.mean(ok & ~c.diverged))
+
+
+def test_closest_feasible_returns_the_request_when_it_is_met():
+    from ppcr_jax.tuning.robust import closest_feasible
+
+    c = _candidate(np.full(20, 30.0), np.full(20, 1000.0))
+    got = closest_feasible([c], 14.0, 1000.0, 0.95)
+    assert got["threshold_N"] == 14.0 and got["stiffness_N_per_m"] == pytest.approx(1000.0)
+    assert got["distance_rel"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_closest_feasible_is_met_and_nothing_nearer_is():
+    """Random candidates: the pair returned is met by >= q of its candidate's plants, and a
+    brute-force scan (every K of the grid, F on a 0.01 N grid, every candidate) finds
+    no met pair nearer to the request."""
+    from ppcr_jax.tuning import robust
+
+    rng = np.random.default_rng(4)
+    cands = []
+    for _ in range(3):
+        n = 32
+        thr = np.where(rng.random(n) < 0.05, 0.0, rng.uniform(5, 30, n))
+        K = 1200 * np.exp(rng.normal(0.05, 0.05, n))
+        cands.append(_candidate(thr, K, rng.random(n) < 0.05))
+    F_t, K_t, q = 20.0, 1200.0, 0.75
+    got = robust.closest_feasible(cands, F_t, K_t, q)
+    assert got is not None
+    c = cands[got["round"]]
+    assert _met(c, got["threshold_N"], got["stiffness_N_per_m"]) >= q - 1e-12
+    best = np.inf
+    for cc in cands:
+        for Kc in K_t * robust.PAIR_K_GRID:
+            for F in np.arange(robust.PAIR_MIN_THRESHOLD_N, F_t + 1e-9, 0.01):
+                if _met(cc, F, Kc) >= q - 1e-12:
+                    best = min(best, np.hypot((F_t - F) / F_t, (Kc - K_t) / K_t))
+    assert got["distance_rel"] <= best + 1e-3  # the scan's F grid is 0.01 N = 5e-4 of F_t
+
+
+def test_closest_feasible_none_when_no_band_holds_the_quantile():
+    from ppcr_jax.tuning.robust import closest_feasible
+
+    # K spread over a factor 8: no ±8 % band holds 95 % of the plants
+    c = _candidate(np.full(40, 30.0), 1200 * np.exp2(np.linspace(-1.5, 1.5, 40)))
+    assert closest_feasible([c], 14.0, 1200.0, 0.95) is None

@@ -278,6 +278,10 @@ def test_sigkill_then_resume_is_identical(tmp_path):
         ({"dt": 0.0}, "dt must be > 0"),
         ({"duration": -1.0}, "duration must be > 0"),
         ({"pulse_t_on": 0.2, "pulse_t_off": 0.1}, "pulse_t_off must be > pulse_t_on"),
+        ({"axes": {"plant": [0, 1]}}, "the plant axis needs a plant spec"),
+        ({"axes": {"plant": [0.5]}, "plant": {"payload_mass": [0, 1]}}, "plant must be a whole"),
+        ({"plant": {"paylod": 1}}, "plant: .*paylod"),
+        ({"plant": {}, "plant_seed": -1}, "plant_seed must be an int >= 0"),
     ],
 )
 def test_bad_spec(kw, match):
@@ -326,6 +330,10 @@ def _cli(argv) -> int:
         (["--precision", "half"], "--precision must be"),
         (["--bogus", "1"], "unrecognized arguments"),
         (["--coordinator", "127.0.0.1:1"], "needs --num-processes"),
+        (["--plant-samples", "4"], "--plant-samples goes with --plant"),
+        (["--plant", "payload=0:1", "--plant-samples", "0"], "--plant-samples must be >= 1"),
+        (["--plant", "payload=-1"], "--plant: payload"),
+        (["--plant", "delay=0:40"], "--plant: delay must be at most"),
     ],
 )
 def test_cli_bad_input_exit_2(tmp_path, capsys, argv, match):
@@ -479,3 +487,41 @@ def test_two_processes_on_loopback_equal_one(tmp_path):
     assert sorted(o["process"] for o in outs) == [0, 1]
     assert [o["computed_rollouts"] for o in outs] == [2, 2]  # chunk i → process i % 2
     xr.testing.assert_identical(sweep.open(out), sweep.open(ref_out))
+
+
+# ---------------------------------------------------------------------------- plant axis
+
+# The sweep's perturbed rollouts against MuJoCo C (oracle/mjc) with the same sampled plant:
+# the bound of test_plant's oracle check (noise drawn the same on both sides).
+PLANT_TOL_M = 1e-6
+PLANT_SPEC = "payload=0:0.4,payload_com=0.05,coulomb=0:0.1,delay=0:2,q_noise=1e-5,seed=3"
+
+
+def test_plant_axis_equals_mujoco_c_per_sample(tmp_path):
+    """A force × plant sweep: each point's max|e| on the pulse axis equals MuJoCo C's
+    closed loop with sample k of the spec (``sweep.plants``), and the samples differ."""
+    from ppcr_jax import robots
+    from ppcr_jax.core import plantspec
+    from ppcr_jax.oracle import mjc
+
+    spec = spec_of(
+        {"force": [25.0], "plant": [0, 1, 2]}, plant=plantspec.parse(PLANT_SPEC).to_dict()
+    )
+    sweep.run(spec, tmp_path / "pl.zarr", progress=False)
+    ds = sweep.open(tmp_path / "pl.zarr")
+    assert ds["max_abs_e"].dims == ("force", "plant")
+    pl = sweep.plants(spec)
+    assert len(set(np.asarray(pl.payload_mass).tolist())) == 3
+    assert spec.max_delay == 2 and sweep.SweepSpec.from_dict(spec.to_dict()) == spec
+    su = analysis.setup("arm3", "pulse", 1e-3)
+    p = types.replace(
+        su.params, **{"impact.t_on": 0.05, "impact.t_off": 0.1, "impact.amplitude": 25.0}
+    )
+    mj = robots.get("arm3").load()
+    n = np.asarray(p.impact.direction, float)
+    for k in range(3):
+        one = p._replace(plant=type(pl)(*(np.asarray(x)[k] for x in pl)))
+        ref = mjc.rollout(mj, one, 300, site=su.site)
+        on = int(round(0.05 / 1e-3))
+        e_ref = np.max(np.abs(ref["e"][on:] @ n))
+        assert abs(float(ds.max_abs_e.sel(force=25.0, plant=k)) - e_ref) <= PLANT_TOL_M, k

@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 
-from .common import add_robot_args, resolve_robot
+from .common import add_plant_arg, add_robot_args, load_plant_spec, resolve_robot
 
 
 def add_parser(subparsers):
@@ -50,6 +50,20 @@ def add_parser(subparsers):
         help=f"{', '.join(scenarios.names())} (each brings its own defaults)",
     )
     add_robot_args(s)
+    add_plant_arg(
+        s,
+        what="; every rollout runs the centre plant, or with --plant-samples N the grid "
+        "gains a plant axis of N sampled plants",
+    )
+    s.add_argument(
+        "--plant-samples",
+        type=int,
+        default=None,
+        metavar="N",
+        help="sweep over N plants sampled from --plant (a 'plant' dimension, indices 0..N-1; "
+        "ppcr_jax.sweep.plants(spec) gives their leaves)",
+    )
+    s.add_argument("--plant-seed", type=int, default=0, help="the plant samples' seed (0)")
     s.add_argument(
         "--feedforward",
         default=None,
@@ -152,6 +166,15 @@ def cmd_sweep(args) -> int:
             axes[name] = _parse_range(text, flag)
     if not axes and scenarios.get(args.scenario).force:
         axes["force"] = _parse_range(DEFAULT_FORCES, "--force")
+    plant = None if args.plant is None else load_plant_spec(args.plant).to_dict()
+    if args.plant_samples is not None:
+        if plant is None:
+            raise ValueError("--plant-samples goes with --plant")
+        if args.plant_samples < 1:
+            raise ValueError(f"--plant-samples must be >= 1, got {args.plant_samples}")
+        axes["plant"] = np.arange(args.plant_samples, dtype=float)
+    if args.plant_seed < 0:
+        raise ValueError(f"--plant-seed must be >= 0, got {args.plant_seed}")
     spec = SweepSpec(
         robot=resolve_robot(args, args.dt),
         scenario=args.scenario,
@@ -162,6 +185,8 @@ def cmd_sweep(args) -> int:
         pulse_t_on=args.pulse_on,
         pulse_t_off=args.pulse_off,
         feedforward=args.feedforward,
+        plant=plant,
+        plant_seed=args.plant_seed,
     )
     res = runner.run(
         spec,

@@ -439,8 +439,14 @@ def _tune_robust(args, problem, m, spec, kw) -> int:
     out["plant_spec_text"] = spec.describe()
     if args.save:
         nominal = rres.nominal.to_dict()
-        # the targets are the robust ones (the nominal tune aimed at the moved goals)
-        nominal["targets"] = problem.targets
+        # the targets are the robust ones (the nominal tune aimed at the moved goals):
+        # the requested pair, or the closest feasible one whose gains these are
+        t = rres.targets
+        nominal["targets"] = {
+            "threshold_N": t["threshold_N"],
+            "K_reaction_N_per_m": t["stiffness_N_per_m"],
+            "f_ref_N": t["f_ref_N"],
+        }
         nominal["robust"] = {k: v for k, v in out.items() if k != "nominal"}
         _save(args, rres.problem, nominal)  # the shaped problem: its pattern is kv's
     if args.json:
@@ -478,5 +484,17 @@ def _tune_robust(args, problem, m, spec, kw) -> int:
         )
     if rres.binding_constraint:
         print(f"binding: {rres.binding_constraint}")
+    c = rres.closest
+    if c is not None:
+        v = c.get("fraction_validation")
+        print(
+            f"closest feasible pair: {c['threshold_N']:.2f} N, {c['stiffness_N_per_m']:.0f} N/m "
+            f"(relative distance {c['distance_rel']:.3f}; round {c['round']}'s gains; "
+            f"{100 * c['fraction_tuning']:.1f} % of the tuning plants"
+            + ("" if v is None else f", {100 * v:.1f} % of the fresh plants")
+            + "): the gains above are for it"
+        )
+    elif not rres.feasible:
+        print("closest feasible pair: none of the rounds' gains reaches any pair")
     print(f"{rres.seconds:.1f} s")
     return 0 if rres.feasible else 1

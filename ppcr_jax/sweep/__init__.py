@@ -30,6 +30,7 @@ Importing this package imports JAX but starts no backend (``--devices`` still ac
 """
 
 from .dataset import open, plot
+from .params import plants
 from .planning import MEMORY_SAFETY, Plan, parse_bytes, plan
 from .runner import run
 from .spec import AXIS_NAMES, GAIN_AXES, VARIABLES, SweepSpec
@@ -44,6 +45,7 @@ __all__ = [
     "open",
     "parse_bytes",
     "plan",
+    "plants",
     "plot",
     "run",
 ]

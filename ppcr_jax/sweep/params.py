@@ -27,12 +27,51 @@ _PATHS = {"force": "impact.amplitude", "axis": "impact.direction", "kv": "kv", *
 
 
 def base_params(spec: SweepSpec, dtype):
-    """The scenario's ``Params`` (unbatched, ``dtype``) before the swept values."""
+    """The scenario's ``Params`` (unbatched, ``dtype``) before the swept values; with a
+    plant spec, its centre plant."""
     from .. import scenarios
 
     sc = scenarios.get(spec.scenario)
     timing = {"t_on": spec.pulse_t_on, "t_off": spec.pulse_t_off} if sc.force else {}
-    return scenarios.params(sc, spec.robot, dtype, **timing)
+    base = scenarios.params(sc, spec.robot, dtype, **timing)
+    ps = spec.plant_spec
+    if ps is None:
+        return base
+    nv = int(base.q0.shape[-1])
+    return base._replace(plant=ps.nominal(nv, _limits(spec.robot), dtype=dtype))
+
+
+def _limits(robot) -> dict:
+    from .. import robots
+
+    lim = robots.limits(robots.get(robot))
+    return {"tau_max": lim.tau_max, "tau_rate": lim.tau_rate, "speed_limit": lim.speed_limit}
+
+
+_SAMPLED: dict = {}  # (spec JSON, dtype) -> Plant: a sweep's chunks share one draw
+
+
+def plants(spec: SweepSpec, dtype=None):
+    """The sampled plants of ``spec``'s ``plant`` axis: ``Plant`` leaves with a leading
+    axis of length max(index) + 1 (sample k of ``PlantSpec.sample``), or None."""
+    import json
+
+    ps = spec.plant_spec
+    if ps is None or "plant" not in spec.axes:
+        return None
+    key = (json.dumps(spec.to_dict()), str(dtype))
+    if key not in _SAMPLED:
+        _SAMPLED.clear()
+        _SAMPLED[key] = _draw(spec, ps, dtype)
+    return _SAMPLED[key]
+
+
+def _draw(spec, ps, dtype):
+    from .. import robots
+
+    nv = int(robots.get(spec.robot).load().nv)
+    n = int(np.max(spec.axes["plant"])) + 1
+    return ps.sample(n, nv=nv, seed=spec.plant_seed, defaults=_limits(spec.robot), dtype=dtype)
 
 
 def disturbance_end(spec: SweepSpec, base, s=None):
@@ -56,7 +95,13 @@ def chunk_params(spec: SweepSpec, base, idx: np.ndarray):
     upd = {}
     for d, ix in zip(spec.inner_dims, sub, strict=True):
         vals = spec.axes[d][ix]
-        if d == "axis":
+        if d == "plant":
+            import jax
+
+            sampled = plants(spec, batch.q0.dtype)
+            k = vals.astype(np.int64)
+            batch = batch._replace(plant=jax.tree.map(lambda x, k=k: x[k], sampled))
+        elif d == "axis":
             upd[_PATHS[d]] = np.array([AXES[v] for v in vals])
         elif d == "kv":
             upd[_PATHS[d]] = vals[:, None] * np.asarray(robots.get(spec.robot).kv_pattern)

@@ -187,6 +187,7 @@ class _Chunks:
                 feedforward=spec.feedforward,
                 record="summary",
                 site=site,
+                max_delay=spec.max_delay,
             )
             for c in spec.controllers
         ]

@@ -10,6 +10,9 @@ Swept parameters (``AXIS_NAMES``)::
                 (arm3's pattern is I, so kv = 15 is the paper's 15·I; the LWR4+'s is
                 diag(25, 50, 25, 25, 2.5, 0.25, 0.025), so kv = 1 is the paper's)
     controller  "proposed" | "impedance" | "switched" (categorical)
+    plant       the index of a plant sampled from the spec's ``plant`` (0, 1, …: sample k
+                of ``PlantSpec.sample(n, seed=plant_seed)``, reproducible; ``sweep.plants``
+                gives their leaves back)
 
 Any registered robot × any registered scenario that supports it (``ppcr_jax.scenarios``:
 pulse, push, wall, partial_gravity, moving_contact). The scenario and robot bring their
@@ -31,7 +34,7 @@ CONTROLLERS = ("proposed", "impedance", "switched")  # = core.types.CONTROLLERS
 PRECISIONS = ("float64", "float32")
 AXES3 = ("x", "y", "z")
 GAIN_AXES = ("k", "ks", "rho0", "rho_inf", "l", "kv")
-AXIS_NAMES = ("force", "axis", *GAIN_AXES, "controller")
+AXIS_NAMES = ("force", "axis", *GAIN_AXES, "controller", "plant")
 CATEGORICAL = ("axis", "controller")
 AXIS_UNITS = {
     "force": "N",
@@ -43,6 +46,7 @@ AXIS_UNITS = {
     "l": "1/s",
     "kv": "N m s/rad",
     "controller": "",
+    "plant": "",
 }
 AXIS_LABELS = {
     "force": "impact force F_E",
@@ -54,6 +58,7 @@ AXIS_LABELS = {
     "l": "l",
     "kv": "K_v scale (K_v = kv * pattern)",
     "controller": "controller",
+    "plant": "sampled plant (index)",
 }
 # name: (dtype, fill value, units, description)
 VARIABLES = {
@@ -99,7 +104,11 @@ def _canonical_axis(name: str, values) -> np.ndarray:
             raise ValueError(f"{name} values must be numbers, got {arr.tolist()!r}") from None
         if not np.all(np.isfinite(out)):
             raise ValueError(f"{name} values must be finite, got {out.tolist()}")
-        low_ok = {"force": (out >= 0, ">= 0 N"), "ks": (out >= 0, ">= 0")}
+        low_ok = {
+            "force": (out >= 0, ">= 0 N"),
+            "ks": (out >= 0, ">= 0"),
+            "plant": ((out >= 0) & (out == np.round(out)), "a whole number >= 0 (a sample index)"),
+        }
         ok, what = low_ok.get(name, (out > 0, "> 0"))
         if not np.all(ok):
             raise ValueError(f"{name} must be {what}, got {name} = {out[~ok][0]:g}")
@@ -128,6 +137,12 @@ class SweepSpec:
         robot's stiffness test, arm3 0.95/1.05 s, lwr4plus 0.5/0.8 s).
       feedforward: "full" (law (28)) | "gravity" (u = −K_v s_q + G, the paper's LWR4+
         experiment); None: the scenario's default for the robot.
+      plant: a plant that differs from the controller's model, as ``PlantSpec.to_dict()``
+        (``core.plantspec``; None: plant = model). Without a ``plant`` axis every rollout
+        runs its centre plant (``PlantSpec.nominal``); with one, axis value k runs sample k
+        of ``PlantSpec.sample(seed=plant_seed)`` with the robot's own torque/speed limits
+        for what the spec leaves at "robot".
+      plant_seed: the samples' seed (an int >= 0).
     """
 
     robot: str = "arm3"
@@ -140,6 +155,8 @@ class SweepSpec:
     pulse_t_on: float | None = None
     pulse_t_off: float | None = None
     feedforward: str | None = None
+    plant: Mapping | None = None
+    plant_seed: int = 0
 
     def __post_init__(self):
         from .. import robots, scenarios
@@ -202,7 +219,27 @@ class SweepSpec:
                         f"(scenario = {self.scenario!r} has none)"
                     )
         object.__setattr__(self, "axes", axes)
+        self._check_plant()
         self._check_gains()
+
+    def _check_plant(self):
+        from ..core import plantspec
+
+        if isinstance(self.plant, plantspec.PlantSpec):
+            object.__setattr__(self, "plant", self.plant.to_dict())
+        if self.plant is not None:
+            if not isinstance(self.plant, Mapping):
+                raise ValueError("plant must be a plant spec (PlantSpec or its to_dict())")
+            try:
+                plantspec.PlantSpec.from_dict(dict(self.plant))
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"plant: {exc}") from None
+        elif "plant" in self.axes:
+            raise ValueError("the plant axis needs a plant spec (plant = ..., or --plant)")
+        if not isinstance(self.plant_seed, int) or isinstance(self.plant_seed, bool):
+            raise ValueError(f"plant_seed must be an int >= 0, got {self.plant_seed!r}")
+        if self.plant_seed < 0:
+            raise ValueError(f"plant_seed must be an int >= 0, got {self.plant_seed}")
 
     def _check_gains(self):
         from .. import robots, scenarios
@@ -236,6 +273,19 @@ class SweepSpec:
         if "controller" in self.axes:
             return tuple(self.axes["controller"].tolist())
         return (self.controller,)
+
+    @property
+    def plant_spec(self):
+        """The ``PlantSpec`` (None: plant = model)."""
+        from ..core import plantspec
+
+        return None if self.plant is None else plantspec.PlantSpec.from_dict(dict(self.plant))
+
+    @property
+    def max_delay(self) -> int:
+        """The plant's largest control delay [periods] (the ``Config.max_delay`` it runs)."""
+        ps = self.plant_spec
+        return 0 if ps is None else int(ps.max_delay)
 
     @property
     def n_steps(self) -> int:
@@ -275,6 +325,8 @@ class SweepSpec:
             "pulse_t_off": self.pulse_t_off,
             "feedforward": self.feedforward,
             "axes": [[n, v.tolist()] for n, v in self.axes.items()],
+            "plant": None if self.plant is None else dict(self.plant),
+            "plant_seed": self.plant_seed,
         }
 
     @classmethod

@@ -21,6 +21,13 @@ bisection of its bracket [F_t, 0.9·F_ref]: F*_q jumps where plants lose their n
 K by the ratio, at most ×2 a round, over the plants in reaction mode at F_ref). The gains are then
 validated on ``validate`` fresh plants (another seed) that the tuner never saw.
 
+When the quantile is not reached (the pair is infeasible on this spec), ``closest_feasible``
+reads every round's per-plant (threshold, K) — each round's gains are one candidate — and
+returns the pair nearest to the targets (relative distance, the threshold only lowered)
+that ≥ q of the tuning plants meet with a margin (``PAIR_MARGIN_*``); those gains are then
+validated on the fresh plants against that pair, and the binding constraint of the
+requested pair is named.
+
 Units: N, m, s, N/m.
 """
 
@@ -39,7 +46,7 @@ from .evaluate import gains_params
 from .frontend import tune
 from .problem import Problem, retarget
 
-__all__ = ["RobustResult", "model_error", "tune_robust"]
+__all__ = ["RobustResult", "closest_feasible", "model_error", "tune_robust"]
 
 GRAVITY = 9.81  # [m/s²] (the models' own |g|; the bound needs no more digits)
 MAX_ROUNDS = 10
@@ -50,6 +57,15 @@ F_REF_SHARE = 0.9
 GOAL_RESOLUTION_N = 0.25
 # K_goal moves by at most this factor per round (the plants' median K is a noisy guide).
 K_STEP_MAX = 2.0
+# The closest feasible pair is read off the tuning plants with these margins on the
+# targets' tolerances (1 N, ±10 %), so that fresh plants meet it too: 32 tuning plants
+# put the quantile's count within a plant or two of the validation's.
+PAIR_MARGIN_THRESHOLD_N = 0.5
+PAIR_MARGIN_STIFFNESS_REL = 0.02
+# A threshold target at or below the targets' 1 N tolerance asks for nothing.
+PAIR_MIN_THRESHOLD_N = 2.0
+# Candidate stiffness targets: K_t · 2^x for x in [-1, 1] (a 0.5 % grid).
+PAIR_K_GRID = np.exp2(np.linspace(-1.0, 1.0, 277))
 
 
 def model_error(problem: Problem, bounds: dict, kv_vec=None) -> dict:
@@ -133,8 +149,12 @@ class RobustResult:
     ``TuneResult``; rounds: per round the nominal goals, what the nominal plant reached
     and the tuning plants' quantile threshold, median K and fraction meeting the targets;
     model_error: ``model_error`` at the final gains; tuning, validation: the stats of
-    ``analysis.robustness`` on the tuning and the fresh plants; feasible: the validation
-    meets the quantile; binding_constraint: why not (None when feasible).
+    ``analysis.robustness`` on the tuning and the fresh plants; feasible: the requested
+    pair meets the quantile (tuning and validation); binding_constraint: why not (None
+    when feasible). requested: the targets asked for; closest: when infeasible, the
+    closest feasible pair (``closest_feasible``) — then ``gains``, ``nominal``,
+    ``targets`` and ``validation`` are those of that pair (None: no round's gains reach
+    any pair).
     """
 
     gains: dict
@@ -152,6 +172,8 @@ class RobustResult:
     seconds: float
     kv_pattern: list | None = None
     problem: object = None
+    requested: dict | None = None
+    closest: dict | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -161,6 +183,8 @@ class RobustResult:
             if self.kv_pattern is None
             else (float(self.gains["kv"]) * np.asarray(self.kv_pattern)).tolist(),
             "targets": self.targets,
+            "requested_targets": self.requested or self.targets,
+            "closest_feasible": self.closest,
             "quantile": self.quantile,
             "worst_case": self.quantile is None,
             "feasible": self.feasible,
@@ -258,6 +282,7 @@ def tune_robust(
     K_goal = K_t
     lo_goal, hi_goal = F_t, F_cap  # bracket of the nominal threshold goal
     history = []
+    trials = []  # (TuneResult, RobustnessResult) per round: the candidates of closest_feasible
     best = None
     res = rob = None
     for r in range(rounds):
@@ -281,6 +306,7 @@ def tune_robust(
             "gains": res.gains,
         }
         history.append(rec)
+        trials.append((res, rob))
         say(
             f"round {r}: plants' threshold q = {F_q:.2f} N, median K = {K_med:.0f} N/m, "
             f"{100 * frac:.1f} % meet the targets"
@@ -304,20 +330,41 @@ def tune_robust(
             break  # the goals stopped moving: the loop has converged to what it can reach
         F_goal, K_goal = F_new, K_new
     frac, res, rob = best
-    binding = None
+    binding = closest = None
+    requested = {"threshold_N": F_t, "stiffness_N_per_m": K_t, "f_ref_N": problem.f_ref_N}
+    chosen = dict(requested)
     if frac < need:
         binding = _binding(history, res, F_cap, rob, targets, quantile)
+        closest = closest_feasible([r for _, r in trials], F_t, K_t, quantile)
+        if closest is not None:
+            res, rob = trials[closest["round"]]
+            targets = Targets(closest["threshold_N"], closest["stiffness_N_per_m"])
+            rob.targets = targets
+            chosen.update(
+                threshold_N=targets.threshold_N, stiffness_N_per_m=targets.stiffness_N_per_m
+            )
+            say(
+                f"closest feasible pair: {targets.threshold_N:.2f} N, "
+                f"{targets.stiffness_N_per_m:.0f} N/m (round {closest['round']}'s gains, "
+                f"{100 * closest['fraction_tuning']:.1f} % of the tuning plants)"
+            )
     val = None
     if validate:
         say(f"validation on {validate} fresh plants (seed {seed + 1})")
         fresh = spec.sample(validate, nv=nv, seed=seed + 1, defaults=defaults)
         val = _evaluate(su, problem, res.gains, fresh, spec, targets, forces, say)
-        if float(np.mean(val.meets())) < need and binding is None:
+        vfrac = float(np.mean(val.meets()))
+        if closest is not None:
+            closest["fraction_validation"] = vfrac
+            closest["validated"] = vfrac >= need
+        elif vfrac < need and binding is None:
             binding = "validation"
     kv_vec = float(res.gains["kv"]) * np.asarray(problem.robot.kv_pattern, float)
     return RobustResult(
         gains=res.gains,
-        targets={"threshold_N": F_t, "stiffness_N_per_m": K_t, "f_ref_N": problem.f_ref_N},
+        targets=chosen,
+        requested=requested,
+        closest=closest,
         quantile=quantile,
         nominal=res,
         rounds=history,
@@ -404,3 +451,53 @@ def _binding(history, res, F_cap, rob, targets, quantile) -> str:
     if not res.feasible and res.binding_constraint:
         return f"nominal:{res.binding_constraint}"
     return "plant_spread"
+
+
+def closest_feasible(candidates, F_t: float, K_t: float, quantile: float | None):
+    """The (threshold, K(F_ref)) pair nearest to (``F_t``, ``K_t``) that some candidate's
+    plants meet, or None.
+
+    Args:
+      candidates: ``RobustnessResult`` per gain set (one per tuning round), each over the
+        same tuning plants.
+      F_t, K_t: the requested threshold [N] and stiffness [N/m]; quantile: the fraction of
+        plants that must meet the pair (None: all).
+
+    A pair (F, K) is met by a plant when its threshold ≥ F − (1 N − ``PAIR_MARGIN_
+    THRESHOLD_N``) and |K_i/K − 1| ≤ 10 % − ``PAIR_MARGIN_STIFFNESS_REL`` (the targets'
+    tolerances, tightened). For each candidate and each K on ``K_t · PAIR_K_GRID`` the
+    largest such F is the ⌈q·N⌉-th largest threshold among the plants in K's band, so the
+    search needs no simulation. Distance: √((max(0, F_t − F)/F_t)² + ((K − K_t)/K_t)²) —
+    a higher threshold than asked is no cost, F = min(F_t, F_max). Pairs with
+    F < ``PAIR_MIN_THRESHOLD_N`` are not offered.
+
+    Returns: {"threshold_N", "stiffness_N_per_m", "round" (index into ``candidates``),
+    "distance_rel", "fraction_tuning"} or None.
+    """
+    tol_F = Targets().threshold_tol_N - PAIR_MARGIN_THRESHOLD_N
+    tol_K = Targets().stiffness_tol - PAIR_MARGIN_STIFFNESS_REL
+    best = None
+    Ks = K_t * PAIR_K_GRID
+    for i, rob in enumerate(candidates):
+        live = ~rob.diverged
+        thr = np.asarray(rob.threshold_N, float)[live]
+        K = np.asarray(rob.K_ref_N_per_m, float)[live]
+        n_need = rob.n if quantile is None else int(np.ceil(quantile * rob.n - 1e-9))
+        for Kc in Ks:
+            band = np.sort(thr[np.abs(K - Kc) <= tol_K * Kc])[::-1]
+            if band.size < n_need or n_need < 1:
+                continue
+            F = min(F_t, float(band[n_need - 1]) + tol_F)
+            if F < PAIR_MIN_THRESHOLD_N:
+                continue
+            d = float(np.hypot(max(0.0, F_t - F) / F_t, (Kc - K_t) / K_t))
+            if best is None or d < best["distance_rel"] - 1e-12:
+                check = Targets(F, float(Kc)).meets(rob.threshold_N, rob.K_ref_N_per_m)
+                best = {
+                    "threshold_N": F,
+                    "stiffness_N_per_m": float(Kc),
+                    "round": i,
+                    "distance_rel": d,
+                    "fraction_tuning": float(np.mean(check & live)),
+                }
+    return best
