@@ -36,6 +36,32 @@ BAD = {
     "unknown key": (TUNE + ["--plant", "payload_mas=1"], ["payload_mas"]),
     "negative mass": (TUNE + ["--plant", "payload=-0.5"], ["payload", "-0.5"]),
     "reversed range": (TUNE + ["--plant", "coulomb=0.5:0"], ["coulomb", "reversed"]),
+    "robustness speed without region": (
+        ["robustness", "--plant", "payload=0:1", "--speed", "0.2"],
+        ["--speed", "--region"],
+    ),
+    "robustness region without speed": (
+        ["robustness", "--plant", "payload=0:1", "--region", "hand"],
+        ["--region hand", "--speed"],
+    ),
+    "robustness unknown region": (
+        ["robustness", "--plant", "payload=0:1", "--region", "elbow", "--speed", "0.2"],
+        ["elbow", "hand"],
+    ),
+    "robustness bad contact": (
+        [
+            "robustness",
+            "--plant",
+            "payload=0:1",
+            "--region",
+            "hand",
+            "--speed",
+            "0.2",
+            "--contact",
+            "glued",
+        ],
+        ["contact", "glued"],
+    ),
     "stiffness plant and plot": (
         ["stiffness", "--plant", "payload=0.5", "--plot", "figs"],
         ["--plot", "--plant"],

@@ -99,6 +99,7 @@ class RobustnessResult:
     targets: Targets | None = None
     spec: dict | None = None
     spec_text: str = ""
+    collision: object = None  # analysis.collision_robustness.CollisionRobustness, or None
 
     @property
     def n(self) -> int:
@@ -183,6 +184,7 @@ class RobustnessResult:
                 "payload_com_m": np.asarray(self.plants.payload_com).tolist(),
                 "delay_periods": np.asarray(self.plants.delay).tolist(),
             },
+            "collision": None if self.collision is None else self.collision.to_dict(self.plants),
         }
 
 

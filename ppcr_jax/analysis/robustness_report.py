@@ -61,7 +61,35 @@ def figures(res: RobustnessResult, folder) -> list[str]:
     ax.set_yticks(range(int(np.max(np.asarray(P.delay), initial=0)) + 1))
     ax.set_title("threshold over payload × delay (red rings: miss the targets)", fontsize=9)
     paths.append(plotting.save(fig, folder / "robustness_map.png"))
+    if res.collision is not None:
+        paths.append(_collision_figure(res, folder))
     return [str(p) for p in paths]
+
+
+def _collision_figure(res: RobustnessResult, folder):
+    """Peak transient and quasi-static force per plant over its payload mass, with the
+    region's limits."""
+    c = res.collision
+    mt = c.metrics
+    x = np.asarray(res.plants.payload_mass)
+    fig, ax = plotting.subplots(1, 2, figsize=(10, 3.8))
+    for a, y, lim, name in (
+        (ax[0], mt.peak_transient_N, c.F_T_N, "peak transient force [N]"),
+        (ax[1], mt.quasi_static_N, c.F_qs_N, "quasi-static force [N]"),
+    ):
+        a.scatter(x[c.inside], y[c.inside], s=14, color="tab:blue", label="inside")
+        a.scatter(x[~c.inside], y[~c.inside], s=18, color="tab:red", label="outside")
+        if lim is not None:
+            a.axhline(lim, color="k", ls="--", label=f"limit {lim:g} N")
+        a.set_xlabel("payload mass [kg]")
+        a.set_ylabel(name)
+        a.legend(fontsize=8)
+    fig.suptitle(
+        f"{res.robot}: {c.contact} {c.region_name.lower()} at {c.speed_m_per_s:g} m/s over "
+        f"{c.n} plants",
+        fontsize=9,
+    )
+    return plotting.save(fig, pathlib.Path(folder) / "robustness_collision.png")
 
 
 def _row(name, d, fmt):
@@ -122,11 +150,53 @@ def markdown(res: RobustnessResult, figs=()) -> str:
             )
         if len(fail) > 40:
             lines.append(f"| … {len(fail) - 40} more in robustness.json | | | | | |")
+    if res.collision is not None:
+        lines += _collision_md(res)
     if figs:
         lines += ["", "## Figures", ""] + [
             f"![{pathlib.Path(p).stem}]({pathlib.Path(p).name})" for p in figs
         ]
     return "\n".join(lines) + "\n"
+
+
+def _collision_md(res: RobustnessResult) -> list[str]:
+    c = res.collision
+    s = c.stats()
+    ft = "not permissible" if c.F_T_N is None else f"{c.F_T_N:g} N"
+    lines = [
+        "",
+        f"## ISO/TS 15066 collision: {c.contact} {c.region_name.lower()} at "
+        f"{c.speed_m_per_s:g} m/s",
+        "",
+        f"- limits: transient F_T = {ft}, quasi-static F_qs = {c.F_qs_N:g} N",
+        "",
+        "| quantity | worst¹ | 5 % | median | 95 % | max |",
+        "|---|---|---|---|---|---|",
+        _row("peak transient force [N]", s["peak_transient_N"], ".1f"),
+        _row("quasi-static force [N]", s["quasi_static_N"], ".1f"),
+        _row("reflected mass m_R [kg]", s["reflected_mass_kg"], ".3f"),
+        _row("Annex A rigid-robot speed [m/s]", s["v_rigid_m_per_s"], ".3f"),
+        "",
+        "¹ worst: the largest force and m_R, the lowest rigid-robot speed.",
+        "",
+        f"- m_R of the nominal model: {s['reflected_mass_nominal_kg']:.3f} kg (without the "
+        "payload the rigid-robot speed comes out optimistic)",
+        f"- inside both limits: **{100 * s['fraction_inside']:.1f} %**; no contact: "
+        f"{100 * s['fraction_no_contact']:.1f} %; diverged: {100 * s['fraction_diverged']:.1f} %",
+    ]
+    fail = c.failing(res.plants)
+    if fail:
+        lines += ["", f"### Plants outside the limits ({len(fail)})", ""]
+        lines += ["| plant | transient [N] | quasi-static [N] | payload [kg] | delay | why |"]
+        lines += ["|---|---|---|---|---|---|"]
+        for r in fail[:40]:
+            lines.append(
+                f"| {r['plant']} | {r['peak_transient_N']:.1f} | {r['quasi_static_N']:.1f} | "
+                f"{r['payload_kg']:.2f} | {r['delay_periods']} | {r['why']} |"
+            )
+        if len(fail) > 40:
+            lines.append(f"| … {len(fail) - 40} more in robustness.json | | | | | |")
+    return lines
 
 
 def write_report(res: RobustnessResult, folder) -> dict:

@@ -52,6 +52,13 @@ def add_parser(sub) -> None:
         metavar="N_PER_M",
         help="K(F_ref) target [N/m] (default: the gains file's target)",
     )
+    c = s.add_argument_group(
+        "ISO/TS 15066 collision over the plants (as ppcr tune --region; default: the gains "
+        "file's region, contact and speed)"
+    )
+    c.add_argument("--region", default=None, help="a body region key (e.g. hand, chest)")
+    c.add_argument("--contact", default=None, help="free or clamped (the gains file's, or free)")
+    c.add_argument("--speed", type=float, default=None, metavar="M_PER_S", help="path speed [m/s]")
     s.add_argument("--out", metavar="DIR", default=None, help="write robustness.md/.json + PNGs")
     s.add_argument("--json", action="store_true", help="print one JSON object (NaN as null)")
     s.set_defaults(func=cmd_robustness)
@@ -70,12 +77,14 @@ def cmd_robustness(args) -> int:
         raise ValueError(f"--samples must be in 1..100000, got {args.samples}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
-    targets_file = {}
+    targets_file = safety_file = {}
     if args.gains is not None:
         _apply_gains_file(args)
         from ..tuning.safety import load_gains
 
-        targets_file = load_gains(args.gains).get("targets") or {}
+        saved = load_gains(args.gains)
+        targets_file = saved.get("targets") or {}
+        safety_file = saved.get("safety") or {}
     spec = load_plant_spec(args.plant)
     dt = 1e-3 if args.dt is None else args.dt
     if dt <= 0:
@@ -90,6 +99,7 @@ def cmd_robustness(args) -> int:
     thr = targets_file.get("threshold_N") if thr is None else thr
     K = targets_file.get("K_reaction_N_per_m") if K is None else K
     targets = Targets(thr, K) if (thr is not None or K is not None) else None
+    region, contact, speed = _collision_args(args, safety_file)
     plants = spec.sample(args.samples, nv=int(su.m.nv), seed=args.seed, defaults=plant_defaults(rb))
 
     def say(msg):
@@ -109,6 +119,23 @@ def cmd_robustness(args) -> int:
     )
     res.spec = spec.to_dict()
     res.spec_text = spec.describe()
+    if region is not None:
+        from ..analysis.collision_robustness import collision_robustness
+
+        res.collision = collision_robustness(
+            su.m,
+            rb,
+            params,
+            plants,
+            region,
+            speed,
+            contact,
+            dt=dt,
+            axis=args.axis,
+            max_delay=spec.max_delay,
+            feedforward=su.feedforward,
+            progress=say,
+        )
     if args.out:
         from ..analysis.robustness_report import write_report
 
@@ -121,6 +148,32 @@ def cmd_robustness(args) -> int:
     else:
         _print(res, out)
     return 0
+
+
+def _collision_args(args, saved: dict):
+    """(region, contact, speed) of the collision check, or (None, None, None): the flags,
+    else the gains file's ``safety`` (a ``ppcr tune --region`` result)."""
+    from ..core import iso15066
+    from ..scenarios import collision
+
+    region = args.region
+    if region is None and args.speed is None and args.contact is None:
+        region = saved.get("region")
+        if region is None:
+            return None, None, None
+    if region is None:
+        raise ValueError(
+            "--speed/--contact go with --region (or a gains file of ppcr tune --region)"
+        )
+    iso15066.region(region)  # ValueError naming the known regions
+    contact = args.contact or saved.get("contact") or collision.DEFAULT_CONTACT
+    collision.check_contact(contact)
+    speed = args.speed if args.speed is not None else saved.get("speed_m_per_s")
+    if speed is None:
+        raise ValueError(f"--region {region} needs --speed M_PER_S (the gains file has none)")
+    if not speed > 0:
+        raise ValueError(f"--speed must be > 0 m/s, got {speed:g}")
+    return region, contact, float(speed)
 
 
 def _print(res, out) -> None:
