@@ -23,7 +23,7 @@ from ..core import plant as plant_core
 from ..core.types import Config, Params
 from ..engine import rollout_batch
 from ..scenarios import collision
-from .robustness import QUANTILES
+from .robustness import QUANTILES, _take
 from .safety import BATCH, CollisionMetrics, _metrics, _trace
 
 __all__ = ["CollisionRobustness", "collision_robustness", "reflected_mass_plant"]
@@ -158,13 +158,6 @@ class CollisionRobustness:
         return out
 
 
-def _take(P, idx, dtype=None):
-    """The plants ``idx`` (an index or an index array) of the batched ``Plant`` P."""
-    if dtype is None:
-        return jax.tree_util.tree_map(lambda x: x[idx], P)
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x[idx], dtype), P)
-
-
 def collision_robustness(
     m,
     robot,
@@ -223,7 +216,9 @@ def collision_robustness(
     )
     for i in range(0, N, BATCH):
         idx = np.minimum(np.arange(i, i + BATCH), N - 1)
-        bt = bt._replace(plant=_take(P, idx, dtype))
+        bt = bt._replace(
+            plant=jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), _take(P, idx))
+        )
         f, r, d = rollout_batch(m, bt, cfg, reduce=_trace)
         k = min(BATCH, N - i)
         fmag.append(np.asarray(f)[:k])
