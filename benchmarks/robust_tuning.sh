@@ -4,13 +4,16 @@
 #      1,200 N/m) gains over 256 plants of a realistic spec (ppcr robustness);
 #   2. robust tuning of the Panda to (14 N, 1,200 N/m) and of the LWR4+ push to (25 N,
 #      850 N/m) with an unknown 0-2 kg payload (ppcr tune --plant), each re-simulated on 256
-#      fresh plants by an independent ppcr robustness call (another seed).
-# Usage: bash benchmarks/robust_tuning.sh [OUT_DIR] [STEP...]   (steps: 1a 1b 1c 2p 2pv 2l 2lv)
+#      fresh plants by an independent ppcr robustness call (another seed); where the pair is
+#      infeasible the gains file holds the closest feasible pair, which that call re-checks;
+#   3. the ISO/TS 15066 clamped-hand collision at 0.25 m/s over the same 256 fresh plants
+#      with the Panda's robust gains (ppcr robustness --region).
+# Usage: bash benchmarks/robust_tuning.sh [OUT_DIR] [STEP...]   (steps: 1a 1b 1c 2p 2pv 2l 2lv 3h)
 # Outputs: OUT_DIR/<step>/ (robustness.md/.json + PNGs), OUT_DIR/<step>.json, times.txt.
 set -u
 OUT=${1:-benchmarks/results/robust}
 shift || true
-STEPS=${*:-1a 1b 1c 2p 2pv 2l 2lv}
+STEPS=${*:-1a 1b 1c 2p 2pv 2l 2lv 3h}
 mkdir -p "$OUT"
 PANDA_SPEC="payload=0:1.5,payload_com=0.1,link_mass=0.1,coulomb=0:0.5,viscous=0:0.1,delay=0:2,q_counts=2**19,q_noise=1e-5,qd_noise=1e-3,seed=1"
 LWR_SPEC="payload=0:2,seed=2"
@@ -42,6 +45,9 @@ for s in $STEPS; do
           --samples 32 --validate 0 --json --save "$OUT/lwr_robust_gains.json" ;;
     2lv) timed lwr_robust_validation ppcr robustness --gains "$OUT/lwr_robust_gains.json" \
           --plant "$LWR_SPEC" --samples $N --seed 7 --json --out "$OUT/lwr_robust" ;;
+    3h) timed panda_robust_hand ppcr robustness --gains "$OUT/panda_robust_gains.json" \
+          --plant "$PANDA_SPEC" --samples $N --seed 7 --region hand --contact clamped \
+          --speed 0.25 --json --out "$OUT/panda_robust_hand" ;;
     *) echo "unknown step $s" >&2 ;;
   esac
 done
