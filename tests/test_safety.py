@@ -35,9 +35,10 @@ jax.config.update("jax_enable_x64", True)
 ORACLE_TOL_M = 1e-6
 ORACLE_FORCE_REL = 1e-6
 # Reflected mass and the rigid-formula speed against a hand computation from Pinocchio's
-# M and J: the issue asks for 1 %; the two are the same model in float64, so the
-# measured difference is round-off.
-HAND_REL = 0.01
+# M and J: two float64 rigid-body codes on the same model differ by round-off only
+# (measured: m_R 1.3e-16 arm3, 2.4e-15 LWR4+, 1.5e-15 Panda; the speed ≤ 1.1e-15), so
+# 1e-9 leaves six orders for summation order and fails on any modelling difference.
+HAND_REL = 1e-9
 # Free-body contact: Annex A's energy balance ½μv² = F²/(2K) ignores what the controller
 # pushes during the ≈ 8 ms hand contact; measured on arm3 +5.5 % at 0.6 m/s to +7.8 % at
 # 0.1 m/s (the push is a larger share of a small force; the Panda: +2 % at 1 m/s), so 10 %.
@@ -272,7 +273,10 @@ def test_gains_file_of_another_robot_is_refused(tmp_path, user_env):
     path.write_text(_gains_file())
     r = _ppcr("stiffness", "--gains", str(path), "--robot", "lwr4plus", env=user_env())
     assert r.returncode == 2 and "holds gains of robot 'arm3'" in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    # it names the file's flag, the file and the conflicting flag
+    assert lines[0].startswith(f"ppcr: error: --gains: {path} ") and "--robot" in lines[0], lines
 
 
 @pytest.mark.parametrize(
@@ -297,7 +301,9 @@ def test_stiffness_bad_gains_file(tmp_path, content, message, user_env):
     r = _ppcr("stiffness", "--gains", str(path), env=user_env())
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and message in lines[0]
+    assert len(lines) == 1 and message in lines[0], r.stderr
+    # the line names the flag and the file it refused
+    assert lines[0].startswith("ppcr: error: --gains: ") and str(path) in lines[0], lines[0]
 
 
 # ------------------------------------------------------------ the speed search (synthetic)
