@@ -16,6 +16,7 @@ import json
 import mujoco
 import numpy as np
 import pytest
+from lwr4plus_dh import dh_fk
 
 from ppcr_jax import robots
 from ppcr_jax.robots.ik import ik_position, site_position
@@ -23,10 +24,6 @@ from ppcr_jax.scenarios import moving_contact
 
 # The package's copy of the LWR4+ data (installed with it, so these tests always run).
 JSON_RESOURCE = importlib.resources.files("ppcr_jax") / "data" / "lwr4plus.json"
-
-# Standard (distal) DH table of the LWR4+ (ppcr_jax/data/SOURCES.md section 1), a_i = 0.
-DH_D = np.array([0.3105, 0.0, 0.4, 0.0, 0.39, 0.0, 0.078])
-DH_ALPHA = np.pi / 2 * np.array([1.0, -1.0, -1.0, 1.0, 1.0, -1.0, 0.0])
 
 JOINT_NAMES = tuple(f"j{i}" for i in range(1, 8))
 LIMITS_RAD = np.array([2.96706, 2.0944] * 3 + [2.96706])  # +-170 / +-120 deg, AUTh digits
@@ -73,9 +70,6 @@ P_PUSH_PAPER = np.array([-0.431, 0.6, 0.5])  # stated p_d of the stationary push
 P_PUSH_FK_EXPECTED = np.array([-0.431, 0.001, 0.160])  # what standard kinematics gives
 Q0_MOVING_DEG = np.array([0.0, 30.0, 9.0, -60.0, -14.0, 22.0, -9.0])
 P0_MOVING_PAPER = np.array([-0.668, -0.058, 0.626])  # stated p(0) of the moving contact
-# Our FK of Q0_MOVING_DEG (regression value, computed with this model; tolerance 0.1 mm).
-P0_MOVING_FK = np.array([-0.65886, -0.05787, 0.63056])
-P0_REGRESSION_TOL_M = 1e-4
 # The stated p(0) is ~10.2 mm from our flange, almost all of it (10.16 mm) along the
 # flange z axis, i.e. like a ~1 cm tool/sensor offset beyond the flange; allow 12 mm.
 P0_PAPER_TOL_M = 12e-3
@@ -85,23 +79,6 @@ N_DYN_SAMPLES = 20
 
 
 # ----------------------------------------------------------------------------- helpers
-
-
-def dh_fk(q: np.ndarray) -> np.ndarray:
-    """Flange pose (4x4) of the standard DH chain, T_i = Rz(q_i) Tz(d_i) Rx(alpha_i)."""
-    T = np.eye(4)
-    for th, d, al in zip(q, DH_D, DH_ALPHA, strict=True):
-        c, s = np.cos(th), np.sin(th)
-        ca, sa = np.cos(al), np.sin(al)
-        T = T @ np.array(
-            [
-                [c, -s * ca, s * sa, 0.0],
-                [s, c * ca, -c * sa, 0.0],
-                [0.0, sa, ca, d],
-                [0.0, 0.0, 0.0, 1.0],
-            ]
-        )
-    return T
 
 
 def random_q(model: mujoco.MjModel, n: int, seed: int) -> np.ndarray:
@@ -342,5 +319,6 @@ def test_paper_moving_contact_q0(model):
         f"FK(q0 moving contact) = {np.array2string(p, precision=5)} m, paper p(0) = "
         f"{P0_MOVING_PAPER} m, |diff| = {1e3 * np.linalg.norm(p - P0_MOVING_PAPER):.2f} mm"
     )
-    np.testing.assert_allclose(p, P0_MOVING_FK, rtol=0, atol=P0_REGRESSION_TOL_M)
+    # the independent reference: the standard DH chain at the same q (FK_TOL_M)
+    np.testing.assert_allclose(p, dh_fk(q0)[:3, 3], rtol=0, atol=FK_TOL_M)
     assert np.linalg.norm(p - P0_MOVING_PAPER) <= P0_PAPER_TOL_M

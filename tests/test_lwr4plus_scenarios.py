@@ -25,6 +25,7 @@ import json
 import jax
 import numpy as np
 import pytest
+from lwr4plus_dh import dh_fk
 
 from ppcr_jax import cli, robots
 from ppcr_jax.core import theorem1
@@ -45,9 +46,9 @@ PEAK_SPEED_RTOL = 0.01
 # The quasi-static reaction stiffness at the paper's stated q vs its 204.37 N/m (202 N/m
 # computed; 5% leaves room for the AUTh inertia estimates, not for a wrong gain) [–].
 PAPERQ_QS_REACTION_RTOL = 0.05
-# Our FK of the moving contact's q(0) (regression, 0.01 mm) [m].
-P0_MOVING_FK = np.array([-0.65886, -0.05787, 0.63056])
-P0_TOL_M = 1e-5
+# The moving contact's p(0) (MuJoCo C kinematics) vs the standard DH chain at its q(0):
+# 7 products of exact rotations/translations in float64 (measured 7e-18 m) [m].
+P0_TOL_M = 1e-12
 # Nominal/reaction apparent stiffness of the 10 N / 40 N, 0.3 s y-pushes. Quasi-statically
 # the ratio is c_nom/c_react = (k_s + kπ²/(4ρ∞))/k_s = 66.8 (section42.quasi_static_stiffness);
 # a 0.3 s push builds up at most 1 − exp(−k_s·0.3 s) ≈ 59% of the reaction-mode static
@@ -141,7 +142,7 @@ def test_defaults_are_the_paper_push_test():
 
 def test_moving_contact_set_up():
     p0 = mc.start()
-    np.testing.assert_allclose(p0, P0_MOVING_FK, rtol=0, atol=P0_TOL_M)
+    np.testing.assert_allclose(p0, dh_fk(np.deg2rad(mc.Q0_DEG))[:3, 3], rtol=0, atol=P0_TOL_M)
     assert 9e-3 < np.linalg.norm(p0 - np.asarray(mc.P0_PAPER)) < 11e-3  # 10.2 mm
     p = mc.build(robots.get("lwr4plus"), None)
     t = np.linspace(0.0, mc.DURATION, 4001)

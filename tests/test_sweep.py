@@ -22,8 +22,9 @@ import pytest
 import xarray as xr
 import zarr
 
-from ppcr_jax import __version__, analysis, cli, engine, sweep
+from ppcr_jax import __version__, analysis, cli, engine, robots, sweep
 from ppcr_jax.core import types
+from ppcr_jax.oracle import mjc
 from ppcr_jax.sweep import dataset as sweep_dataset
 from ppcr_jax.sweep import store as sweep_store
 
@@ -34,6 +35,13 @@ G1 = {"k": [0.2, 0.3], "force": [10.0, 25.0, 40.0]}
 # Programs compiled for different batch sizes may round differently (XLA vectorises each
 # on its own): measured 7e-15 relative on max|e|; 1e-12 still fails on any real change.
 BATCH_ROUNDOFF_RTOL = 1e-12
+# max|ξ| of the sweep (MJX/chain, float64) vs MuJoCo C: the same closed loop in another
+# order of arithmetic: measured 2.7e-13 relative on G1; 1e-8 still fails on any change of
+# the law or the plant.
+ORACLE_XI_REL = 1e-8
+# A point's max|ξ| must be this far from the mode's edge 1 for the two codes' round-off
+# to be unable to classify it differently (G1's points: ≥ 0.64 away).
+MODE_MARGIN = 1e-3
 
 
 def spec_of(axes, **kw):
@@ -51,6 +59,30 @@ def g1(tmp_path_factory):
     """G1 = k × force (2 × 3) in chunks of 4: two chunks, the last one padded."""
     out, res = run_to(tmp_path_factory.mktemp("g1"), "g1.zarr", G1, chunk=4)
     return out, res, sweep.open(out)
+
+
+@pytest.fixture(scope="module")
+def g1_mujoco_c():
+    """{(k, F): (MuJoCo C's closed loop as ``oracle.mjc.rollout`` returns it, the pulse's
+    unit axis)} at G1's points: numpy controller, no compiled program (≈ 0.4 s)."""
+    su = analysis.setup("arm3", "pulse", 1e-3)
+    mj = robots.get("arm3").load()
+    n = np.asarray(su.params.impact.direction, float)
+    out = {}
+    for k in G1["k"]:
+        for f in G1["force"]:
+            p = types.replace(
+                su.params,
+                **{
+                    "impact.t_on": COMMON["pulse_t_on"],
+                    "impact.t_off": COMMON["pulse_t_off"],
+                    "impact.amplitude": f,
+                    "gains.k": k,
+                },
+            )
+            ref = mjc.rollout(mj, p, 300, site=su.site, feedforward=su.feedforward)
+            out[(k, f)] = (ref, n)
+    return out
 
 
 def direct(points, batch):
@@ -91,11 +123,38 @@ def test_dataset_dims_coords_attrs(g1):
     # zarr chunks == sweep chunks
     root = zarr.open_group(str(out), mode="r")
     assert root["max_abs_e"].chunks == (1, 4) and root["done"][:].all()
-    # the physics: F = 10 N with k = 0.3 stays nominal, the rest reacts
-    np.testing.assert_array_equal(ds.mode.values, [[1, 1, 1], [0, 1, 1]])
     assert not ds.diverged.any()
-    # at 0.3 s the reacting arms are still outside the funnel: return time inf
-    np.testing.assert_array_equal(ds.return_time.values, [[np.inf] * 3, [0.0, np.inf, np.inf]])
+
+
+def test_mode_and_return_time_equal_mujoco_c(g1, g1_mujoco_c):
+    """The mode and return-time arrays against MuJoCo C's closed loop at each point, read
+    off its ξ trace with numpy (mode: max |ξ·n| from the pulse's onset ≥ 1; return time:
+    0 if no |ξ_i| ever reaches 1, inf if one still does at the last step)."""
+    _, _, ds = g1
+    mode = np.zeros((2, 3), np.int8)
+    ret = np.zeros((2, 3))
+    for i, k in enumerate(G1["k"]):
+        for j, f in enumerate(G1["force"]):
+            ref, n = g1_mujoco_c[(k, f)]
+            assert not ref["diverged"]
+            xi_axis = np.abs(ref["xi"] @ n)[ref["t"] >= COMMON["pulse_t_on"]].max()
+            # the classification is far from its edge, so round-off cannot flip it
+            assert abs(xi_axis - 1.0) > MODE_MARGIN, (k, f, xi_axis)
+            assert float(ds.max_abs_xi.sel(k=k, force=f)) == pytest.approx(
+                xi_axis, rel=ORACLE_XI_REL
+            )
+            mode[i, j] = xi_axis >= 1.0
+            react = np.flatnonzero(np.max(np.abs(ref["xi"]), axis=1) >= 1.0)
+            if react.size == 0:
+                ret[i, j] = 0.0
+            elif react[-1] == len(ref["t"]) - 1:
+                ret[i, j] = np.inf
+            else:
+                ret[i, j] = max(0.0, ref["t"][react[-1]] - COMMON["pulse_t_off"])
+    np.testing.assert_array_equal(ds.mode.values, mode)
+    np.testing.assert_array_equal(ds.return_time.values, ret)
+    # and both modes occur (a grid all in one mode would check little)
+    assert 0 < mode.sum() < mode.size
 
 
 def test_values_equal_direct_rollouts(g1):
@@ -385,7 +444,13 @@ def test_plot_gain_pair_maps(tmp_path, g1):
     paths = sweep.plot(ds, tmp_path)
     assert sorted(p.name for p in paths) == ["stiffness_k_ks.png", "threshold_k_ks.png"]
     thr = sweep_dataset.threshold(ds, ("k", "ks"))
-    np.testing.assert_array_equal(thr.sel(ks=5.0).values, [0.0, 10.0])
+    # by hand from the mode array (checked against MuJoCo C above): the largest force
+    # before the first reacting one, 0 if the smallest force reacts
+    for k in G1["k"]:
+        modes = ds.mode.sel(k=k, ks=5.0).values
+        first = int(np.argmax(modes == 1)) if (modes == 1).any() else len(modes)
+        expect = G1["force"][first - 1] if first > 0 else 0.0
+        assert float(thr.sel(k=k, ks=5.0)) == expect, (k, modes)
 
 
 # ------------------------------------------------------------ 2 devices, 2 processes
@@ -500,9 +565,7 @@ PLANT_SPEC = "payload=0:0.4,payload_com=0.05,coulomb=0:0.1,delay=0:2,q_noise=1e-
 def test_plant_axis_equals_mujoco_c_per_sample(tmp_path):
     """A force × plant sweep: each point's max|e| on the pulse axis equals MuJoCo C's
     closed loop with sample k of the spec (``sweep.plants``), and the samples differ."""
-    from ppcr_jax import robots
     from ppcr_jax.core import plantspec
-    from ppcr_jax.oracle import mjc
 
     spec = spec_of(
         {"force": [25.0], "plant": [0, 1, 2]}, plant=plantspec.parse(PLANT_SPEC).to_dict()

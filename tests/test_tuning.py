@@ -19,7 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from ppcr_jax import analysis, cli, tuning
+from ppcr_jax import analysis, cli, robots, tuning
 from ppcr_jax.cli import common
 from ppcr_jax.cli import tune as cli_tune
 from ppcr_jax.core import theorem1 as core_theorem1
@@ -382,6 +382,13 @@ def resimulate_independently(gains, f_ref=40.0, forces=None):
 # fixed, grad). Its re-simulation sweeps forces around the target only (16..25 N plus F_ref:
 # the threshold still comes from the curve's own grid and bisection) to stay within ~60 s.
 DEFAULT_CASE_FORCES = np.arange(16.0, 26.0, 1.0)
+# analysis.stiffness_curve returns the lower end of a 0.1 N threshold bracket [N].
+RESIM_THRESHOLD_BRACKET_N = 0.1
+# K at F_ref: the re-simulation and the tuner run the same float64 pulse in two XLA
+# programs of different horizon, max|e| is reached inside both (measured equal) [–].
+RESIM_K_REL = 1e-9
+# arm3's K_v = 15·I of the paper, the scale the tuner keeps when kv is not tuned.
+PAPER_KV = 15.0
 
 
 def test_default_acceptance_20N_650Npm(m):
@@ -391,10 +398,22 @@ def test_default_acceptance_20N_650Npm(m):
     thr, K = resimulate_independently(res.gains, prob.f_ref_N, DEFAULT_CASE_FORCES)
     assert abs(thr - 20.0) <= ACCEPT_THRESHOLD_N, (thr, res.gains)
     assert abs(K / 650.0 - 1.0) <= ACCEPT_STIFFNESS_REL, (K, res.gains)
-    # the tuner's own numbers of this case (also what ``ppcr tune`` prints)
-    g = res.gains
-    assert (round(g["k"], 4), round(g["ks"], 3), round(g["kv"], 6)) == (0.5745, 4.514, 15.0)
-    assert f"{g['rho_inf']:.4g}" == "0.001494"
+    # The gains it did not tune are the robot's own (kv: the paper's K_v = 15·I).
+    g, own = res.gains, robots.get("arm3").gains
+    assert set(prob.tune) == {"k", "ks", "rho_inf"}
+    assert (g["kv"], g["l"], g["rho0"]) == (PAPER_KV, own["l"], own["rho0"]), g
+    # What the tuner reports it achieved is what the independent re-simulation measures:
+    # the threshold to the two bisection brackets (each reports its lower end), K to
+    # round-off.
+    a, tuner_bracket = res.achieved, evaluate.THRESHOLD_RESOLUTION_N
+    assert thr - tuner_bracket <= a["threshold_N"] <= thr + RESIM_THRESHOLD_BRACKET_N, (thr, a)
+    assert K == pytest.approx(a["K_reaction_N_per_m"], rel=RESIM_K_REL), (K, a)
+    # Theorem 1 ("dynamic-ks") is a sufficient condition for the nominal mode: the
+    # simulated threshold is not below the theorem's prediction.
+    assert thr + RESIM_THRESHOLD_BRACKET_N >= res.theorem1_predicted_threshold_N, (
+        thr,
+        res.theorem1_predicted_threshold_N,
+    )
 
 
 @pytest.mark.slow
