@@ -22,6 +22,9 @@ from ppcr_jax.robots import derive, panda
 MIN_REGIME_RATIO = 10.0
 # Each run compiles a 7-DOF (6-DOF) rollout and sweeps 12 pushes: ~20 s on the 2-core VM.
 RUN_TIMEOUT_S = 300
+# The tuner's acceptance of a result (issue 6): threshold ±1 N, stiffness ±5 %.
+TUNE_ACCEPT_THRESHOLD_N = 1.0
+TUNE_ACCEPT_STIFFNESS_REL = 0.05
 
 
 def _ppcr(*argv) -> dict:
@@ -84,12 +87,19 @@ def test_sweep_runs_on_the_panda(tmp_path):
 
 @pytest.mark.slow
 def test_tune_runs_on_the_panda():
-    """~90 s: the tuner on the Panda gives finite gains and achieved values."""
+    """~1-2 min: the tuner on the Panda at (30 N, 2,500 N/m) meets the stiffness, but
+    Theorem 1 at the target (the default "dynamic-ks") keeps k so high that the threshold
+    lands above 31 N (measured 31.84 N): reported infeasible, exit 1, binding "theorem1",
+    with finite gains and achieved values."""
     out = run_ppcr(
         "tune", "--robot", "panda", "--threshold", "30", "--stiffness", "2500", "--json",
         "--quiet", timeout=RUN_TIMEOUT_S,
     )  # fmt: skip
-    assert out.returncode in (0, 1), out.stderr  # 1: infeasible, still a finite answer
+    assert out.returncode == 1, out.stderr
     res = json.loads(out.stdout)
+    assert res["feasible"] is False and res["binding_constraint"] == "theorem1", res
     vals = [*res["gains"].values(), *res["achieved"].values()]
     assert all(isinstance(v, float) and v == v and abs(v) < float("inf") for v in vals)
+    a = res["achieved"]
+    assert a["threshold_N"] > 30.0 + TUNE_ACCEPT_THRESHOLD_N, a  # why it is infeasible
+    assert abs(a["K_reaction_N_per_m"] / 2500.0 - 1.0) <= TUNE_ACCEPT_STIFFNESS_REL, a

@@ -29,7 +29,8 @@ def _ppcr(*args, env):
 def _tune_then_resimulate(tmp_path, env, tune_flags, stiffness_flags, targets):
     path = tmp_path / "gains.json"
     t = _ppcr("tune", *tune_flags, "--save", str(path), "--json", "--quiet", env=env)
-    assert t.returncode in (0, 1), t.stderr
+    # every case here is a feasible target pair (each caller asserts ``feasible``): exit 0
+    assert t.returncode == 0, t.stderr
     tuned = json.loads(t.stdout)
     saved = json.loads(path.read_text())
     assert saved["format"] == GAINS_FORMAT

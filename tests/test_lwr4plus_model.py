@@ -15,6 +15,7 @@ import json
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 from lwr4plus_dh import dh_fk
 
@@ -227,7 +228,6 @@ def test_joint_axes_and_offsets_match_json(model, lwr_json):
 
 
 def test_pinocchio_matches_mujoco(model):
-    pin = pytest.importorskip("pinocchio")
     pmodel = pin.buildModelFromMJCF(str(robots.get("lwr4plus").mjcf))
     # No floating root joint, same joints in the same order, 1 dof each.
     assert (pmodel.nq, pmodel.nv) == (7, 7)

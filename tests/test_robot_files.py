@@ -14,6 +14,7 @@ import subprocess
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 from ppcr_cli import run_ppcr
 
@@ -295,7 +296,6 @@ def test_mjcf_matches_mujoco_c(mjcf_file, mjcf_robot):
 
 
 def test_urdf_inertia_matches_pinocchio(tmp_path):
-    pin = pytest.importorskip("pinocchio")
     text = urdf_arm()
     path = tmp_path / "user_urdf_arm.urdf"
     path.write_text(text)
