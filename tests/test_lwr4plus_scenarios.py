@@ -300,18 +300,18 @@ def test_cli_stiffness_threshold_separates_fresh_rollouts(stiffness_json, model)
 
 
 @pytest.mark.parametrize(
-    "argv",
+    "argv, words",
     [
-        ["--robot", "kr210"],  # not a registered robot
-        ["--robot", "lwr4plus", "--axis", "w"],
-        ["--robot", "lwr4plus", "--kv", "1,2"],
-        ["--robot", "lwr4plus", "--kv", "a"],
-        ["--robot", "lwr4plus", "--duration", "0.7"],
-        ["--robot", "lwr4plus", "--feedforward", "none"],
-        ["--robot", "lwr4plus", "--dt", "0.01"],
+        (["--robot", "kr210"], ["robot must be one of", "'kr210'"]),  # not registered
+        (["--robot", "lwr4plus", "--axis", "w"], ["--axis must be one of", "'w'"]),
+        (["--robot", "lwr4plus", "--kv", "1,2"], ["--kv needs 1 value", "or 7", "'1,2'"]),
+        (["--robot", "lwr4plus", "--kv", "a"], ["--kv must be a number", "'a'"]),
+        (["--robot", "lwr4plus", "--duration", "0.7"], ["--duration must be longer", "0.7"]),
+        (["--robot", "lwr4plus", "--feedforward", "none"], ["--feedforward", "'none'"]),
+        (["--robot", "lwr4plus", "--dt", "0.01"], ["dt = 0.01 s is too coarse", "use dt <="]),
     ],
 )
-def test_cli_stiffness_lwr4plus_bad_input_exits_2_with_one_line(capsys, argv):
+def test_cli_stiffness_lwr4plus_bad_input_exits_2_with_one_line(capsys, argv, words):
     try:
         rc = cli.main(["stiffness", *argv])
     except SystemExit as exc:  # argparse's own checks (choices) exit from parse_args
@@ -319,6 +319,8 @@ def test_cli_stiffness_lwr4plus_bad_input_exits_2_with_one_line(capsys, argv):
     err = capsys.readouterr().err
     assert rc == 2, argv
     assert err.startswith("ppcr: error:") and err.count("\n") == 1, err
+    for w in words:  # the line names the parameter and the value it refused
+        assert w in err, (w, err)
 
 
 # ------------------------------------------------------------------- sweeps on the LWR4+

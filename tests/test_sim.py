@@ -6,6 +6,7 @@ Compiled rollouts are shared through module-scoped fixtures (compilation dominat
 """
 
 import json
+import re
 
 import jax
 import jax.numpy as jnp
@@ -207,23 +208,26 @@ def test_bad_params_name_the_parameter(model, paths, name):
 
 
 def test_cli_bad_input_exits_2_with_one_line(capsys):
-    for argv in (
-        ["stiffness", "--k", "0"],
-        ["stiffness", "--forces", "9:3:1"],
-        ["stiffness", "--axis", "w"],
-        ["stiffness", "--forces", "a:b"],
+    for argv, words in (
+        (["stiffness", "--k", "0"], ["k must be > 0", "k = 0.0"]),
+        (["stiffness", "--forces", "9:3:1"], ["--forces is empty", "'9:3:1'"]),
+        (["stiffness", "--axis", "w"], ["--axis must be one of x, y, z", "'w'"]),
+        (["stiffness", "--forces", "a:b"], ["--forces must be start:stop:step", "'a:b'"]),
     ):
         rc = cli.main(argv)
         err = capsys.readouterr().err
         assert rc == 2, argv
         assert err.startswith("ppcr: error:") and err.count("\n") == 1, err
+        for w in words:  # the line names the parameter and the value it refused
+            assert w in err, (w, err)
 
 
 def test_parse_range():
     assert np.allclose(checks.parse_range("5:61:1"), np.arange(5, 61))
     assert np.allclose(checks.parse_range("1,2.5,4"), [1, 2.5, 4])
     for bad in ("", "1:2", "3:1:1", "1:5:0", "x"):
-        with pytest.raises(ValueError):
+        # the error names the flag it was given and the refused text
+        with pytest.raises(ValueError, match=rf"^--forces\b.*'{re.escape(bad)}'$"):
             checks.parse_range(bad, "--forces")
 
 

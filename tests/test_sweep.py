@@ -379,16 +379,16 @@ def _cli(argv) -> int:
 @pytest.mark.parametrize(
     "argv, match",
     [
-        (["--k", "-1"], "k must be > 0"),
+        (["--k", "-1"], "k must be > 0, got k = -1"),
         (["--force", "5:1:1"], "--force is empty"),
         (["--force", "a:b:c"], "--force must be start:stop:step"),
-        (["--k", "1:2:0"], "step must be > 0"),
-        (["--axis", "q"], "axis must be among"),
-        (["--max-memory", "1kB"], "cannot hold one rollout"),
+        (["--k", "1:2:0"], "--k: step must be > 0 in '1:2:0'"),
+        (["--axis", "q"], "axis must be among x, y, z, got 'q'"),
+        (["--max-memory", "1kB"], "cannot hold one rollout per device"),
         (["--scenario", "wall", "--force", "10"], "force can only be swept"),
         (["--precision", "half"], "--precision must be"),
-        (["--bogus", "1"], "unrecognized arguments"),
-        (["--coordinator", "127.0.0.1:1"], "needs --num-processes"),
+        (["--bogus", "1"], "unrecognized arguments: --bogus 1"),
+        (["--coordinator", "127.0.0.1:1"], "--coordinator needs --num-processes"),
         (["--plant-samples", "4"], "--plant-samples goes with --plant"),
         (["--plant", "payload=0:1", "--plant-samples", "0"], "--plant-samples must be >= 1"),
         (["--plant", "payload=-1"], "--plant: payload"),
@@ -400,6 +400,9 @@ def test_cli_bad_input_exit_2(tmp_path, capsys, argv, match):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1 and err[0].startswith("ppcr: error:") and match in err[0], err
+    # the line names the flag or parameter it refused (the swept name for an axis value)
+    flag = next(a for a in argv if a.startswith("--"))
+    assert flag in err[0] or flag[2:].replace("-", "_") in err[0], (flag, err)
     assert not (tmp_path / "o.zarr").exists()
 
 
@@ -408,6 +411,7 @@ def test_cli_existing_output_exit_2(tmp_path, capsys):
     rc = _cli([str(tmp_path / "o.zarr"), *CLI_COMMON, "--force", "10,20"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "exists; pass --resume" in err[0]
+    assert err[0].startswith(f"ppcr: error: {tmp_path / 'o.zarr'} exists"), err  # names it
 
 
 def test_cli_run_json_and_plot(tmp_path, capsys, g1):

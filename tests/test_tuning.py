@@ -223,7 +223,7 @@ def test_theorem1_discretisation_conflict_is_named():
     [
         ({"threshold": -1.0, "stiffness": 650.0}, "--threshold"),
         ({"threshold": 20.0, "stiffness": 0.0}, "--stiffness"),
-        ({"threshold": 20.0, "stiffness": 650.0, "tune": "k,kp"}, "unknown gain 'kp'"),
+        ({"threshold": 20.0, "stiffness": 650.0, "tune": "k,kp"}, "--tune: unknown gain 'kp'"),
         ({"threshold": 20.0, "stiffness": 650.0, "tune": ""}, "--tune"),
         ({"threshold": 20.0, "stiffness": 650.0, "scenario": "wall"}, "--scenario"),
         ({"threshold": 20.0, "stiffness": 650.0, "f_ref": -40}, "--f-ref"),
@@ -255,17 +255,17 @@ def test_cli_bad_input_exit_status_2(capsys):
         msg = str(exc)
     assert "--threshold" in msg and "\n" not in msg
     args = p.parse_args(["tune", "--threshold", "20", "--stiffness", "650", "--tune", "k,x"])
-    with pytest.raises(ValueError, match="unknown gain 'x'"):
+    with pytest.raises(ValueError, match="--tune: unknown gain 'x'"):
         args.func(args)
 
 
 def test_cli_bad_input_one_line_exit_2(capsys):
     """Through ``ppcr``'s own entry point: one line on stderr, status 2, no traceback."""
     cases = [
-        (["--threshold", "-5", "--stiffness", "650"], "--threshold"),
-        (["--threshold", "20", "--stiffness", "0"], "--stiffness"),
-        (["--threshold", "20", "--stiffness", "650", "--tune", "k,kp"], "unknown gain 'kp'"),
-        (["--threshold", "20", "--stiffness", "650", "--method", "newton"], "--method"),
+        (["--threshold", "-5", "--stiffness", "650"], "--threshold must be"),
+        (["--threshold", "20", "--stiffness", "0"], "--stiffness must be"),
+        (["--threshold", "20", "--stiffness", "650", "--tune", "k,kp"], "--tune: unknown gain"),
+        (["--threshold", "20", "--stiffness", "650", "--method", "newton"], "--method must be"),
     ]
     for argv, words in cases:
         assert cli.main(["tune", *argv]) == 2
