@@ -6,9 +6,16 @@ fresh temporary folder, with the environment of a user's shell (conftest's ``use
 ``XLA_FLAGS``, no JAX or package settings; the virtual environment's ``bin`` first on
 ``PATH``, as after ``. .venv/bin/activate``). A block preceded by the line
 ``<!-- no-test -->`` (install commands, long sweeps, option synopses) is skipped.
+
+A block does not only have to finish: a python line ``EXPR  # … → (a, b)`` (a value the
+README states but a script does not print) is run as ``print(EXPR)`` and must give the
+stated numbers to the digits shown, and ``OUTPUT_CHECKS`` asserts what a block prints
+against the README's own statements and the law's closed forms.
 """
 
+import ast
 import dataclasses
+import math
 import os
 import pathlib
 import re
@@ -30,6 +37,11 @@ BLOCK_TIMEOUT_S = 450
 TAIL_CHARS = 4000
 
 FENCE = re.compile(r"^```(\S*)\s*$")
+# A python line that states its value in its comment: ``EXPR  # text → (1.5, 2.25)``.
+CLAIM = re.compile(r"^(?P<code>[^#]+?)\s*#[^→]*→\s*\((?P<nums>[^()]*)\)\s*$")
+# The line an instrumented claim prints: the marker, the README line, the values.
+CLAIM_MARK = "README-CLAIM"
+FLOAT = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,6 +87,107 @@ def is_ppcr_command(block: Block) -> bool:
     return bool(cmds) and cmds[0].startswith("ppcr ")
 
 
+def claims(block: Block) -> dict[int, list[str]]:
+    """{README line: the stated numbers (as written)} of a python block's claim lines."""
+    out = {}
+    if block.lang != "python":
+        return out
+    for i, line in enumerate(block.source.splitlines()):
+        m = CLAIM.match(line)
+        if m and _is_expression(m.group("code")):
+            out[block.line + 1 + i] = [x.strip() for x in m.group("nums").split(",")]
+    return out
+
+
+def _is_expression(code: str) -> bool:
+    try:
+        tree = ast.parse(code.strip())
+    except SyntaxError:
+        return False
+    return len(tree.body) == 1 and isinstance(tree.body[0], ast.Expr)
+
+
+def instrumented(block: Block) -> str:
+    """The block's source with each claim line ``EXPR  # … → (…)`` replaced by a print of
+    EXPR's values (flattened to floats) after ``CLAIM_MARK`` and its README line."""
+    lines = block.source.splitlines()
+    for number in claims(block):
+        i = number - block.line - 1
+        code = CLAIM.match(lines[i]).group("code").strip()
+        lines[i] = (
+            f"print({CLAIM_MARK!r}, {number}, "
+            f"*map(float, __import__('numpy').ravel({code})))  # README: {code}"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def printed_claims(stdout: str) -> dict[int, list[float]]:
+    """{README line: values} from the ``CLAIM_MARK`` lines of an instrumented run."""
+    out = {}
+    for line in stdout.splitlines():
+        if line.startswith(CLAIM_MARK + " "):
+            number, *values = line.split()[1:]
+            out[int(number)] = [float(v) for v in values]
+    return out
+
+
+def _numbers(line: str) -> list[float]:
+    return [float(x) for x in FLOAT.findall(line)]
+
+
+# The Python API block (README "Python API"): Theorem 1's invariant set for Δ = 0.2, k =
+# 0.3, then 4 arm3 pulse rollouts (F = 5, 10, 20, 40 N; k = 0.3, 0.3, 0.4, 0.4).
+API_FRAGMENT = "theorem1.invariant_set(delta=0.2, k=0.3)"
+API_DELTA, API_K = 0.2, 0.3
+API_FORCES_N = (5.0, 10.0, 20.0, 40.0)
+API_GAIN_K = (0.3, 0.3, 0.4, 0.4)
+# The closed form (23)-(24) h(ζ) = (π/4)·sin(πζ) = Δ/k is solved by arcsin, and the roots
+# are printed with repr's 17 digits: round-off only.
+ZETA_CLOSED_FORM_TOL = 1e-12
+# The README's "Results" table: the nominal-mode threshold of the paper's gains (k = 0.3)
+# is 10.79 N, so 5 N and 10 N at k = 0.3 stay nominal (max|ξ| < 1) [N].
+README_THRESHOLD_N = 10.79
+# The paper's ρ∞ = 1e-3 m with ρ0 = 0.02 m and l = 20 1/s: at the pulse (t ≥ 0.95 s)
+# ρ − ρ∞ = 0.019·e^{−19} ≈ 1e-10 m, so max|ξ| = max|e|/ρ∞ to ~1e-7 relative [m], [–].
+PAPER_RHO_INF_M = 1e-3
+XI_E_REL = 1e-6
+# numpy prints both arrays to 8 decimals: each printed value is within half of 1e-8.
+PRINT_HALF_UNIT = 0.5e-8
+# The robots the README's comment names (robots.register may add more).
+README_ROBOTS = {"arm3", "lwr4plus", "panda", "ur5"}
+
+
+def _check_python_api(stdout: str, claimed: dict[int, list[float]]) -> None:
+    ((zeta1, zeta2),) = claimed.values()
+    # Theorem 1's roots, by the closed form typed here: (π/4)·sin(πζ) = Δ/k, ζ1 < 1/2 < ζ2
+    for z in (zeta1, zeta2):
+        assert math.pi / 4 * math.sin(math.pi * z) == pytest.approx(
+            API_DELTA / API_K, abs=ZETA_CLOSED_FORM_TOL
+        ), z
+    assert 0 < zeta1 < 0.5 < zeta2 < 1
+    assert zeta1 + zeta2 == pytest.approx(1.0, abs=ZETA_CLOSED_FORM_TOL)  # ζ2 = 1 − ζ1
+    rest = [ln for ln in stdout.splitlines() if not ln.startswith(CLAIM_MARK)]
+    arrays = [ln for ln in rest if ln.lstrip().startswith("[")]
+    assert len(arrays) == 1, stdout  # print(max_abs_xi, max_abs_e) on one line
+    values = _numbers(arrays[0])
+    assert len(values) == 2 * len(API_FORCES_N), arrays[0]  # per rollout
+    xi, e = values[:4], values[4:]
+    for x, err in zip(xi, e, strict=True):
+        printed = PRINT_HALF_UNIT + PRINT_HALF_UNIT / PAPER_RHO_INF_M
+        assert x == pytest.approx(err / PAPER_RHO_INF_M, rel=XI_E_REL, abs=printed), (xi, e)
+    for F, k, x in zip(API_FORCES_N, API_GAIN_K, xi, strict=True):
+        if k == 0.3 and F < README_THRESHOLD_N:
+            assert x < 1.0, (F, k, xi)  # nominal
+    assert xi[-1] >= 1.0, xi  # 40 N: far above the threshold, reaction
+    assert e[0] < e[1] and e[2] < e[3], e  # a larger push moves the arm further
+    names = next(ln for ln in rest if ln.startswith("("))
+    assert README_ROBOTS <= set(re.findall(r"'(\w+)'", names)), names
+
+
+# {a fragment of a block's source: the check of what it printed (stdout, its claims)}
+OUTPUT_CHECKS = {API_FRAGMENT: _check_python_api}
+
+
 BLOCKS = readme_blocks(README.read_text(encoding="utf-8"))
 RUNNABLE = [b for b in BLOCKS if b.lang == "python" or is_ppcr_command(b)]
 
@@ -82,6 +195,16 @@ RUNNABLE = [b for b in BLOCKS if b.lang == "python" or is_ppcr_command(b)]
 def test_the_readme_has_runnable_blocks():
     assert any(b.lang == "python" for b in RUNNABLE)
     assert any(b.lang != "python" for b in RUNNABLE)
+
+
+def test_output_checks_find_their_blocks():
+    """Each output check has exactly one runnable block, and the Python API block states
+    Theorem 1's (ζ1, ζ2) as a claim the run checks."""
+    for fragment in OUTPUT_CHECKS:
+        found = [b for b in RUNNABLE if fragment in b.source and not b.no_test]
+        assert len(found) == 1, fragment
+    (api,) = [b for b in RUNNABLE if API_FRAGMENT in b.source]
+    assert list(claims(api).values()) == [["0.323", "0.677"]], claims(api)
 
 
 @pytest.fixture(scope="module")
@@ -106,7 +229,7 @@ def test_readme_block_runs(block, tmp_path, user_env, readme_cache):
     else:
         script = tmp_path / "block.sh"
         cmd = ["bash", "-e", "-o", "pipefail", str(script)]
-    script.write_text(block.source, encoding="utf-8")
+    script.write_text(instrumented(block), encoding="utf-8")
     try:
         p = subprocess.run(
             cmd,
@@ -126,3 +249,17 @@ def test_readme_block_runs(block, tmp_path, user_env, readme_cache):
         f"--- stdout (end) ---\n{p.stdout[-TAIL_CHARS:]}\n"
         f"--- stderr (end) ---\n{p.stderr[-TAIL_CHARS:]}"
     )
+    # the values the README states in a comment, to the digits it shows
+    stated, got = claims(block), printed_claims(p.stdout)
+    assert set(got) == set(stated), (stated, p.stdout[-TAIL_CHARS:])
+    for number, nums in stated.items():
+        assert len(got[number]) == len(nums), (number, nums, got[number])
+        for text, value in zip(nums, got[number], strict=True):
+            decimals = len(text.split(".")[1]) if "." in text else 0
+            half_unit = 0.5 * 10.0**-decimals  # "0.323" means [0.3225, 0.3235]
+            assert abs(value - float(text)) <= half_unit, (
+                f"README.md:{number} states {text}, the code gives {value}"
+            )
+    for fragment, check in OUTPUT_CHECKS.items():
+        if fragment in block.source:
+            check(p.stdout, {n: got[n] for n in stated})
