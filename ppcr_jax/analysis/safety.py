@@ -246,21 +246,27 @@ def max_speed(m, robot, base: Params, region: str, contact=collision.DEFAULT_CON
     an inside point above a failure; the row says ``non_monotone`` when some grid had an
     inside speed above a failing one. ``kw`` go to ``collide``."""
     reg = iso15066.region(region)
+    return search_speed(lambda v: collide(m, robot, base, v, region, contact, **kw), reg)
+
+
+def search_speed(run, reg: iso15066.Region, lo: float = SPEED_MIN, hi: float = SPEED_MAX):
+    """``max_speed``'s search over [lo, hi] with ``run(speeds) -> metrics`` (anything with
+    ``inside(region)`` and ``row(i)``, e.g. ``CollisionMetrics``, ``ClampingMetrics``)."""
     if reg.F_T is None:
         return 0.0, None  # transient contact not permissible (skull, face)
-    grid = np.geomspace(SPEED_MIN, SPEED_MAX, BATCH)
-    res = collide(m, robot, base, grid, region, contact, **kw)
+    grid = np.geomspace(lo, hi, BATCH)
+    res = run(grid)
     ok = res.inside(reg)
     non_monotone = _non_monotone(ok)
     if not ok[0]:
         return 0.0, dict(res.row(0), non_monotone=non_monotone)
     if ok.all():
-        return SPEED_MAX, dict(res.row(BATCH - 1), non_monotone=non_monotone)
+        return hi, dict(res.row(BATCH - 1), non_monotone=non_monotone)
     j = int(np.flatnonzero(~ok)[0])
     lo, hi, best = grid[j - 1], grid[j], res.row(j - 1)
     for _ in range(REFINEMENTS):
         g = np.linspace(lo, hi, BATCH + 2)[1:-1]
-        r = collide(m, robot, base, g, region, contact, **kw)
+        r = run(g)
         okr = r.inside(reg)
         non_monotone = non_monotone or _non_monotone(okr)
         f = int(np.flatnonzero(~okr)[0]) if not okr.all() else len(g)

@@ -202,6 +202,7 @@ def stiffness_curve(
     feedforward: str = "full",
     mode_axes: str = "axis",
     max_delay: int = 0,
+    strategy: str = "none",
 ) -> StiffnessResult:
     """Fig. 6: pulses of amplitude ``forces`` along ``axis``; stiffness, modes, threshold.
 
@@ -220,6 +221,8 @@ def stiffness_curve(
         defaults: e(0) inside ρ0 and, on the LWR4+, e(0) = 0).
       max_delay: ``Config.max_delay`` for a perturbed plant in ``params.plant`` (≥ its
         delay).
+      strategy: ``Config.strategy`` (Remark 5's post-impact strategy, with
+        ``params.strategy``); a pulse shorter than its T_p never triggers it.
     Returns:
       ``StiffnessResult``. Threshold bisection reuses the compiled batch of size n.
     """
@@ -245,6 +248,7 @@ def stiffness_curve(
         record="summary",
         site=site,
         max_delay=max_delay,
+        strategy=strategy,
     )
     n = forces.size
     base = replace(params, **{"impact.direction": direction})

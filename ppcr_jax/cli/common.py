@@ -10,12 +10,14 @@ __all__ = [
     "add_gain_args",
     "add_plant_arg",
     "add_robot_args",
+    "add_strategy_args",
     "apply_gains",
     "dumps",
     "load_plant_spec",
     "parse_kv",
     "plant_defaults",
     "resolve_robot",
+    "strategy_from_args",
 ]
 
 KV_HELP = (
@@ -198,3 +200,74 @@ def plant_defaults(robot) -> dict:
 
     lim = robots.limits(robot)
     return {"tau_max": lim.tau_max, "tau_rate": lim.tau_rate, "speed_limit": lim.speed_limit}
+
+
+STRATEGY_FLAGS = {
+    "t_p": "--t-p",
+    "t_s": "--t-s",
+    "d_r": "--retract",
+    "t_r": "--t-r",
+    "t_n": "--t-n",
+}
+
+
+def add_strategy_args(p: argparse.ArgumentParser, ranges: bool = False) -> None:
+    """Remark 5's post-impact strategy (``core.strategy``): ``--strategy NAME`` and its
+    leaves ``--t-p --t-s --retract --t-r --t-n`` (defaults ``core.strategy.DEFAULTS``;
+    with ``ranges``, each may be a start:stop:step or a list: a sweep axis)."""
+    from ..core.strategy import DEFAULTS, STRATEGIES
+
+    g = p.add_argument_group(
+        "post-impact strategy (Remark 5; driven by the law's own reaction mode |xi_i| >= 1)"
+    )
+    g.add_argument(
+        "--strategy",
+        default=None,
+        help=f"{' | '.join(STRATEGIES)}: none = the paper's law (default); stop = once the "
+        "reaction mode has lasted T_p, the path's time scaling ramps 1 -> 0 over T_s; "
+        "retract = stop, then p_d backs off along the path by d_r over T_r",
+    )
+    helps = {
+        "t_p": "reaction-mode time before the stop [s]",
+        "t_s": "the stop's (and a resumption's) ramp [s]",
+        "d_r": "retraction distance along the path [m] (retract)",
+        "t_r": "the retraction's duration [s] (retract)",
+        "t_n": "nominal-mode time before resuming the path [s] (inf: never)",
+    }
+    for leaf, flag in STRATEGY_FLAGS.items():
+        g.add_argument(
+            flag,
+            dest=f"strategy_{leaf}",
+            type=str if ranges else float,
+            default=None,
+            help=f"{helps[leaf]} (default {DEFAULTS[leaf]:g}"
+            + ("; a range or list sweeps it)" if ranges else ")"),
+        )
+
+
+def strategy_from_args(args, dtype=None):
+    """(name, ``core.strategy.Strategy`` or None) from the strategy flags; ``ValueError``
+    naming the flag (an unknown name, a leaf flag without a strategy; the values are
+    checked against the scenario where the rollout is built: ``core.strategy.validate``)."""
+    from ..core import strategy
+
+    name = getattr(args, "strategy", None) or "none"
+    if name not in strategy.STRATEGIES:
+        raise ValueError(
+            f"--strategy must be one of {', '.join(strategy.STRATEGIES)}, got {name!r}"
+        )
+    given = {
+        leaf: getattr(args, f"strategy_{leaf}")
+        for leaf in STRATEGY_FLAGS
+        if getattr(args, f"strategy_{leaf}", None) is not None
+    }
+    if name == "none":
+        if given:
+            flag = STRATEGY_FLAGS[next(iter(given))]
+            raise ValueError(f"{flag} goes with --strategy stop|retract")
+        return name, None
+    if name == "stop":
+        for leaf in ("d_r", "t_r"):
+            if leaf in given:
+                raise ValueError(f"{STRATEGY_FLAGS[leaf]} goes with --strategy retract")
+    return name, strategy.default(dtype, **given)

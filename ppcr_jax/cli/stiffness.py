@@ -10,11 +10,13 @@ from .common import (
     add_gain_args,
     add_plant_arg,
     add_robot_args,
+    add_strategy_args,
     apply_gains,
     dumps,
     load_plant_spec,
     plant_defaults,
     resolve_robot,
+    strategy_from_args,
 )
 
 
@@ -64,6 +66,21 @@ def add_parser(sub) -> None:
         s,
         what="; here one plant: the centre of each range (ppcr robustness samples the spec)",
     )
+    add_strategy_args(s)
+    c = s.add_argument_group(
+        "clamping (instead of the pulse sweep): a body region clamped on the path while the "
+        "path goes on through it (scenario clamping; the ISO/TS 15066 limits)"
+    )
+    c.add_argument("--region", default=None, help="body region (e.g. hand, lower_arm, chest)")
+    c.add_argument(
+        "--speed", default=None, help="path speed(s) at first contact [m/s], a number or list"
+    )
+    c.add_argument(
+        "--through",
+        type=float,
+        default=None,
+        help="how far the path goes on past first contact [m] (default 0.2)",
+    )
     s.add_argument("--json", action="store_true", help="print one JSON object (NaN as null)")
     s.add_argument("--plot", metavar="DIR", default=None, help="write Figs. 4-6 as PNG")
     s.set_defaults(func=cmd_stiffness)
@@ -82,6 +99,8 @@ def cmd_stiffness(args) -> int:
 
     if args.gains is not None:
         _apply_gains_file(args)
+    if args.region is not None or args.speed is not None or args.through is not None:
+        return _cmd_clamping(args)
     args.scenario = args.scenario or "pulse"
     args.dt = 1e-3 if args.dt is None else args.dt
     sc = scenarios.get(args.scenario)
@@ -115,6 +134,9 @@ def cmd_stiffness(args) -> int:
         spec = load_plant_spec(args.plant)
         nominal = spec.nominal(int(su.m.nv), plant_defaults(rb), dtype=dtype)
         params = params._replace(plant=nominal)
+    strategy, sp = strategy_from_args(args, dtype)
+    if sp is not None:
+        params = params._replace(strategy=sp)
     res = analysis.stiffness_curve(
         su.m,
         params,
@@ -125,6 +147,7 @@ def cmd_stiffness(args) -> int:
         feedforward=feedforward,
         mode_axes=su.mode_axes,
         max_delay=0 if spec is None else spec.max_delay,
+        strategy=strategy,
     )
     n_div = int(np.sum(res.diverged))
     if n_div:
@@ -150,6 +173,7 @@ def cmd_stiffness(args) -> int:
         "robot_notes": list(rb.notes),
         "engine": "auto",
         "plant": None if spec is None else spec.describe() + " (the centre of each range)",
+        "strategy": _strategy_dict(strategy, sp),
     }
     if args.plot:
         out["figures"] = _figures(args.plot, su, params, res, forces, axis, duration, feedforward)
@@ -157,6 +181,109 @@ def cmd_stiffness(args) -> int:
         print(dumps(out))
     else:
         _print(out, res)
+    return 0
+
+
+def _strategy_dict(name, sp):
+    if sp is None:
+        return {"name": name}
+    return {"name": name, **{f: float(getattr(sp, f)) for f in sp._fields}}
+
+
+def _cmd_clamping(args) -> int:
+    """``--region R --speed V``: the clamping scenario with these gains (and strategy);
+    one row per speed with the forces against the region's ISO/TS 15066 limits."""
+    from .. import runtime
+
+    runtime.configure(args.precision)
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .. import analysis
+    from ..analysis import clamping as clamp_analysis
+    from ..core import checks, iso15066
+    from ..scenarios import clamping, collision
+
+    for flag in ("forces", "duration", "plot", "plant"):
+        if getattr(args, flag) is not None:
+            raise ValueError(f"--{flag} goes without --region (the clamping has its own horizon)")
+    if args.region is None:
+        raise ValueError("--speed/--through go with --region (the clamping scenario)")
+    reg = iso15066.region(args.region)
+    if args.speed is None:
+        raise ValueError("--region needs --speed V (a number or a list, m/s)")
+    speeds = collision.check_speed(checks.parse_range(args.speed, "--speed"))
+    through = clamping.check_through(clamping.THROUGH_M if args.through is None else args.through)
+    args.dt = 1e-3 if args.dt is None else args.dt
+    if args.dt <= 0:
+        raise ValueError(f"--dt must be > 0 s, got {args.dt}")
+    dtype = jnp.float64 if args.precision == "float64" else jnp.float32
+    su = analysis.setup(resolve_robot(args, args.dt), "pulse", dt=args.dt, dtype=dtype)
+    rb = su.robot
+    params = apply_gains(su.params, args, rb)
+    analysis.check_gains(rb, params, args.dt)
+    strategy, sp = strategy_from_args(args, dtype)
+    if sp is not None:
+        params = params._replace(strategy=sp)
+    feedforward = args.feedforward or rb.stiffness.feedforward
+    res = clamp_analysis.clamp(
+        su.m,
+        rb,
+        params,
+        speeds,
+        args.region,
+        dt=args.dt,
+        through=through,
+        strategy=strategy,
+        feedforward=feedforward,
+        axis=args.axis,
+    )
+    inside = res.inside(reg)
+    rows = [dict(res.row(i), inside=bool(inside[i])) for i in range(len(speeds))]
+    out = {
+        "robot": rb.name,
+        "scenario": "clamping",
+        "region": args.region,
+        "region_name": reg.name,
+        "F_T_N": reg.F_T,
+        "F_qs_N": reg.F_qs,
+        "K_N_per_m": reg.K,
+        "through_m": through,
+        "feedforward": feedforward,
+        "kv": np.asarray(params.kv).tolist(),
+        "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
+        "strategy": _strategy_dict(strategy, sp),
+        "engine": "auto",
+        "rows": rows,
+    }
+    if args.json:
+        print(dumps(out))
+        return 0
+    st = out["strategy"]["name"]
+    print(
+        f"{rb.name}: {reg.name.lower()} clamped (K {reg.K:,.0f} N/m), the path goes on "
+        f"{through:g} m past first contact; strategy {st}; limits F_T {reg.F_T} N, "
+        f"F_qs {reg.F_qs} N"
+    )
+    print(
+        f"{'V [m/s]':>8} {'transient [N]':>14} {'quasi-static [N]':>17} {'at release [N]':>15} "
+        f"{'below F_qs [s]':>15} {'return [s]':>11}  inside"
+    )
+
+    def f(x, spec):
+        return "-" if x is None else format(x, spec)
+
+    for r in rows:
+        print(
+            f"{r['speed']:8.3f} {f(r['peak_transient_N'], '14.1f')} "
+            f"{f(r['quasi_static_N'], '17.1f')} {f(r['quasi_static_end_N'], '15.1f')} "
+            f"{f(r['t_below_qs_s'], '15.3f')} {f(r['return_time_s'], '11.2f')}  "
+            f"{'yes' if r['inside'] else 'NO'}{'  DIVERGED' if r['diverged'] else ''}"
+        )
+    print(
+        "(below F_qs: from first contact; '-': still above at the release. return: from "
+        "the end of contact to the nominal mode; '-': not within the horizon)"
+    )
     return 0
 
 
@@ -196,6 +323,19 @@ def _apply_gains_file(args) -> None:
     for flag in ("k", "ks", "rho0", "rho_inf", "l"):
         if getattr(args, flag) is None:
             setattr(args, flag, float(g[flag]))
+    st = d.get("strategy")
+    if st and getattr(args, "strategy", None) is None:  # the file's post-impact strategy
+        from .common import STRATEGY_FLAGS
+
+        args.strategy = st["name"]
+        for leaf in STRATEGY_FLAGS:
+            if st.get(leaf) is not None and getattr(args, f"strategy_{leaf}") is None:
+                if args.strategy == "stop" and leaf in ("d_r", "t_r"):
+                    continue
+                setattr(args, f"strategy_{leaf}", float(st[leaf]))
+    safety = d.get("safety") or {}
+    if safety.get("scenario") == "clamping" and args.through is None and args.region:
+        args.through = safety.get("through_m")
     if args.kv is None:  # K_v itself (kv is a scale on the pattern the file was tuned on)
         vec = d.get("kv_vector")
         args.kv = ",".join(map(repr, vec)) if vec and len(vec) > 1 else repr(float(g["kv"]))

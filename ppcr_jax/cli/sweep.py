@@ -12,7 +12,14 @@ import json
 
 import numpy as np
 
-from .common import add_plant_arg, add_robot_args, load_plant_spec, resolve_robot
+from .common import (
+    STRATEGY_FLAGS,
+    add_plant_arg,
+    add_robot_args,
+    add_strategy_args,
+    load_plant_spec,
+    resolve_robot,
+)
 
 
 def add_parser(subparsers):
@@ -64,6 +71,7 @@ def add_parser(subparsers):
         "ppcr_jax.sweep.plants(spec) gives their leaves)",
     )
     s.add_argument("--plant-seed", type=int, default=0, help="the plant samples' seed (0)")
+    add_strategy_args(s, ranges=True)
     s.add_argument(
         "--feedforward",
         default=None,
@@ -175,6 +183,19 @@ def cmd_sweep(args) -> int:
         axes["plant"] = np.arange(args.plant_samples, dtype=float)
     if args.plant_seed < 0:
         raise ValueError(f"--plant-seed must be >= 0, got {args.plant_seed}")
+    strategy = args.strategy or "none"
+    strategy_params = {}
+    for leaf, flag in STRATEGY_FLAGS.items():
+        text = getattr(args, f"strategy_{leaf}")
+        if text is None:
+            continue
+        if strategy == "none":
+            raise ValueError(f"{flag} goes with --strategy stop|retract")
+        vals = _parse_range(text, flag)
+        if vals.size == 1:
+            strategy_params[leaf] = float(vals[0])
+        else:
+            axes[leaf] = vals
     spec = SweepSpec(
         robot=resolve_robot(args, args.dt),
         scenario=args.scenario,
@@ -187,6 +208,8 @@ def cmd_sweep(args) -> int:
         feedforward=args.feedforward,
         plant=plant,
         plant_seed=args.plant_seed,
+        strategy=strategy,
+        strategy_params=strategy_params or None,
     )
     res = runner.run(
         spec,

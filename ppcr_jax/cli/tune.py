@@ -7,7 +7,7 @@ import argparse
 import logging
 import sys
 
-from .common import add_robot_args, dumps, resolve_robot
+from .common import add_robot_args, add_strategy_args, dumps, resolve_robot, strategy_from_args
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -45,7 +45,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         default=",".join(DEFAULT_TUNE),
         help=f"gains to tune, from {','.join(GAINS)} (default {','.join(DEFAULT_TUNE)}); kv is "
         "a scale on the robot's K_v pattern, K_v = kv * pattern (arm3: pattern I, paper kv = "
-        "15; lwr4plus: pattern diag(25,50,25,25,2.5,0.25,0.025), paper kv = 1)",
+        "15; lwr4plus: pattern diag(25,50,25,25,2.5,0.25,0.025), paper kv = 1); with "
+        "--strategy and --region also the strategy's t_p,t_s,d_r,t_r,t_n (chosen on a grid "
+        "against the clamping's limits after the gains)",
     )
     p.add_argument(
         "--method",
@@ -129,6 +131,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         metavar="R1,R2",
         help="regions of the report's speed table (default: --region, lower_arm, chest, back)",
     )
+    s.add_argument(
+        "--through",
+        type=float,
+        default=None,
+        metavar="M",
+        help="the clamping scenario: the path goes on this far past first contact [m] "
+        "(default 0.2 with --strategy; needs --contact clamped)",
+    )
+    add_strategy_args(p)
     from .common import add_plant_arg
 
     rg = p.add_argument_group(
@@ -255,13 +266,29 @@ def _check_safety_args(args) -> bool:
     """Validate the safety flags before any work; True when a region is given."""
     from ..core import iso15066
     from ..scenarios import collision
+    from ..tuning.clamping import parse_tune
 
-    flags = ("speed", "maximize", "report", "regions", "contact")
+    flags = ("speed", "maximize", "report", "regions", "contact", "through", "strategy")
     given = [f for f in flags if getattr(args, f) is not None]
+    gains, leaves = parse_tune(args.tune) if args.tune else ([], [])
+    args.strategy_name, args.strategy_leaves = strategy_from_args(args)
+    if leaves:
+        if args.strategy_name == "none":
+            raise ValueError(f"--tune {','.join(leaves)} needs --strategy stop|retract")
+        if args.strategy_name == "stop" and {"d_r", "t_r"} & set(leaves):
+            raise ValueError("--tune d_r,t_r goes with --strategy retract")
+        args.tune = ",".join(gains) if gains else None
+    args.tune_leaves = leaves
     if args.region is None:
         if given:
             raise ValueError(f"--{given[0]} goes with --region")
+        if leaves:
+            raise ValueError(f"--tune {','.join(leaves)} goes with --region (the clamping)")
         return False
+    if (args.strategy_name != "none" or args.through is not None) and (
+        args.contact not in (None, "clamped")
+    ):
+        raise ValueError("--strategy/--through go with --contact clamped (the clamping scenario)")
     iso15066.region(args.region)
     args.contact = collision.check_contact(args.contact or collision.DEFAULT_CONTACT)
     if args.maximize is not None and args.maximize != "speed":
@@ -343,6 +370,10 @@ def _tune_safe(args, problem, m, kw) -> int:
         contact=args.contact,
         maximize=args.maximize == "speed",
         method=args.method,
+        strategy=args.strategy_name,
+        strategy_params=args.strategy_leaves,
+        through=args.through,
+        tune_leaves=args.tune_leaves,
         **kw,
     )
     out = sres.to_dict()
@@ -377,10 +408,23 @@ def _tune_safe(args, problem, m, kw) -> int:
         )
     if s["v_max_m_per_s"] is not None:
         print(f"largest speed inside the limits: {s['v_max_m_per_s']:.3g} m/s ({lim})")
+    if s.get("strategy"):
+        st = s["strategy"]
+        print(
+            f"post-impact strategy {st['name']}: "
+            + ", ".join(f"{k} = {st[k]:g}" for k in ("t_p", "t_s", "d_r", "t_r", "t_n"))
+            + f" (clamping: the path goes on {s['through_m']:g} m past first contact)"
+        )
     for r in out.get("speed_table", []):
         print(
             f"  {r['region']:>10}: rigid formula {r['v_rigid_m_per_s']:.3g} m/s, stiff "
             f"impedance {r['v_impedance_m_per_s']:.3g} m/s, tuned {r['v_tuned_m_per_s']:.3g} m/s"
+            + (
+                f"; clamping: tuned {r['v_clamping_tuned_m_per_s']:.3g} m/s, tuned + strategy "
+                f"{r['v_clamping_strategy_m_per_s']:.3g} m/s"
+                if "v_clamping_strategy_m_per_s" in r
+                else ""
+            )
         )
     for c in out["binding_constraints"]:
         print(f"binding: {c['name']}: {c['message']}")

@@ -21,6 +21,7 @@ import jax.numpy as jnp
 
 from . import checks, law
 from .plant import Plant, PlantSummary
+from .strategy import STRATEGIES, Strategy
 
 __all__ = [
     "AXES",
@@ -168,6 +169,9 @@ class Params(NamedTuple):
       plant: ``core.plant.Plant`` — how the plant differs from the controller's model
         (payload, friction, limits, delay, noise); None (the default): the plant is the
         model, the paper's case (a separate program: the ideal loop is not touched).
+      strategy: ``core.strategy.Strategy`` — Remark 5's post-impact strategy's leaves
+        (t_p, t_s, d_r, t_r, t_n), read when ``Config.strategy`` is not "none"; None (the
+        default) otherwise.
     """
 
     gains: law.Gains
@@ -180,6 +184,7 @@ class Params(NamedTuple):
     impedance: Impedance
     damping: jax.Array
     plant: Plant | None = None
+    strategy: Strategy | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -201,6 +206,8 @@ class Config:
       engine: which engine simulates the arm, one of ``ENGINES`` (``engine.backends``).
       max_delay: D, the longest control delay (in control periods) a perturbed plant
         (``Params.plant``) may have; the delay itself is data in 0..D.
+      strategy: Remark 5's post-impact strategy, one of ``STRATEGIES`` ("none": the
+        paper's law; "stop", "retract": ``core.strategy``, with ``Params.strategy``).
     """
 
     n_steps: int
@@ -213,6 +220,7 @@ class Config:
     jdot: str = "mjx"
     engine: str = "auto"
     max_delay: int = 0
+    strategy: str = "none"
 
     def __post_init__(self):
         checks.require(
@@ -240,6 +248,7 @@ class Config:
             ("record", ("full", "summary")),
             ("jdot", JDOTS),
             ("engine", ENGINES),
+            ("strategy", STRATEGIES),
         ):
             val = getattr(self, name)
             if val not in allowed:

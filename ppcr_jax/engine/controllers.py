@@ -20,11 +20,12 @@ import jax
 import jax.numpy as jnp
 
 from ..core import law
+from ..core import strategy as strategy_core
 from ..core.signals import quintic
 from ..core.types import Config, Params
 from . import linalg
 
-__all__ = ["REGISTRY", "State"]
+__all__ = ["REGISTRY", "State", "desired"]
 
 
 class State(NamedTuple):
@@ -39,16 +40,26 @@ class State(NamedTuple):
     q: jax.Array
     qd: jax.Array
     t_contact: jax.Array  # first instant with ‖F‖ > contact_threshold (inf: none yet)
+    traj: strategy_core.StrategyState | None = None  # Remark 5's timer (strategy != none)
+
+
+def desired(t, params: Params, cfg: Config, st: State):
+    """p_d, ṗ_d, p̈_d at t: the paper's quintic, or the strategy's time-scaled path."""
+    if cfg.strategy == "none":
+        return quintic(t, params.task)
+    return strategy_core.desired(
+        t, params.task, params.strategy, st.traj, cfg.strategy == "retract"
+    )
 
 
 def _proposed(eng, d, st: State, params: Params, cfg: Config):
     g = params.gains
-    pd, pd_dot, _ = quintic(st.t, params.task)
+    pd, pd_dot, _ = desired(st.t, params, cfg, st)
     e = st.p - pd
     rho = law.performance(st.t, g.rho0, g.rho_inf, g.l)
 
     def vr_fn(t, e_):
-        return law.reference_velocity(t, e_, quintic(t, params.task)[1], g, cfg.kind)
+        return law.reference_velocity(t, e_, desired(t, params, cfg, st)[1], g, cfg.kind)
 
     Jp = linalg.pinv(st.J, params.damping)
     e_dot = linalg.matvec(st.J, st.qd) - pd_dot
@@ -67,7 +78,7 @@ def _proposed(eng, d, st: State, params: Params, cfg: Config):
 
 def _impedance_law(eng, d, st: State, params: Params, cfg: Config, kp):
     imp = params.impedance
-    pd, pd_dot, pd_ddot = quintic(st.t, params.task)
+    pd, pd_dot, pd_ddot = desired(st.t, params, cfg, st)
     e = st.p - pd  # reported with the paper's sign
     err, err_dot = -e, pd_dot - st.J @ st.qd  # the impedance's x̃ = p_d − p
     Minv_JT = linalg.cho_solve(st.L, st.J.T)

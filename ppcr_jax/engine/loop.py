@@ -17,6 +17,7 @@ import numpy as np
 
 from ..core import checks, law, theorem1
 from ..core import plant as plant_core
+from ..core import strategy as strategy_core
 from ..core.plant import PlantSummary
 from ..core.signals import external_force, surface_step
 from ..core.types import MAX_JOINT_SPEED, SINGULAR_INV_COND, Config, Obs, Params, Rollout, Summary
@@ -129,6 +130,23 @@ def _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish):
     return x_new, env_new
 
 
+def _traj_init(cfg: Config, dtype):
+    """Remark 5's timer (``core.strategy``), or None with the paper's law (no leaves: the
+    program of strategy "none" is the one without a strategy)."""
+    return None if cfg.strategy == "none" else strategy_core.init(dtype)
+
+
+def _traj_update(cfg: Config, params: Params, traj, t, dt, e, xi):
+    """The timer after the period at t whose e and ξ the controller returned (reaction
+    mode: max_i |ξ_i| ≥ 1, the law's own mode signal)."""
+    if traj is None:
+        return None
+    react = linalg.max_abs(xi) >= 1.0
+    e2 = linalg.dot(e, e)
+    retract = cfg.strategy == "retract"
+    return strategy_core.update(traj, params.strategy, t, dt, react, e2, retract)
+
+
 def _freeze(x_new, x, diverged):
     """(next state, ok): a diverged rollout is frozen at its last good state — flagged,
     never NaN."""
@@ -164,13 +182,23 @@ def _parts(m, cfg: Config):
     # joints' sin/cos): every other quantity is recomputed from it each step (carrying and
     # freezing MJX's whole Data measured ≈ 4 % slower on arm3).
     def period(params, carry, i):
-        x, summ, t_contact, env = carry
+        x, summ, t_contact, env, traj = carry
         t = i.astype(dtype) * dt
         d, p, J, M, L, F, t_contact = _stage(eng, x, t, params, env, t_contact)
         st = controllers.State(
-            t=t, p=p, J=J, M=M, L=L, bias=eng.bias(d), q=x[0], qd=x[1], t_contact=t_contact
+            t=t,
+            p=p,
+            J=J,
+            M=M,
+            L=L,
+            bias=eng.bias(d),
+            q=x[0],
+            qd=x[1],
+            t_contact=t_contact,
+            traj=traj,
         )
         u, e, xi, rho = control(eng, d, st, params, cfg)
+        traj = _traj_update(cfg, params, traj, t, dt, e, xi)
         obs = _obs(t, p, e, xi, rho, F, u, x, J, env, dtype)
         x_new = eng.finish(d, u, F, J, M, L)
         env_new = surface_step(env, F, t, t_contact, params.wall, h)
@@ -182,12 +210,13 @@ def _parts(m, cfg: Config):
         x_next, ok = _freeze(x_new, x, summ.diverged)
         summ = _summary_update(summ, obs, params, dt, ~ok)
         out = obs if cfg.record == "full" else None
-        return _typed((x_next, summ, t_contact, env_new), carry, out, dtype)
+        return _typed((x_next, summ, t_contact, env_new, traj), carry, out, dtype)
 
     def init(params):
         x0 = eng.state(params.q0.astype(dtype), jnp.zeros(m.nv, dtype))
         zero = jnp.zeros((), dtype)
-        return (x0, _summary_init(dtype), jnp.asarray(jnp.inf, dtype), (zero, zero))
+        inf = jnp.asarray(jnp.inf, dtype)
+        return (x0, _summary_init(dtype), inf, (zero, zero), _traj_init(cfg, dtype))
 
     return init, period
 
@@ -232,7 +261,7 @@ def _parts_plant(m, cfg: Config):
         return ctrl, plant
 
     def period(params, carry, i):
-        x, summ, psumm, t_contact, env, meas, buf, u_prev = carry
+        x, summ, psumm, t_contact, env, meas, buf, u_prev, traj = carry
         pl = params.plant
         ctrl, eng = engines(pl)
         t = i.astype(dtype) * dt
@@ -254,8 +283,10 @@ def _parts_plant(m, cfg: Config):
             q=q_m,
             qd=qd_m,
             t_contact=t_contact,
+            traj=traj,
         )
         u_cmd, e, xi, rho = control(ctrl, dc, st, params, cfg)
+        traj = _traj_update(cfg, params, traj, t, dt, e, xi)
         u, buf, rate_limited, saturated = plant_core.actuate(pl, u_cmd, buf, u_prev, i, dt)
         obs = _obs(t, pc, e, xi, rho, F, u, x, Jc, env, dtype)
 
@@ -288,7 +319,7 @@ def _parts_plant(m, cfg: Config):
             ),
         )
         out = obs if cfg.record == "full" else None
-        carry_new = (x_next, summ, psumm, t_contact, env_new, meas, buf, u)
+        carry_new = (x_next, summ, psumm, t_contact, env_new, meas, buf, u, traj)
         return _typed(carry_new, carry, out, dtype)
 
     def init(params):
@@ -305,6 +336,7 @@ def _parts_plant(m, cfg: Config):
             (q0, zv),
             jnp.zeros((D, nv), dtype),
             zv,
+            _traj_init(cfg, dtype),
         )
 
     return init, period
@@ -433,6 +465,9 @@ def _validate(m, params: Params, cfg: Config) -> None:
         raise ValueError(f"q0 must have shape (..., {nq}), got {np.shape(params.q0)}")
     model.site_id(m, cfg.site)
     eng = backends.make(m, cfg)  # an engine that does not cover the model raises here
+    if cfg.strategy != "none":
+        horizon = float(np.asarray(m.opt.timestep)) * cfg.substeps * cfg.n_steps
+        strategy_core.validate(params.strategy, params.task, cfg.strategy, horizon)
     if params.plant is not None:
         plant_core.validate(params.plant, int(m.nv), cfg.max_delay)
         if np.any(np.asarray(params.plant.payload_mass) > 0):

@@ -40,6 +40,7 @@ __all__ = [
 # The divergence rule and controller names are the engine's (the data types are shared;
 # the arithmetic is not).
 from ..core.plant import noise_table  # noqa: E402
+from ..core.strategy import STRATEGIES  # noqa: E402
 from ..core.types import CONTROLLERS, FEEDFORWARDS, MAX_JOINT_SPEED  # noqa: E402
 from . import plant as _plant  # noqa: E402
 
@@ -59,6 +60,90 @@ def _quintic(t, p0, pf, T):
     else:
         vel = acc = 0.0
     return p0 + dp * pos, dp * vel, dp * acc
+
+
+def _ramp(t, t0, T):
+    """(S, Ṡ, S̈) of the smoothstep 10u³ − 15u⁴ + 6u⁵, u = (t − t0)/T, held at 0 before
+    t0 (and while t0 = ∞) and at 1 after t0 + T."""
+    if not t > t0:
+        return 0.0, 0.0, 0.0
+    u = (t - t0) / T
+    if u >= 1.0:
+        return 1.0, 0.0, 0.0
+    return (
+        u**3 * (10.0 - 15.0 * u + 6.0 * u * u),
+        30.0 * u * u * (1.0 - u) ** 2 / T,
+        60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / (T * T),
+    )
+
+
+def _ramp_area(t, t0, T):
+    """∫_{t0}^{t} S dt' [s] of ``_ramp``: T(5u⁴/2 − 3u⁵ + u⁶) on the ramp, T/2 + (t − t0 − T)
+    after it, 0 before."""
+    if not t > t0:
+        return 0.0
+    u = (t - t0) / T
+    if u >= 1.0:
+        return 0.5 * T + (t - t0 - T)
+    return T * u**4 * (2.5 - 3.0 * u + u * u)
+
+
+class _Strategy:
+    """Remark 5's post-impact strategy (``core.strategy``) re-written in scalar Python:
+    the path's time τ(t) = t − ∫S_stop + ∫S_resume slows with σ = 1 − S_stop + S_resume,
+    and ``retract`` backs p_d off along the path by d_r·(R_stop − R_resume)."""
+
+    def __init__(self, name, sp, p0, pf, T, dt):
+        self.name, self.dt = name, dt
+        self.t_p, self.t_s, self.d_r, self.t_r, self.t_n = (
+            float(sp.t_p),
+            float(sp.t_s),
+            float(sp.d_r),
+            float(sp.t_r),
+            float(sp.t_n),
+        )
+        self.p0, self.pf, self.T = p0, pf, T
+        n = float(np.linalg.norm(pf - p0))
+        self.u_hat = (pf - p0) / n if n > 0 else np.zeros(3)
+        self.n_react = self.n_nominal = 0
+        self.e2_prev = math.inf
+        self.t_stop = self.t_resume = math.inf
+
+    def desired(self, t):
+        """p_d, ṗ_d, p̈_d at t [s]."""
+        if self.t_stop == math.inf:
+            return _quintic(t, self.p0, self.pf, self.T)
+        Ts = self.t_s
+        tau = t - _ramp_area(t, self.t_stop, Ts) + _ramp_area(t, self.t_resume, Ts)
+        s1, ds1, _ = _ramp(t, self.t_stop, Ts)
+        s2, ds2, _ = _ramp(t, self.t_resume, Ts)
+        sigma, sigma_dot = 1.0 - s1 + s2, ds2 - ds1
+        pos, vel, acc = _quintic(tau, self.p0, self.pf, self.T)
+        pd, pd_dot, pd_ddot = pos, vel * sigma, acc * sigma * sigma + vel * sigma_dot
+        if self.name == "retract":
+            r1 = _ramp(t, self.t_stop + Ts, self.t_r)
+            r2 = _ramp(t, self.t_resume, self.t_r)
+            pd = pd - self.d_r * (r1[0] - r2[0]) * self.u_hat
+            pd_dot = pd_dot - self.d_r * (r1[1] - r2[1]) * self.u_hat
+            pd_ddot = pd_ddot - self.d_r * (r1[2] - r2[2]) * self.u_hat
+        return pd, pd_dot, pd_ddot
+
+    def update(self, t, react, e):
+        """After the period at t whose mode was ``react`` (max |ξ_i| ≥ 1) and error e:
+        the count runs while in reaction mode with ‖e‖ not receding."""
+        dt = self.dt
+        e2 = float(e @ e)
+        self.n_react = self.n_react + 1 if react and e2 >= self.e2_prev else 0
+        self.e2_prev = e2
+        if self.t_stop == math.inf and self.n_react * dt >= self.t_p - 0.5 * dt:
+            self.t_stop = t + dt
+        done = self.t_stop + self.t_s + (self.t_r if self.name == "retract" else 0.0)
+        if t >= done and self.t_resume == math.inf:
+            self.n_nominal = 0 if react else self.n_nominal + 1
+            if self.n_nominal * dt >= self.t_n - 0.5 * dt:
+                self.t_resume = t + dt
+        else:
+            self.n_nominal = 0
 
 
 def _rho_terms(t, rho0, rho_inf, l):
@@ -248,6 +333,7 @@ def rollout(
     site: str = "ee",
     substeps: int = 1,
     dt: float | None = None,
+    strategy: str = "none",
 ) -> dict[str, np.ndarray]:
     """Simulate the closed loop of ``engine.rollout`` with MuJoCo C and a numpy controller.
 
@@ -263,6 +349,8 @@ def rollout(
       site: end-effector site name.
       substeps: physics steps per control period (control held; force re-evaluated).
       dt: control period [s]; default ``substeps·opt.timestep``.
+      strategy: Remark 5's post-impact strategy, "none", "stop" or "retract" (with
+        ``params.strategy``; ``core.strategy``), re-implemented here.
     Returns:
       dict of numpy arrays, leading axis n_steps, recorded at the start of each period:
       t (n,) [s]; p, pd, e, xi, rho, force (n, 3) [m, m, m, –, m, N]; u (n, nv) [N·m];
@@ -274,6 +362,8 @@ def rollout(
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
     if feedforward not in FEEDFORWARDS:
         raise ValueError(f"feedforward must be one of {FEEDFORWARDS}, got {feedforward!r}")
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy must be one of {STRATEGIES}, got {strategy!r}")
     if not (isinstance(n_steps, int) and n_steps > 0):
         raise ValueError(f"n_steps must be an int > 0, got n_steps = {n_steps}")
     if dt is not None:
@@ -311,6 +401,7 @@ def rollout(
     p0, pf, T = task.p0, task.pf, float(task.duration)
     imp = P.impedance
     eye = np.eye(nv)
+    path = None if strategy == "none" else _Strategy(strategy, P.strategy, p0, pf, T, period)
 
     out = {
         "t": np.zeros(n_steps),
@@ -349,7 +440,10 @@ def rollout(
             t_contact = t
         surface = env[0]
         env = _surface(env, F, t, t_contact, P.wall, h)
-        pd, pd_dot, pd_ddot = _quintic(t, p0, pf, T)
+        if path is None:
+            pd, pd_dot, pd_ddot = _quintic(t, p0, pf, T)
+        else:
+            pd, pd_dot, pd_ddot = path.desired(t)
         e = p - pd
         e_dot = J @ qd_m - pd_dot
         if controller == "proposed":
@@ -381,6 +475,8 @@ def rollout(
             Jbar = Minv_JT @ Lam
             u = u - (eye - J.T @ Jbar.T) @ (kv * qd_m)
         rho = rho * np.ones(3)
+        if path is not None:
+            path.update(t, bool(np.max(np.abs(e / rho)) >= 1.0), e)
         out["t"][i] = t
         out["p"][i] = p
         out["pd"][i] = pd

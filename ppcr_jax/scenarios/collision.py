@@ -153,6 +153,7 @@ def collision_params(
     depth: float = DEPTH_M,
     base=None,
     axis: str | None = None,
+    hold: float = HOLD_S,
 ):
     """``Params`` of one collision (unbatched).
 
@@ -166,6 +167,7 @@ def collision_params(
       base: ``Params`` whose gains, K_v, impedance... to keep (default: the robot's).
       axis: the body pushes back along +axis, the arm moves along −axis (default: the
         robot's stiffness axis).
+      hold: a clamped body is released this long after the first contact [s].
     Raises:
       ValueError: unknown region/contact, speed ≤ 0, a path the robot cannot reach.
     """
@@ -192,7 +194,7 @@ def collision_params(
             "wall.t_on": 0.0,
             "wall.t_off": np.inf,
             "wall.mass": 0.0 if clamped else reg.m_H,
-            "wall.retreat_delay": HOLD_S if clamped else np.inf,
+            "wall.retreat_delay": hold if clamped else np.inf,
             "wall.retreat_speed": RETREAT_SPEED if clamped else 0.0,
         },
     )

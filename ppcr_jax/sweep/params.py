@@ -20,10 +20,16 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.types import GAIN_PATHS
-from .spec import SweepSpec
+from .spec import STRATEGY_AXES, SweepSpec
 
 # Where a swept value goes in ``Params`` (kv is a scale on the robot's K_v pattern).
-_PATHS = {"force": "impact.amplitude", "axis": "impact.direction", "kv": "kv", **GAIN_PATHS}
+_PATHS = {
+    "force": "impact.amplitude",
+    "axis": "impact.direction",
+    "kv": "kv",
+    **GAIN_PATHS,
+    **{a: f"strategy.{a}" for a in STRATEGY_AXES},
+}
 
 
 def base_params(spec: SweepSpec, dtype):
@@ -34,6 +40,10 @@ def base_params(spec: SweepSpec, dtype):
     sc = scenarios.get(spec.scenario)
     timing = {"t_on": spec.pulse_t_on, "t_off": spec.pulse_t_off} if sc.force else {}
     base = scenarios.params(sc, spec.robot, dtype, **timing)
+    if spec.strategy != "none":
+        from ..core import strategy as strategy_core
+
+        base = base._replace(strategy=strategy_core.default(dtype, **spec.strategy_params))
     ps = spec.plant_spec
     if ps is None:
         return base

@@ -188,6 +188,7 @@ class _Chunks:
                 record="summary",
                 site=site,
                 max_delay=spec.max_delay,
+                strategy=spec.strategy,
             )
             for c in spec.controllers
         ]

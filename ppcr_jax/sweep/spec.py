@@ -13,6 +13,10 @@ Swept parameters (``AXIS_NAMES``)::
     plant       the index of a plant sampled from the spec's ``plant`` (0, 1, …: sample k
                 of ``PlantSpec.sample(n, seed=plant_seed)``, reproducible; ``sweep.plants``
                 gives their leaves back)
+    t_p, t_s    Remark 5's post-impact strategy (``strategy`` stop | retract): T_p, the
+    d_r, t_r    reaction-mode time before the stop [s]; T_s, its ramp [s]; d_r, the
+    t_n         retraction [m]; T_r, its duration [s]; T_n, the nominal-mode time before
+                resuming [s] (``core.strategy``)
 
 Any registered robot × any registered scenario that supports it (``ppcr_jax.scenarios``:
 pulse, push, wall, partial_gravity, moving_contact). The scenario and robot bring their
@@ -34,7 +38,9 @@ CONTROLLERS = ("proposed", "impedance", "switched")  # = core.types.CONTROLLERS
 PRECISIONS = ("float64", "float32")
 AXES3 = ("x", "y", "z")
 GAIN_AXES = ("k", "ks", "rho0", "rho_inf", "l", "kv")
-AXIS_NAMES = ("force", "axis", *GAIN_AXES, "controller", "plant")
+STRATEGY_AXES = ("t_p", "t_s", "d_r", "t_r", "t_n")
+STRATEGIES = ("none", "stop", "retract")  # = core.strategy.STRATEGIES
+AXIS_NAMES = ("force", "axis", *GAIN_AXES, "controller", "plant", *STRATEGY_AXES)
 CATEGORICAL = ("axis", "controller")
 AXIS_UNITS = {
     "force": "N",
@@ -47,6 +53,11 @@ AXIS_UNITS = {
     "kv": "N m s/rad",
     "controller": "",
     "plant": "",
+    "t_p": "s",
+    "t_s": "s",
+    "d_r": "m",
+    "t_r": "s",
+    "t_n": "s",
 }
 AXIS_LABELS = {
     "force": "impact force F_E",
@@ -59,6 +70,11 @@ AXIS_LABELS = {
     "kv": "K_v scale (K_v = kv * pattern)",
     "controller": "controller",
     "plant": "sampled plant (index)",
+    "t_p": "T_p (reaction time before the stop)",
+    "t_s": "T_s (the stop's ramp)",
+    "d_r": "d_r (retraction)",
+    "t_r": "T_r (the retraction's duration)",
+    "t_n": "T_n (nominal time before resuming)",
 }
 # name: (dtype, fill value, units, description)
 VARIABLES = {
@@ -107,6 +123,7 @@ def _canonical_axis(name: str, values) -> np.ndarray:
         low_ok = {
             "force": (out >= 0, ">= 0 N"),
             "ks": (out >= 0, ">= 0"),
+            "d_r": (out >= 0, ">= 0 m"),
             "plant": ((out >= 0) & (out == np.round(out)), "a whole number >= 0 (a sample index)"),
         }
         ok, what = low_ok.get(name, (out > 0, "> 0"))
@@ -115,6 +132,14 @@ def _canonical_axis(name: str, values) -> np.ndarray:
     if len(set(out.tolist())) != out.size:
         raise ValueError(f"{name} has duplicate values: {out.tolist()}")
     return out
+
+
+def scenarios_params(spec, rb, sc):
+    """The scenario's base ``Params`` of a spec (host float64; for validation)."""
+    from .. import scenarios
+
+    timing = {"t_on": spec.pulse_t_on, "t_off": spec.pulse_t_off} if sc.force else {}
+    return scenarios.params(sc, rb, None, **timing)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -143,6 +168,9 @@ class SweepSpec:
         of ``PlantSpec.sample(seed=plant_seed)`` with the robot's own torque/speed limits
         for what the spec leaves at "robot".
       plant_seed: the samples' seed (an int >= 0).
+      strategy: Remark 5's post-impact strategy, "none" (the paper's law) | "stop" |
+        "retract" (``core.strategy``); strategy_params: its leaves that are not swept
+        ({"t_p": 0.1, ...}; missing ones take ``core.strategy.DEFAULTS``).
     """
 
     robot: str = "arm3"
@@ -157,6 +185,8 @@ class SweepSpec:
     feedforward: str | None = None
     plant: Mapping | None = None
     plant_seed: int = 0
+    strategy: str = "none"
+    strategy_params: Mapping | None = None
 
     def __post_init__(self):
         from .. import robots, scenarios
@@ -221,6 +251,36 @@ class SweepSpec:
         object.__setattr__(self, "axes", axes)
         self._check_plant()
         self._check_gains()
+        self._check_strategy(sc, rb)
+
+    def _check_strategy(self, sc, rb):
+        from ..core import strategy as strategy_core
+
+        if self.strategy not in STRATEGIES:
+            raise ValueError(
+                f"strategy must be one of {', '.join(STRATEGIES)}, got {self.strategy!r}"
+            )
+        swept = [a for a in STRATEGY_AXES if a in self.axes]
+        sp = dict(self.strategy_params or {})
+        if self.strategy == "none":
+            if swept or sp:
+                what = swept[0] if swept else next(iter(sp))
+                raise ValueError(f"{what} needs strategy = stop | retract (strategy is 'none')")
+            object.__setattr__(self, "strategy_params", None)
+            return
+        try:
+            leaves = strategy_core.default(None, **sp)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"strategy_params: {exc}") from None
+        resolved = {f: float(getattr(leaves, f)) for f in leaves._fields}
+        object.__setattr__(self, "strategy_params", resolved)
+        base = scenarios_params(self, rb, sc)
+        for name in swept:  # every swept value, one at a time, against the scenario
+            for v in self.axes[name]:
+                strategy_core.validate(
+                    leaves._replace(**{name: v}), base.task, self.strategy, self.duration
+                )
+        strategy_core.validate(leaves, base.task, self.strategy, self.duration)
 
     def _check_plant(self):
         from ..core import plantspec
@@ -327,6 +387,8 @@ class SweepSpec:
             "axes": [[n, v.tolist()] for n, v in self.axes.items()],
             "plant": None if self.plant is None else dict(self.plant),
             "plant_seed": self.plant_seed,
+            "strategy": self.strategy,
+            "strategy_params": None if self.strategy_params is None else dict(self.strategy_params),
         }
 
     @classmethod

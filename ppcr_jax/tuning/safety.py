@@ -75,7 +75,9 @@ class SafetyResult:
     the user's); region, contact; speed [m/s] or None; collision: the collision metrics
     at ``speed`` (dict) or None; v_max [m/s] and at_v_max (when ``maximize``); feasible;
     binding_constraints (list of {name, message, detail}); rounds (list of dicts);
-    prior (list of violated a-priori constraints).
+    prior (list of violated a-priori constraints); scenario ({"scenario": "collision" |
+    "clamping", "through_m", "depth_m", "strategy"}); strategy (the post-impact strategy's
+    name and leaves, or None); strategy_search (the leaves' grid search, or None).
     """
 
     result: object
@@ -91,6 +93,9 @@ class SafetyResult:
     rounds: list
     prior: list
     m_R_kg: float
+    scenario: dict | None = None
+    strategy: dict | None = None
+    strategy_search: dict | None = None
 
     def to_dict(self) -> dict:
         d = self.result.to_dict()
@@ -111,7 +116,11 @@ class SafetyResult:
                 "m_H_kg": reg.m_H,
                 "m_R_kg": self.m_R_kg,
                 "contact": self.contact,
-                "depth_m": collision.DEPTH_M,
+                "depth_m": (self.scenario or {}).get("depth_m", collision.DEPTH_M),
+                "scenario": (self.scenario or {}).get("scenario", "collision"),
+                "through_m": (self.scenario or {}).get("through_m"),
+                "strategy": self.strategy,
+                "strategy_search": self.strategy_search,
                 "speed_m_per_s": self.speed,
                 "collision": self.collision,
                 "v_max_m_per_s": self.v_max,
@@ -195,32 +204,68 @@ def tune_safe(
     maximize: bool = False,
     method: str = "grad",
     max_rounds: int = MAX_ROUNDS,
+    strategy: str = "none",
+    strategy_params=None,
+    through: float | None = None,
+    tune_leaves=(),
     **kwargs,
 ) -> SafetyResult:
     """Tune ``problem`` (threshold and stiffness targets) so that, in addition, the
     collision with ``region`` at ``speed`` V [m/s] stays inside F_T and F_qs; with
     ``maximize`` also return the largest speed for the final gains. ``kwargs`` go to the
-    tuner (``frontend.tune``). See the module docstring for the rounds and the prior."""
+    tuner (``frontend.tune``). See the module docstring for the rounds and the prior.
+
+    With a post-impact ``strategy`` ("stop", "retract"; leaves ``strategy_params``, a
+    ``core.strategy.Strategy``) or a ``through`` distance [m], the collision is the
+    clamping scenario (``scenarios.clamping``: the path goes on ``through`` past first
+    contact; clamped contact only); ``tune_leaves`` names strategy leaves chosen on a grid
+    after each round's gains (``tuning.clamping.choose_leaves``)."""
+    from . import clamping as tclamp
+
     reg = iso15066.region(region)
     collision.check_contact(contact)
+    col = tclamp.Collider.make(
+        m,
+        problem.robot,
+        region,
+        contact,
+        dt=problem.dt,
+        feedforward=problem.cfg.feedforward,
+        axis=problem.axis,
+        strategy=strategy,
+        through=through,
+    )
+    if strategy != "none" and strategy_params is None:
+        from ..core import strategy as strategy_core
+
+        strategy_params = strategy_core.default(jnp.float64)
+    if tune_leaves and strategy == "none":
+        raise ValueError(f"--tune {','.join(tune_leaves)} needs --strategy stop|retract")
     if speed is not None:
         (speed,) = collision.check_speed(speed)
         speed = float(speed)
-        if speed < asafety.SPEED_MIN:
-            raise ValueError(f"--speed must be >= {asafety.SPEED_MIN:g} m/s, got {speed:g}")
+        if speed < col.speed_min:
+            raise ValueError(f"--speed must be >= {col.speed_min:g} m/s, got {speed:g}")
     if speed is None and not maximize:
         raise ValueError("--region needs --speed V or --maximize speed")
     prior, m_R = _prior(problem.robot, region, contact, speed, problem.axis)
-    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward, axis=problem.axis)
     targets = dict(problem.targets)
+    chosen = None
+
+    def based(prob, gains):
+        b = _base(prob, gains)
+        return b if strategy_params is None else b._replace(strategy=strategy_params)
+
     prob, rounds, res, row = problem, [], None, None
     check = speed is not None and reg.F_T is not None and not prior
     for rnd in range(max(1, max_rounds)):
         res = tune(m, prob, method, **kwargs)
         if not check:
             break
-        hit = asafety.collide(m, prob.robot, _base(prob, res.gains), [speed], region, contact, **kw)
-        row = hit.row(0)
+        if tune_leaves:
+            chosen = tclamp.choose_leaves(col, based(prob, res.gains), tune_leaves, speed=speed)
+            strategy_params = strategy_params._replace(**_leaf_arrays(chosen["leaves"]))
+        row = col.hit(based(prob, res.gains), [speed]).row(0)
         ratio, which = _violation(reg, row)
         rounds.append(
             {
@@ -246,11 +291,14 @@ def tune_safe(
             break
         prob = retarget(prob, K_now * ROUND_MARGIN / ratio)
     binding = list(prior)
-    base = _base(prob, res.gains)
+    if tune_leaves and maximize and speed is None and reg.F_T is not None:
+        chosen = tclamp.choose_leaves(col, based(prob, res.gains), tune_leaves, maximize=True)
+        strategy_params = strategy_params._replace(**_leaf_arrays(chosen["leaves"]))
+    base = based(prob, res.gains)
     v_max = at = None
     need_speed = maximize or bool(prior) or (row is not None and _violation(reg, row)[0] > 1.0)
     if need_speed and reg.F_T is not None:
-        v_max, at = asafety.max_speed(m, prob.robot, base, region, contact, **kw)
+        v_max, at = col.max_speed(base)
     for p in prior:  # the simulated closest point below the inertia bound
         if p["name"] == "region_transient_inertia":
             p["detail"]["closest_speed_m_per_s"] = v_max
@@ -304,7 +352,7 @@ def tune_safe(
         binding.append(
             {
                 "name": "region_no_speed",
-                "message": f"no speed >= {asafety.SPEED_MIN:g} m/s keeps the collision with "
+                "message": f"no speed >= {col.speed_min:g} m/s keeps the collision with "
                 f"the {reg.name.lower()} inside its limits with these gains",
                 "detail": at or {},
             }
@@ -323,7 +371,27 @@ def tune_safe(
         rounds=rounds,
         prior=prior,
         m_R_kg=m_R,
+        scenario=col.describe(),
+        strategy=None
+        if strategy_params is None
+        else {
+            "name": strategy,
+            **{f: float(getattr(strategy_params, f)) for f in strategy_params._fields},
+        },
+        strategy_search=None
+        if chosen is None
+        else {
+            "tuned": list(tune_leaves),
+            "chosen": chosen["leaves"],
+            "candidates": [
+                {"leaves": c["leaves"], "objective": c["objective"]} for c in chosen["candidates"]
+            ],
+        },
     )
+
+
+def _leaf_arrays(leaves: dict) -> dict:
+    return {k: jnp.asarray(v, jnp.float64) for k, v in leaves.items()}
 
 
 def _target(which, achieved, targets):
@@ -405,6 +473,7 @@ def save_gains(path, problem: Problem, result_dict: dict, robot_source: dict | N
         "binding_constraints": result_dict.get("binding_constraints", []),
         "margins": mg,
         "safety": result_dict.get("safety"),
+        "strategy": (result_dict.get("safety") or {}).get("strategy"),
     }
     try:
         with open(path, "w") as f:
@@ -450,6 +519,18 @@ def load_gains(path) -> dict:
         raise ValueError(f"--gains: {path}: robot must be a robot's name, got {d.get('robot')!r}")
     if d.get("axis") is not None and d["axis"] not in ("x", "y", "z"):
         raise ValueError(f"--gains: {path}: axis must be x, y or z, got {d['axis']!r}")
+    st = d.get("strategy")
+    if st is not None:
+        from ..core.strategy import DEFAULTS, STRATEGIES
+
+        if not isinstance(st, dict) or st.get("name") not in STRATEGIES:
+            raise ValueError(
+                f"--gains: {path}: strategy must be {{name: {' | '.join(STRATEGIES)}, ...}}"
+            )
+        for k in DEFAULTS:
+            v = st.get(k)
+            if v is not None and not (_number(v) or v == math.inf):
+                raise ValueError(f"--gains: {path}: strategy.{k} must be a number, got {v!r}")
     return d
 
 
@@ -480,6 +561,10 @@ def safety_report(folder, sres: SafetyResult, problem: Problem, m, regions=REPOR
         also=collision.CONTACTS,
         **kw,
     )
+    if sres.strategy is not None:
+        from .clamping import strategy_columns
+
+        strategy_columns(m, problem, base, table, sres)
     reg = iso15066.region(sres.region)
     v_fig = table[0]["v_tuned_m_per_s"] or sres.speed or asafety.SPEED_MIN
     v_fig = max(v_fig, asafety.SPEED_MIN)
@@ -610,8 +695,10 @@ def _markdown(out: dict, problem: Problem) -> str:
         "",
         "| region | F_T [N] | F_qs [N] | K [N/m] | m_H [kg] | m_R [kg] | mu [kg] | Annex A "
         "rigid formula [m/s] | rigid, clamped (mu = m_R) [m/s] | stiff impedance [m/s] | "
-        f"tuned [m/s] | {other_c}: stiff impedance [m/s] | {other_c}: tuned [m/s] |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        f"tuned [m/s] | {other_c}: stiff impedance [m/s] | {other_c}: tuned [m/s] |"
+        + (" clamping: tuned [m/s] | clamping: tuned + strategy [m/s] |" if s["strategy"] else ""),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+        + ("---|---|" if s["strategy"] else ""),
     ]
     for r in out["speed_table"]:
         other = next((r[c] for c in collision.CONTACTS if c in r), {})
@@ -622,6 +709,12 @@ def _markdown(out: dict, problem: Problem) -> str:
             f"{_fmt(r['v_impedance_m_per_s'])} | "
             f"{_fmt(r['v_tuned_m_per_s'])} | {_fmt(other.get('v_impedance_m_per_s'))} | "
             f"{_fmt(other.get('v_tuned_m_per_s'))} |"
+            + (
+                f" {_fmt(r.get('v_clamping_tuned_m_per_s'))} | "
+                f"{_fmt(r.get('v_clamping_strategy_m_per_s'))} |"
+                if s["strategy"]
+                else ""
+            )
         )
     lines += [
         "",

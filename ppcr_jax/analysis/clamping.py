@@ -1,0 +1,230 @@
+"""The clamping scenario's metrics (``scenarios.clamping``): forces over time against a
+region's ISO/TS 15066 limits, with and without Remark 5's post-impact strategy.
+
+``ClampingMetrics``   per rollout: the transient peak, the quasi-static force (its maximum
+                      after the transient window and its value at the release), the time
+                      until it falls below F_qs for good, the return to nominal mode.
+``clamping_metrics``  the metrics from traces (‖F‖, reaction-mode flags).
+``clamp``             batched rollouts of the clamping at several speeds (one compiled
+                      program per controller and strategy, ``BATCH`` at a time).
+
+Units: N, m, s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import robots
+from ..core import iso15066
+from ..core.types import Config, Params, replace
+from ..engine import rollout_batch
+from ..scenarios import clamping, collision
+
+__all__ = [
+    "BATCH",
+    "SPEED_MIN",
+    "ClampingMetrics",
+    "clamp",
+    "clamping_metrics",
+    "max_speed",
+]
+
+# The slowest speed a clamping search tries [m/s]: the 0.2 m path then lasts 15 s (17 s
+# simulated); one horizon for every speed of a search shares one compiled program.
+SPEED_MIN = 0.05
+BATCH = 16
+CONTACT_FORCE_N = 1e-9  # first contact: ‖F‖ above this (the spring is exactly 0 off contact)
+
+
+@dataclasses.dataclass(frozen=True)
+class ClampingMetrics:
+    """Per rollout, arrays of shape (B,):
+
+    speed [m/s]; t_contact [s] (NaN: never touched); t_release [s] (first contact + the
+    hold); peak_transient_N (max ‖F‖ over the first ``collision.TRANSIENT_S`` of contact);
+    quasi_static_N (max ‖F‖ from the end of that window to the release; ISO's
+    quasi-static phase); quasi_static_end_N (‖F‖ at the last period before the release);
+    t_below_qs_s (from first contact to the instant after which ‖F‖ ≤ F_qs until the
+    release; NaN: still above at the release); return_time_s (from the end of contact to
+    the last period in reaction mode; NaN: still in reaction mode at the end); returned,
+    diverged (bool).
+    """
+
+    speed: np.ndarray
+    t_contact: np.ndarray
+    t_release: np.ndarray
+    peak_transient_N: np.ndarray
+    quasi_static_N: np.ndarray
+    quasi_static_end_N: np.ndarray
+    t_below_qs_s: np.ndarray
+    return_time_s: np.ndarray
+    returned: np.ndarray
+    diverged: np.ndarray
+
+    def inside(self, region: iso15066.Region) -> np.ndarray:
+        """(B,) bool: transient peak ≤ F_T and quasi-static ≤ F_qs, touched, not diverged."""
+        F_T = region.F_T if region.F_T is not None else 0.0
+        return (
+            (self.peak_transient_N <= F_T)
+            & (self.quasi_static_N <= region.F_qs)
+            & ~self.diverged
+            & np.isfinite(self.t_contact)
+        )
+
+    def row(self, i: int) -> dict:
+        return {f.name: _py(getattr(self, f.name)[i]) for f in dataclasses.fields(self)}
+
+
+def _py(x):
+    x = np.asarray(x).item()
+    return None if isinstance(x, float) and not math.isfinite(x) else x
+
+
+def clamping_metrics(t, fmag, react, hold, F_qs, diverged=None, speed=None) -> ClampingMetrics:
+    """``ClampingMetrics`` from traces.
+
+    Args:
+      t: (S,) [s]; fmag: (B, S) ‖F‖ [N]; react: (B, S) bool (max_i |ξ_i| ≥ 1); hold: (B,)
+      or () the release after first contact [s] (``clamping.release_time``); F_qs: the
+      region's quasi-static limit [N]; diverged: (B,) bool; speed: (B,) [m/s] (recorded).
+    """
+    fmag = np.asarray(fmag, dtype=float)
+    react = np.asarray(react, bool)
+    B, S = fmag.shape
+    t = np.asarray(t, dtype=float).reshape(S)
+    hold = np.broadcast_to(np.asarray(hold, dtype=float), (B,))
+    keys = ("t_contact", "t_release", "peak", "qs", "qs_end", "below", "ret")
+    out = {k: np.full(B, np.nan) for k in keys}
+    returned = np.zeros(B, bool)
+    for b in range(B):
+        idx = np.flatnonzero(fmag[b] > CONTACT_FORCE_N)
+        if idx.size == 0:
+            continue
+        tc, te = t[idx[0]], t[idx[-1]]
+        tr = tc + hold[b]
+        clamped = (t >= tc) & (t < tr)
+        qs = clamped & (t >= tc + collision.TRANSIENT_S)
+        out["t_contact"][b], out["t_release"][b] = tc, tr
+        out["peak"][b] = fmag[b, (t >= tc) & (t < tc + collision.TRANSIENT_S)].max()
+        out["qs"][b] = fmag[b, qs].max() if qs.any() else 0.0
+        last = np.flatnonzero(clamped)[-1]
+        out["qs_end"][b] = fmag[b, last]
+        above = np.flatnonzero(clamped & (fmag[b] > F_qs))
+        if above.size == 0:
+            out["below"][b] = 0.0
+        elif above[-1] < last:
+            out["below"][b] = t[above[-1] + 1] - tc
+        late = react[b] & (t >= te)
+        if not late.any():
+            out["ret"][b], returned[b] = 0.0, True
+        elif not react[b, -1]:
+            out["ret"][b], returned[b] = t[late][-1] - te, True
+    return ClampingMetrics(
+        speed=np.full(B, np.nan) if speed is None else np.asarray(speed, dtype=float),
+        t_contact=out["t_contact"],
+        t_release=out["t_release"],
+        peak_transient_N=out["peak"],
+        quasi_static_N=out["qs"],
+        quasi_static_end_N=out["qs_end"],
+        t_below_qs_s=out["below"],
+        return_time_s=out["ret"],
+        returned=returned,
+        diverged=np.zeros(B, bool) if diverged is None else np.asarray(diverged, bool),
+    )
+
+
+def _trace(rollout):
+    """‖F‖ (S,), any |ξ_i| ≥ 1 (S,), diverged (): reduced on the device."""
+    obs = rollout.obs
+    return (
+        jnp.linalg.norm(obs.force, axis=-1),
+        jnp.any(jnp.abs(obs.xi) >= 1.0, axis=-1),
+        rollout.summary.diverged,
+    )
+
+
+def config(robot, dt: float, controller: str, feedforward: str, strategy: str, through: float):
+    """The one ``Config`` of a clamping search (the horizon of ``SPEED_MIN``)."""
+    return Config(
+        n_steps=clamping.n_steps(SPEED_MIN, dt, through),
+        controller=controller,
+        feedforward=feedforward,
+        record="full",
+        site=robots.get(robot).site,
+        strategy=strategy,
+    )
+
+
+def clamp(
+    m,
+    robot,
+    base: Params,
+    speeds,
+    region: str,
+    *,
+    dt: float,
+    through: float = clamping.THROUGH_M,
+    strategy: str = "none",
+    controller: str = "proposed",
+    feedforward: str | None = None,
+    kp: float | None = None,
+    axis: str | None = None,
+    traces: bool = False,
+):
+    """Clamp ``region`` at each of ``speeds`` [m/s] with ``base``'s gains, K_v and
+    (``strategy`` not "none") ``base.strategy``.
+
+    ``m``: the robot's model at control period ``dt`` [s]; ``controller``: "proposed" or
+    "impedance" (K_p = ``kp`` [N/m]). Rows run ``BATCH`` at a time on one program whose
+    horizon is ``SPEED_MIN``'s. Diverged rollouts are flagged, never NaN.
+    Returns ``ClampingMetrics``; with ``traces``, (metrics, t (S,) [s], ‖F‖ (B, S) [N],
+    reaction flags (B, S)).
+    Raises:
+      ValueError: a speed below ``SPEED_MIN``, an unknown region, a bad --through, a
+        strategy without its leaves.
+    """
+    rb = robots.get(robot)
+    reg = iso15066.region(region)
+    v = collision.check_speed(speeds)
+    d = clamping.check_through(through)
+    if np.any(v < SPEED_MIN * (1 - 1e-9)):
+        raise ValueError(f"--speed must be >= {SPEED_MIN:g} m/s here, got {v.min():g}")
+    cfg = config(rb, dt, controller, feedforward or rb.stiffness.feedforward, strategy, d)
+    rows = []
+    for V in v:
+        p = clamping.clamping_params(rb, region, float(V), through=d, base=base, axis=axis)
+        if kp is not None:
+            p = replace(p, **{"impedance.kp_high": kp, "impedance.delay": 1e9})
+        rows.append(p)
+    t = np.arange(cfg.n_steps) * dt
+    fmag, react, div = [], [], []
+    for i in range(0, len(rows), BATCH):
+        chunk = rows[i : i + BATCH]
+        pad = chunk + [chunk[-1]] * (BATCH - len(chunk))
+        P = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *pad)
+        f, r, dv = rollout_batch(m, P, cfg, reduce=_trace)
+        k = len(chunk)
+        fmag.append(np.asarray(f)[:k])
+        react.append(np.asarray(r)[:k])
+        div.append(np.asarray(dv)[:k])
+    fmag, react = np.concatenate(fmag), np.concatenate(react)
+    hold = np.array([clamping.release_time(float(V), d) for V in v])
+    res = clamping_metrics(t, fmag, react, hold, reg.F_qs, np.concatenate(div), v)
+    return (res, t, fmag, react) if traces else res
+
+
+def max_speed(m, robot, base: Params, region: str, **kw):
+    """(v_max [m/s], the ``ClampingMetrics`` row at v_max or None): the largest speed in
+    [``SPEED_MIN``, ``safety.SPEED_MAX``] below which every tested speed's clamping of
+    ``region`` stays inside its limits (``safety.search_speed``: 16 geometric speeds, then
+    2 × 16 linear ones, ≈ 0.2 %); ``kw`` go to ``clamp`` (dt, through, strategy, ...)."""
+    from .safety import search_speed
+
+    reg = iso15066.region(region)
+    return search_speed(lambda v: clamp(m, robot, base, v, region, **kw), reg, lo=SPEED_MIN)
