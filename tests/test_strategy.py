@@ -302,3 +302,82 @@ def test_sweep_spec_strategy_axes_and_bad_input():
         with pytest.raises(ValueError, match=None) as exc:
             SweepSpec(scenario="wall", **kw)
         assert words in str(exc.value), (kw, str(exc.value))
+
+
+def test_tune_with_strategy_saves_it_and_the_gains_file_resimulates(tmp_path, capsys):
+    """ppcr tune --region hand --strategy stop --tune ...,t_p on arm3: T_p chosen on its
+    grid, the gains file carries the strategy, and ppcr stiffness --gains re-simulates the
+    same clamping from the file alone."""
+    gains = tmp_path / "g.json"
+    argv = [
+        "tune", "--robot", "arm3", "--threshold", "20", "--stiffness", "650",
+        "--tune", "k,ks,rho_inf,t_p", "--region", "hand", "--speed", str(ARM3_SPEED),
+        "--strategy", "stop", "--through", str(ARM3_THROUGH), "--save", str(gains), "--json",
+    ]  # fmt: skip
+    assert cli.main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    s = out["safety"]
+    assert s["scenario"] == "clamping" and s["through_m"] == ARM3_THROUGH
+    search = s["strategy_search"]
+    assert search["tuned"] == ["t_p"] and len(search["candidates"]) == 3
+    # the chosen T_p is the candidate with the smallest excess over the limits
+    best = max(search["candidates"], key=lambda c: c["objective"])
+    assert s["strategy"]["t_p"] == best["leaves"]["t_p"] == search["chosen"]["t_p"]
+    saved = json.loads(gains.read_text())
+    assert saved["strategy"]["name"] == "stop" and saved["strategy"]["t_p"] == s["strategy"]["t_p"]
+    speed = str(ARM3_SPEED)
+    assert (
+        cli.main(
+            ["stiffness", "--gains", str(gains), "--region", "hand", "--speed", speed, "--json"]
+        )
+        == 0
+    )
+    re = json.loads(capsys.readouterr().out)
+    assert re["strategy"]["name"] == "stop" and re["through_m"] == ARM3_THROUGH
+    row = re["rows"][0]
+    for key in ("peak_transient_N", "quasi_static_N"):
+        assert row[key] == pytest.approx(s["collision"][key], rel=ROUNDOFF_REL), key
+
+
+@pytest.mark.parametrize(
+    "argv, words",
+    [
+        (["--tune", "k,t_p"], "--tune t_p needs --strategy stop|retract"),
+        (["--strategy", "stop"], "--strategy goes with --region"),
+        (
+            ["--region", "hand", "--speed", "0.2", "--contact", "free", "--strategy", "stop"],
+            "--strategy/--through go with --contact clamped",
+        ),
+        (
+            ["--region", "hand", "--speed", "0.2", "--strategy", "stop", "--tune", "k,d_r"],
+            "--tune d_r,t_r goes with --strategy retract",
+        ),
+    ],
+)
+def test_bad_tune_strategy_input_exits_2_with_one_line(capsys, argv, words):
+    rc = cli.main(["tune", "--robot", "arm3", "--threshold", "20", "--stiffness", "650", *argv])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert words in err[0], err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["stop", "retract"])
+def test_panda_clamping_with_strategy_matches_mujoco_c(name):
+    """The issue's case on the Panda (hand clamped at 0.25 m/s, the path going on 0.2 m)
+    with each strategy, the default engine against MuJoCo C."""
+    rb = robots.get("panda")
+    p = clamping.clamping_params("panda", "hand", 0.25)._replace(strategy=strategy.default())
+    n = clamping.n_steps(0.25, 1e-3)
+    m = engine.make_model(rb.load())
+    cfg = Config(n_steps=n, strategy=name, site=rb.site, feedforward=rb.stiffness.feedforward)
+    out = engine.rollout(m, p, cfg).obs
+    ref = mjc.rollout(
+        rb.load(), p, n, strategy=name, site=rb.site, feedforward=rb.stiffness.feedforward
+    )
+    np.testing.assert_allclose(np.asarray(out.p), ref["p"], rtol=0, atol=ORACLE_TOL_M)
+    F = np.linalg.norm(ref["force"], axis=-1)
+    assert F.max() > 100.0
+    np.testing.assert_allclose(
+        np.linalg.norm(np.asarray(out.force), axis=-1), F, rtol=0, atol=ORACLE_FORCE_REL * F.max()
+    )

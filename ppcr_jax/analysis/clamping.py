@@ -33,6 +33,7 @@ __all__ = [
     "clamp",
     "clamping_metrics",
     "max_speed",
+    "plot_forces",
 ]
 
 # The slowest speed a clamping search tries [m/s]: the 0.2 m path then lasts 15 s (17 s
@@ -228,3 +229,35 @@ def max_speed(m, robot, base: Params, region: str, **kw):
 
     reg = iso15066.region(region)
     return search_speed(lambda v: clamp(m, robot, base, v, region, **kw), reg, lo=SPEED_MIN)
+
+
+def plot_forces(t, forces: dict, region: str, path, title: str = "", t_release=None):
+    """‖F‖(t) [N] of several clamping runs (``forces``: label → (S,) trace) against the
+    region's F_T and F_qs, time from the first contact; writes a PNG at ``path``."""
+    from . import plotting
+
+    reg = iso15066.region(region)
+    t = np.asarray(t, dtype=float)
+    fig, ax = plotting.subplots(figsize=(7.5, 4.2))
+    first = min(
+        (
+            t[np.flatnonzero(np.asarray(f) > CONTACT_FORCE_N)[0]]
+            for f in forces.values()
+            if np.any(np.asarray(f) > CONTACT_FORCE_N)
+        ),
+        default=0.0,
+    )
+    for label, f in forces.items():
+        ax.plot(t - first, np.asarray(f), label=label)
+    if reg.F_T is not None:
+        ax.axhline(reg.F_T, color="k", ls="--", lw=0.8, label=f"F_T = {reg.F_T:g} N")
+    ax.axhline(reg.F_qs, color="k", ls=":", lw=0.8, label=f"F_qs = {reg.F_qs:g} N")
+    ax.axvline(collision.TRANSIENT_S, color="0.6", lw=0.6)
+    if t_release is not None:
+        ax.axvline(t_release - first, color="0.3", lw=0.6, ls="-.", label="release")
+    ax.set_xlim(-0.1, None)
+    ax.set_xlabel("time since first contact [s] (grey: end of the transient phase)")
+    ax.set_ylabel("contact force |F| [N]")
+    ax.set_title(title or f"{reg.name} clamped", fontsize=10)
+    ax.legend(fontsize=8)
+    return plotting.save(fig, path)

@@ -82,7 +82,12 @@ def add_parser(sub) -> None:
         help="how far the path goes on past first contact [m] (default 0.2)",
     )
     s.add_argument("--json", action="store_true", help="print one JSON object (NaN as null)")
-    s.add_argument("--plot", metavar="DIR", default=None, help="write Figs. 4-6 as PNG")
+    s.add_argument(
+        "--plot",
+        metavar="DIR",
+        default=None,
+        help="write Figs. 4-6 as PNG (with --region: the clamping force over time)",
+    )
     s.set_defaults(func=cmd_stiffness)
 
 
@@ -204,7 +209,7 @@ def _cmd_clamping(args) -> int:
     from ..core import checks, iso15066
     from ..scenarios import clamping, collision
 
-    for flag in ("forces", "duration", "plot", "plant"):
+    for flag in ("forces", "duration", "plant"):
         if getattr(args, flag) is not None:
             raise ValueError(f"--{flag} goes without --region (the clamping has its own horizon)")
     if args.region is None:
@@ -226,19 +231,29 @@ def _cmd_clamping(args) -> int:
     if sp is not None:
         params = params._replace(strategy=sp)
     feedforward = args.feedforward or rb.stiffness.feedforward
-    res = clamp_analysis.clamp(
-        su.m,
-        rb,
-        params,
-        speeds,
-        args.region,
-        dt=args.dt,
-        through=through,
-        strategy=strategy,
-        feedforward=feedforward,
-        axis=args.axis,
+    kw = dict(dt=args.dt, through=through, feedforward=feedforward, axis=args.axis)
+    res, t, fmag, _ = clamp_analysis.clamp(
+        su.m, rb, params, speeds, args.region, strategy=strategy, traces=True, **kw
     )
     inside = res.inside(reg)
+    figures = []
+    if args.plot:  # ‖F‖(t) at the first speed, with the strategy and without it
+        traces = {f"strategy {strategy}": fmag[0]}
+        if strategy != "none":
+            ref = clamp_analysis.clamp(
+                su.m, rb, params, speeds[:1], args.region, strategy="none", traces=True, **kw
+            )
+            traces = {"strategy none (the paper's law)": ref[2][0], **traces}
+        path = clamp_analysis.plot_forces(
+            t,
+            traces,
+            args.region,
+            os.path.join(args.plot, "clamping_force.png"),
+            title=f"{rb.name}: {reg.name.lower()} clamped at {speeds[0]:g} m/s, the path "
+            f"going on {through:g} m",
+            t_release=res.t_release[0],
+        )
+        figures.append(str(path))
     rows = [dict(res.row(i), inside=bool(inside[i])) for i in range(len(speeds))]
     out = {
         "robot": rb.name,
@@ -255,6 +270,7 @@ def _cmd_clamping(args) -> int:
         "strategy": _strategy_dict(strategy, sp),
         "engine": "auto",
         "rows": rows,
+        "figures": figures,
     }
     if args.json:
         print(dumps(out))

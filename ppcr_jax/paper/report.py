@@ -155,7 +155,22 @@ def _section41(mt: dict) -> list[str]:
         f"relative to the practical ({d_pr:g} s) switch: it leaves the funnel shortly after "
         f"contact, before the {d_pr:g} s switch fires, and then rises with about the same "
         "slope as the switched impedance (Fig. 8); the paper "
-        'calls this "a slightly better performance without making use of any switching".',
+        'calls this "a slightly better performance without making use of any switching".'
+        + (
+            " Remark 5's post-impact strategy (`--strategy`, default leaves: stop once the "
+            "contact has persisted 0.2 s, a 0.3 s ramp; retract 2 cm over 0.5 s) abandons "
+            "the path: force at the wall's removal "
+            + ", ".join(
+                f"{k} {v['at_end_of_obstruction_N']:.1f} N" for k, v in mt["wall.strategy"].items()
+            )
+            + "; its maximum from 0.25 s after contact "
+            + ", ".join(
+                f"{k} {v['max_after_transient_N']:.1f} N" for k, v in mt["wall.strategy"].items()
+            )
+            + "."
+            if "wall.strategy" in mt
+            else ""
+        ),
         "- ρ∞ sweep (Fig. 9): the control period shrinks with ρ∞ so that "
         f"k·π²·dt/(4ρ∞) ≤ {theorem1.DISCRETISATION_LIMIT:g}; rows: "
         + "; ".join(

@@ -33,7 +33,7 @@ import numpy as np
 
 from .. import __version__, robots, scenarios
 from ..analysis import metrics, stiffness_curve
-from ..core import theorem1
+from ..core import strategy, theorem1
 from ..core.signals import quintic
 from ..core.types import Config, replace
 from ..engine import make_model, rollout_batch
@@ -57,6 +57,9 @@ NEVER_S = 1e9
 # The tracking error is read from when ρ − ρ∞ is within ρ∞/TRANSIENT_FACTOR (the end of
 # the funnel's transient: ρ within 10% of ρ∞).
 TRANSIENT_FACTOR = 10.0
+# The wall's force "after the transient": from this long after first contact to the wall's
+# removal (arm3's first force peak comes within 0.05 s of contact).
+WALL_TRANSIENT_S = 0.25
 # Tracking under a nominal-range pulse: the deviation is read from this instant [s] (the
 # 10 N pulse's onset, ``robots.arm3``'s stiffness test).
 PULSE_ONSET_S = ROBOT.stiffness.t_on
@@ -173,6 +176,14 @@ def reproduce_section(
         obs[k] = take(sw.obs, i)
     step("impedance and switched baselines")
 
+    # Remark 5: the wall with each post-impact strategy (its default leaves).
+    wall_st = cases["wall"]._replace(strategy=strategy.default(jnp.float64))
+    for name in ("stop", "retract"):
+        r = rollout_batch(m, _stack([wall_st]), Config(n_steps=n, record="full", strategy=name))
+        obs[f"wall_{name}"] = take(r.obs, 0)
+        diverged[f"wall_{name}"] = bool(r.summary.diverged[0])
+    step("wall with the post-impact strategies")
+
     # ρ∞ sweep on the wall (Fig. 9).
     sweep = []
     for dt, rhos in sweep_groups:
@@ -236,6 +247,10 @@ def reproduce_section(
             k: metrics.first_peak(np.linalg.norm(obs[v].force, axis=1), obs[v].t)[0]
             for k, v in walls.items()
         },
+        "wall.strategy": {
+            name: _wall_forces(obs[run])
+            for name, run in (("none", "wall"), ("stop", "wall_stop"), ("retract", "wall_retract"))
+        },
         "rho_inf_sweep": [{k: v for k, v in r.items() if not k.startswith("_")} for r in sweep],
         "rho_inf_1e-9": f"not simulated: needs dt <= {dt_ideal:.1e} s; see report",
         "diverged": diverged,
@@ -260,6 +275,8 @@ def reproduce_section(
             f"impedance {kp_wall:,.0f} N/m": obs["impedance_high"],
             f"switched, {numbers.SWITCH_DELAY_PRACTICAL_S:g} s delay": obs["switched_0.2"],
             f"switched, {numbers.SWITCH_DELAY_IDEAL_S:g} s delay": obs["switched_0.001"],
+            "proposed + stop (Remark 5)": obs["wall_stop"],
+            "proposed + retract (Remark 5)": obs["wall_retract"],
         },
         out / "fig8_wall.png",
     )
@@ -267,3 +284,20 @@ def reproduce_section(
     figures.fig_tracking(obs["tracking"], obs["impedance_660"], t_tr, out / "tracking.png")
     step("figures")
     return mt
+
+
+def _wall_forces(o) -> dict:
+    """The wall run's force [N]: its peak, its maximum from ``WALL_TRANSIENT_S`` after
+    first contact to the wall's removal, and its value at the last period before it."""
+    f = np.linalg.norm(np.asarray(o.force), axis=1)
+    t = np.asarray(o.t)
+    on = np.flatnonzero(f > 0)
+    t_c = float(t[on[0]]) if on.size else math.nan
+    t_end = wall.CONTACT_T + wall.DURATION
+    late = (t >= t_c + WALL_TRANSIENT_S) & (t < t_end)
+    last = np.flatnonzero(t < t_end)[-1]
+    return {
+        "peak_N": float(f.max()),
+        "max_after_transient_N": float(f[late].max()) if late.any() else 0.0,
+        "at_end_of_obstruction_N": float(f[last]),
+    }
