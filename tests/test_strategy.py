@@ -20,6 +20,7 @@ Checked against what is independent of the code under test:
 from __future__ import annotations
 
 import json
+import pathlib
 import subprocess
 import sys
 import textwrap
@@ -37,6 +38,7 @@ from ppcr_jax.oracle import mjc
 from ppcr_jax.scenarios import clamping
 
 jax.config.update("jax_enable_x64", True)
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 # MJX / chain vs MuJoCo C on the clamping: the issue's bounds (measured ≤ 1e-12 m).
 ORACLE_TOL_M = 1e-6
@@ -367,7 +369,17 @@ def test_panda_clamping_with_strategy_matches_mujoco_c(name):
     """The issue's case on the Panda (hand clamped at 0.25 m/s, the path going on 0.2 m)
     with each strategy, the default engine against MuJoCo C."""
     rb = robots.get("panda")
-    p = clamping.clamping_params("panda", "hand", 0.25)._replace(strategy=strategy.default())
+    # inputs: the nominally tuned (14 N, 1,200 N/m) gains of benchmarks/results/robust/
+    # panda_nominal_gains.json (the robot's derived defaults leave the funnel on this 0.4 m
+    # path before the contact: max |ξ| 1,280, flagged diverged)
+    g = json.loads((ROOT / "benchmarks/results/robust/panda_nominal_gains.json").read_text())
+    base = replace(
+        rb.params(),
+        **{f"gains.{k}": g["gains"][k] for k in ("k", "rho_inf", "l", "rho0")},
+        **{"gains.k_s": g["gains"]["ks"], "kv": np.asarray(g["kv_vector"])},
+    )
+    p = clamping.clamping_params("panda", "hand", 0.25, base=base)
+    p = p._replace(strategy=strategy.default())
     n = clamping.n_steps(0.25, 1e-3)
     m = engine.make_model(rb.load())
     cfg = Config(n_steps=n, strategy=name, site=rb.site, feedforward=rb.stiffness.feedforward)
