@@ -255,7 +255,8 @@ def plot_forces(t, forces: dict, region: str, path, title: str = "", t_release=N
     ax.axvline(collision.TRANSIENT_S, color="0.6", lw=0.6)
     if t_release is not None:
         ax.axvline(t_release - first, color="0.3", lw=0.6, ls="-.", label="release")
-    ax.set_xlim(-0.1, None)
+    right = None if t_release is None else t_release - first + clamping.AFTER_RELEASE_S
+    ax.set_xlim(-0.1, right)
     ax.set_xlabel("time since first contact [s] (grey: end of the transient phase)")
     ax.set_ylabel("contact force |F| [N]")
     ax.set_title(title or f"{reg.name} clamped", fontsize=10)

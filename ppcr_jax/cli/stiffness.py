@@ -287,7 +287,8 @@ def _cmd_clamping(args) -> int:
     )
 
     def f(x, spec):
-        return "-" if x is None else format(x, spec)
+        width = int(spec.split(".")[0])
+        return "-".rjust(width) if x is None else format(x, spec)
 
     for r in rows:
         print(
@@ -300,6 +301,8 @@ def _cmd_clamping(args) -> int:
         "(below F_qs: from first contact; '-': still above at the release. return: from "
         "the end of contact to the nominal mode; '-': not within the horizon)"
     )
+    for path in figures:
+        print(f"wrote {path}")
     return 0
 
 

@@ -360,7 +360,8 @@ def _save(args, problem, result: dict) -> None:
 
 
 def _tune_safe(args, problem, m, kw) -> int:
-    from ..tuning.safety import REPORT_REGIONS, safety_report, tune_safe
+    from ..tuning.safety import REPORT_REGIONS, tune_safe
+    from ..tuning.safety_report import safety_report
 
     sres = tune_safe(
         m,
