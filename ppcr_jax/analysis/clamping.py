@@ -150,7 +150,15 @@ def _trace(rollout):
     )
 
 
-def config(robot, dt: float, controller: str, feedforward: str, strategy: str, through: float):
+def config(
+    robot,
+    dt: float,
+    controller: str,
+    feedforward: str,
+    strategy: str,
+    through: float,
+    engine: str = "auto",
+):
     """The one ``Config`` of a clamping search (the horizon of ``SPEED_MIN``)."""
     return Config(
         n_steps=clamping.n_steps(SPEED_MIN, dt, through),
@@ -159,6 +167,7 @@ def config(robot, dt: float, controller: str, feedforward: str, strategy: str, t
         record="full",
         site=robots.get(robot).site,
         strategy=strategy,
+        engine=engine,
     )
 
 
@@ -177,6 +186,7 @@ def clamp(
     kp: float | None = None,
     axis: str | None = None,
     traces: bool = False,
+    engine: str = "auto",
 ):
     """Clamp ``region`` at each of ``speeds`` [m/s] with ``base``'s gains, K_v and
     (``strategy`` not "none") ``base.strategy``.
@@ -196,7 +206,8 @@ def clamp(
     d = clamping.check_through(through)
     if np.any(v < SPEED_MIN * (1 - 1e-9)):
         raise ValueError(f"--speed must be >= {SPEED_MIN:g} m/s here, got {v.min():g}")
-    cfg = config(rb, dt, controller, feedforward or rb.stiffness.feedforward, strategy, d)
+    ff = feedforward or rb.stiffness.feedforward
+    cfg = config(rb, dt, controller, ff, strategy, d, engine)
     rows = []
     for V in v:
         p = clamping.clamping_params(rb, region, float(V), through=d, base=base, axis=axis)

@@ -169,7 +169,7 @@ def reflected_mass(robot, q, direction) -> float:
     return float(1.0 / (Jd @ np.linalg.solve(rb.inertia(q), Jd)))
 
 
-def _config(robot, dt: float, controller: str, feedforward: str) -> Config:
+def _config(robot, dt: float, controller: str, feedforward: str, engine: str = "auto") -> Config:
     # one horizon for both contact types (the clamped one, the longer), so that a
     # controller's program serves every speed, region and contact
     return Config(
@@ -178,6 +178,7 @@ def _config(robot, dt: float, controller: str, feedforward: str) -> Config:
         feedforward=feedforward,
         record="full",
         site=robots.get(robot).site,
+        engine=engine,
     )
 
 
@@ -195,6 +196,7 @@ def collide(
     kp: float | None = None,
     traces: bool = False,
     axis: str | None = None,
+    engine: str = "auto",
 ):
     """Collide at each of ``speeds`` [m/s] with ``base``'s gains (and K_v, ...).
 
@@ -208,7 +210,7 @@ def collide(
     v = collision.check_speed(speeds)
     if np.any(v < SPEED_MIN * (1 - 1e-9)):
         raise ValueError(f"--speed must be >= {SPEED_MIN:g} m/s here, got {v.min():g}")
-    cfg = _config(rb, dt, controller, feedforward or rb.stiffness.feedforward)
+    cfg = _config(rb, dt, controller, feedforward or rb.stiffness.feedforward, engine)
     rows = []
     for V in v:
         p = collision.collision_params(rb, region, float(V), contact, base=base, axis=axis)
@@ -294,6 +296,7 @@ def speed_table(
     feedforward: str | None = None,
     axis: str | None = None,
     also=(),
+    engine: str = "auto",
 ) -> list[dict]:
     """One row per region key: Annex A's rigid-robot speed (m_R from Λ at the contact
     configuration along the motion, μ with the region's m_H), the speed at which the stiff
@@ -304,7 +307,7 @@ def speed_table(
     g = collision.geometry(rb, axis=axis)
     m_R = reflected_mass(rb, g.q_contact, g.direction)
     rows = []
-    kw = dict(dt=dt, feedforward=feedforward, axis=axis)
+    kw = dict(dt=dt, feedforward=feedforward, axis=axis, engine=engine)
     for key in regions:
         reg = iso15066.region(key)
         row = {

@@ -203,6 +203,7 @@ def stiffness_curve(
     mode_axes: str = "axis",
     max_delay: int = 0,
     strategy: str = "none",
+    engine: str = "auto",
 ) -> StiffnessResult:
     """Fig. 6: pulses of amplitude ``forces`` along ``axis``; stiffness, modes, threshold.
 
@@ -223,6 +224,7 @@ def stiffness_curve(
         delay).
       strategy: ``Config.strategy`` (Remark 5's post-impact strategy, with
         ``params.strategy``); a pulse shorter than its T_p never triggers it.
+      engine: ``Config.engine`` ("auto" | "chain" | "mjx").
     Returns:
       ``StiffnessResult``. Threshold bisection reuses the compiled batch of size n.
     """
@@ -249,6 +251,7 @@ def stiffness_curve(
         site=site,
         max_delay=max_delay,
         strategy=strategy,
+        engine=engine,
     )
     n = forces.size
     base = replace(params, **{"impact.direction": direction})

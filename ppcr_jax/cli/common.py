@@ -9,10 +9,13 @@ __all__ = [
     "Parser",
     "add_gain_args",
     "add_plant_arg",
+    "add_engine_arg",
     "add_robot_args",
     "add_strategy_args",
     "apply_gains",
+    "check_engine",
     "dumps",
+    "engine_name",
     "load_plant_spec",
     "parse_kv",
     "plant_defaults",
@@ -271,3 +274,28 @@ def strategy_from_args(args, dtype=None):
             if leaf in given:
                 raise ValueError(f"{STRATEGY_FLAGS[leaf]} goes with --strategy retract")
     return name, strategy.default(dtype, **given)
+
+
+def add_engine_arg(p: argparse.ArgumentParser) -> None:
+    """``--engine auto|chain|mjx`` (``Config.engine``)."""
+    p.add_argument(
+        "--engine",
+        default="auto",
+        help="auto (default: the chain engine where the model allows it, else MJX) | chain | "
+        "mjx; every JSON output names the engine that ran",
+    )
+
+
+def check_engine(name: str) -> str:
+    from ..core.types import ENGINES
+
+    if name not in ENGINES:
+        raise ValueError(f"--engine must be one of {', '.join(ENGINES)}, got {name!r}")
+    return name
+
+
+def engine_name(m, name: str) -> str:
+    """The engine ``--engine name`` runs on model ``m`` ("chain" or "mjx")."""
+    from ..engine import backends
+
+    return backends.resolve(m, check_engine(name))

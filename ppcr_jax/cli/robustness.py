@@ -7,11 +7,13 @@ from __future__ import annotations
 import sys
 
 from .common import (
+    add_engine_arg,
     add_gain_args,
     add_plant_arg,
     add_robot_args,
     apply_gains,
     dumps,
+    engine_name,
     load_plant_spec,
     plant_defaults,
     resolve_robot,
@@ -61,6 +63,7 @@ def add_parser(sub) -> None:
     c.add_argument("--speed", type=float, default=None, metavar="M_PER_S", help="path speed [m/s]")
     s.add_argument("--out", metavar="DIR", default=None, help="write robustness.md/.json + PNGs")
     s.add_argument("--json", action="store_true", help="print one JSON object (NaN as null)")
+    add_engine_arg(s)
     s.set_defaults(func=cmd_robustness)
 
 
@@ -102,6 +105,8 @@ def cmd_robustness(args) -> int:
     region, contact, speed = _collision_args(args, safety_file)
     plants = spec.sample(args.samples, nv=int(su.m.nv), seed=args.seed, defaults=plant_defaults(rb))
 
+    eng = engine_name(su.m, args.engine)
+
     def say(msg):
         if not args.json:
             sys.stderr.write(f"ppcr: {msg}\n")
@@ -115,6 +120,7 @@ def cmd_robustness(args) -> int:
         f_ref=args.f_ref,
         max_delay=spec.max_delay,
         targets=targets,
+        engine=eng,
         progress=say,
     )
     res.spec = spec.to_dict()
@@ -134,6 +140,7 @@ def cmd_robustness(args) -> int:
             axis=args.axis,
             max_delay=spec.max_delay,
             feedforward=su.feedforward,
+            engine=eng,
             progress=say,
         )
     if args.out:
@@ -142,7 +149,7 @@ def cmd_robustness(args) -> int:
         out = write_report(res, args.out)
     else:
         out = res.to_dict()
-    out["engine"] = "auto"
+    out["engine"] = eng
     if args.json:
         print(dumps(out))
     else:

@@ -7,12 +7,14 @@ import os
 import sys
 
 from .common import (
+    add_engine_arg,
     add_gain_args,
     add_plant_arg,
     add_robot_args,
     add_strategy_args,
     apply_gains,
     dumps,
+    engine_name,
     load_plant_spec,
     plant_defaults,
     resolve_robot,
@@ -67,6 +69,7 @@ def add_parser(sub) -> None:
         what="; here one plant: the centre of each range (ppcr robustness samples the spec)",
     )
     add_strategy_args(s)
+    add_engine_arg(s)
     c = s.add_argument_group(
         "clamping (instead of the pulse sweep): a body region clamped on the path while the "
         "path goes on through it (scenario clamping; the ISO/TS 15066 limits)"
@@ -153,6 +156,7 @@ def cmd_stiffness(args) -> int:
         mode_axes=su.mode_axes,
         max_delay=0 if spec is None else spec.max_delay,
         strategy=strategy,
+        engine=engine_name(su.m, args.engine),
     )
     n_div = int(np.sum(res.diverged))
     if n_div:
@@ -176,7 +180,7 @@ def cmd_stiffness(args) -> int:
         "kv": np.asarray(params.kv).tolist(),
         "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
         "robot_notes": list(rb.notes),
-        "engine": "auto",
+        "engine": engine_name(su.m, args.engine),
         "plant": None if spec is None else spec.describe() + " (the centre of each range)",
         "strategy": _strategy_dict(strategy, sp),
     }
@@ -231,7 +235,8 @@ def _cmd_clamping(args) -> int:
     if sp is not None:
         params = params._replace(strategy=sp)
     feedforward = args.feedforward or rb.stiffness.feedforward
-    kw = dict(dt=args.dt, through=through, feedforward=feedforward, axis=args.axis)
+    eng = engine_name(su.m, args.engine)
+    kw = dict(dt=args.dt, through=through, feedforward=feedforward, axis=args.axis, engine=eng)
     res, t, fmag, _ = clamp_analysis.clamp(
         su.m, rb, params, speeds, args.region, strategy=strategy, traces=True, **kw
     )
@@ -268,7 +273,7 @@ def _cmd_clamping(args) -> int:
         "kv": np.asarray(params.kv).tolist(),
         "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
         "strategy": _strategy_dict(strategy, sp),
-        "engine": "auto",
+        "engine": eng,
         "rows": rows,
         "figures": figures,
     }

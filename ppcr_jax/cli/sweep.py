@@ -14,9 +14,11 @@ import numpy as np
 
 from .common import (
     STRATEGY_FLAGS,
+    add_engine_arg,
     add_plant_arg,
     add_robot_args,
     add_strategy_args,
+    check_engine,
     load_plant_spec,
     resolve_robot,
 )
@@ -72,6 +74,7 @@ def add_parser(subparsers):
     )
     s.add_argument("--plant-seed", type=int, default=0, help="the plant samples' seed (0)")
     add_strategy_args(s, ranges=True)
+    add_engine_arg(s)
     s.add_argument(
         "--feedforward",
         default=None,
@@ -210,6 +213,7 @@ def cmd_sweep(args) -> int:
         plant_seed=args.plant_seed,
         strategy=strategy,
         strategy_params=strategy_params or None,
+        engine=check_engine(args.engine),
     )
     res = runner.run(
         spec,
@@ -225,6 +229,10 @@ def cmd_sweep(args) -> int:
     summary = {k: v for k, v in res.items() if k not in ("plan", "computed_chunks")}
     summary["computed_chunks"] = len(res["computed_chunks"])
     summary["process"] = jax.process_index()
+    from .. import robots
+    from ..engine import backends
+
+    summary["engine"] = backends.resolve(robots.get(spec.robot).load(), spec.engine)
     if args.plot is not None and jax.process_index() == 0:
         out_dir = args.plot or f"{str(args.out).rstrip('/')}_plots"
         summary["figures"] = [str(p) for p in dataset.plot(dataset.open(args.out), out_dir)]

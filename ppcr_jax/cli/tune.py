@@ -7,7 +7,16 @@ import argparse
 import logging
 import sys
 
-from .common import add_robot_args, add_strategy_args, dumps, resolve_robot, strategy_from_args
+from .common import (
+    add_engine_arg,
+    add_robot_args,
+    add_strategy_args,
+    check_engine,
+    dumps,
+    engine_name,
+    resolve_robot,
+    strategy_from_args,
+)
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -140,6 +149,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "(default 0.2 with --strategy; needs --contact clamped)",
     )
     add_strategy_args(p)
+    add_engine_arg(p)
     from .common import add_plant_arg
 
     rg = p.add_argument_group(
@@ -225,8 +235,10 @@ def cmd_tune(args) -> int:
         theorem1=args.theorem1,
         axis=args.axis,
         max_delay=0 if spec is None else spec.max_delay,
+        engine=check_engine(args.engine),
     )
     m = setup(problem.robot, problem.dt)
+    args.engine_ran = engine_name(m, args.engine)
     if args.optimizer not in OPTIMIZERS:
         raise ValueError(
             f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {args.optimizer!r}"
@@ -240,7 +252,7 @@ def cmd_tune(args) -> int:
     if args.save:
         _save(args, problem, res.to_dict())
     if args.json:
-        print(dumps(res.to_dict()))
+        print(dumps({**res.to_dict(), "engine": args.engine_ran}))
         return 0 if res.feasible else 1
     g = res.gains
     print(
@@ -381,6 +393,7 @@ def _tune_safe(args, problem, m, kw) -> int:
     if args.report:
         regions = args.regions or [args.region] + [r for r in REPORT_REGIONS[1:]]
         out = safety_report(args.report, sres, problem, m, regions)
+    out["engine"] = args.engine_ran
     if args.save:
         _save(args, problem, out)
     if args.json:
@@ -482,6 +495,7 @@ def _tune_robust(args, problem, m, spec, kw) -> int:
     out = rres.to_dict()
     out["plant_spec"] = spec.to_dict()
     out["plant_spec_text"] = spec.describe()
+    out["engine"] = args.engine_ran
     if args.save:
         nominal = rres.nominal.to_dict()
         # the targets are the robust ones (the nominal tune aimed at the moved goals):

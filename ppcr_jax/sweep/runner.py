@@ -189,6 +189,7 @@ class _Chunks:
                 site=site,
                 max_delay=spec.max_delay,
                 strategy=spec.strategy,
+                engine=spec.engine,
             )
             for c in spec.controllers
         ]

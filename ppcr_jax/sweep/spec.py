@@ -36,6 +36,7 @@ import numpy as np
 FEEDFORWARDS = ("full", "gravity")  # = core.types.FEEDFORWARDS (no JAX import here)
 CONTROLLERS = ("proposed", "impedance", "switched")  # = core.types.CONTROLLERS
 PRECISIONS = ("float64", "float32")
+ENGINES = ("auto", "chain", "mjx")  # = core.types.ENGINES
 AXES3 = ("x", "y", "z")
 GAIN_AXES = ("k", "ks", "rho0", "rho_inf", "l", "kv")
 STRATEGY_AXES = ("t_p", "t_s", "d_r", "t_r", "t_n")
@@ -171,6 +172,7 @@ class SweepSpec:
       strategy: Remark 5's post-impact strategy, "none" (the paper's law) | "stop" |
         "retract" (``core.strategy``); strategy_params: its leaves that are not swept
         ({"t_p": 0.1, ...}; missing ones take ``core.strategy.DEFAULTS``).
+      engine: ``Config.engine``, "auto" | "chain" | "mjx".
     """
 
     robot: str = "arm3"
@@ -187,6 +189,7 @@ class SweepSpec:
     plant_seed: int = 0
     strategy: str = "none"
     strategy_params: Mapping | None = None
+    engine: str = "auto"
 
     def __post_init__(self):
         from .. import robots, scenarios
@@ -208,6 +211,7 @@ class SweepSpec:
             ("controller", CONTROLLERS),
             ("precision", PRECISIONS),
             ("feedforward", FEEDFORWARDS),
+            ("engine", ENGINES),
         ):
             if getattr(self, name) not in allowed:
                 raise ValueError(
@@ -387,6 +391,7 @@ class SweepSpec:
             "axes": [[n, v.tolist()] for n, v in self.axes.items()],
             "plant": None if self.plant is None else dict(self.plant),
             "plant_seed": self.plant_seed,
+            "engine": self.engine,
             "strategy": self.strategy,
             "strategy_params": None if self.strategy_params is None else dict(self.strategy_params),
         }

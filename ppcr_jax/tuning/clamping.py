@@ -69,9 +69,12 @@ class Collider:
     axis: str | None
     strategy: str = "none"
     through: float | None = None
+    engine: str = "auto"
 
     @classmethod
-    def make(cls, m, robot, region, contact, *, dt, feedforward, axis, strategy, through):
+    def make(
+        cls, m, robot, region, contact, *, dt, feedforward, axis, strategy, through, engine="auto"
+    ):
         """Validated: a strategy or ``through`` needs the clamped contact (the clamping
         scenario; ``through`` defaults to ``clamping.THROUGH_M`` with a strategy)."""
         if strategy not in strategy_core.STRATEGIES:
@@ -84,7 +87,7 @@ class Collider:
                     "--strategy/--through go with --contact clamped (the clamping scenario)"
                 )
             through = clamping.check_through(clamping.THROUGH_M if through is None else through)
-        return cls(m, robot, region, contact, dt, feedforward, axis, strategy, through)
+        return cls(m, robot, region, contact, dt, feedforward, axis, strategy, through, engine)
 
     @property
     def clamping(self) -> bool:
@@ -107,6 +110,7 @@ class Collider:
                 strategy=self.strategy,
                 feedforward=self.feedforward,
                 axis=self.axis,
+                engine=self.engine,
             )
         return asafety.collide(
             self.m,
@@ -118,6 +122,7 @@ class Collider:
             dt=self.dt,
             feedforward=self.feedforward,
             axis=self.axis,
+            engine=self.engine,
         )
 
     def max_speed(self, base):
@@ -193,6 +198,7 @@ def strategy_columns(m, problem, base, table, sres) -> None:
                 axis=problem.axis,
                 strategy=name,
                 through=through,
+                engine=problem.cfg.engine,
             )
             b = base._replace(strategy=sp) if name != "none" else base
             v, at = col.max_speed(b)

@@ -269,6 +269,7 @@ def make_problem(
     duration: float | None = None,
     axis: str | None = None,
     max_delay: int = 0,
+    engine: str = "auto",
 ) -> Problem:
     """Validate the request and build the ``Problem`` (no rollout; ~1 s of IK on host).
 
@@ -335,6 +336,7 @@ def make_problem(
         kind=KIND,
         record="summary",
         site=rb.site,
+        engine=engine,
     )
     jtn, minv, pulse_w, Ms, lam_min, e0, q_win = _path(rb, params, dt, duration)
     if not (isinstance(max_delay, int) and max_delay >= 0):

@@ -233,6 +233,7 @@ def tune_safe(
         axis=problem.axis,
         strategy=strategy,
         through=through,
+        engine=problem.cfg.engine,
     )
     if strategy != "none" and strategy_params is None:
         from ..core import strategy as strategy_core

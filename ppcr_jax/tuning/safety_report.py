@@ -33,7 +33,12 @@ def safety_report(folder, sres: SafetyResult, problem: Problem, m, regions=REPOR
     res = sres.result
     base = _base(problem, res.gains)
     K_nom = nominal_stiffness(problem, res.gains, m)
-    kw = dict(dt=problem.dt, feedforward=problem.cfg.feedforward, axis=problem.axis)
+    kw = dict(
+        dt=problem.dt,
+        feedforward=problem.cfg.feedforward,
+        axis=problem.axis,
+        engine=problem.cfg.engine,
+    )
     order = [sres.region] + [r for r in regions if r != sres.region]
     table = asafety.speed_table(
         m,
