@@ -1,6 +1,7 @@
 """``ppcr`` — the command line. Thin: parse, call the library, print or write.
 
-One module per command (``stiffness``, ``sweep``, ``tune``, ``robustness``, ``reproduce``),
+One module per command (``stiffness``, ``sweep``, ``tune``, ``robustness``, ``reproduce``,
+``deploy``),
 each with ``add_parser(subparsers)`` and its ``cmd_*``. Bad input prints one line
 ``ppcr: error: ...`` on stderr and exits with status 2. Nothing in the library imports
 this package; importing it starts no JAX (``--devices`` must act before JAX does).
@@ -10,12 +11,12 @@ from __future__ import annotations
 
 import sys
 
-from . import reproduce, robustness, stiffness, sweep, tune
+from . import deploy, reproduce, robustness, stiffness, sweep, tune
 from .common import Parser
 
 __all__ = ["build_parser", "main"]
 
-_COMMANDS = (stiffness, sweep, tune, robustness, reproduce)
+_COMMANDS = (stiffness, sweep, tune, robustness, reproduce, deploy)
 
 
 def build_parser() -> Parser:

@@ -28,7 +28,6 @@ is the tuned gains' simulated limit speed below it.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 
 import jax.numpy as jnp
@@ -36,7 +35,8 @@ import numpy as np
 
 from .. import analysis, scenarios
 from ..analysis import safety as asafety
-from ..core import iso15066, jsonio
+from ..core import gainsfile, iso15066, jsonio
+from ..core.gainsfile import GAINS_FORMAT
 from ..scenarios import collision
 from .evaluate import gains_params
 from .frontend import tune
@@ -62,7 +62,6 @@ INERTIA_MARGIN = 0.05
 # Each round aims this far inside the violated limit (the forces are not exactly
 # proportional to K: measured 0.7-1.0 power on the Panda).
 ROUND_MARGIN = 0.9
-GAINS_FORMAT = "ppcr-gains/1"
 REPORT_REGIONS = ("hand", "lower_arm", "chest", "back")
 
 
@@ -483,55 +482,9 @@ def save_gains(path, problem: Problem, result_dict: dict, robot_source: dict | N
     return str(path)
 
 
-def _number(x) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
 def load_gains(path) -> dict:
-    """Read a gains file written by ``save_gains``; ``ValueError`` naming the file and
-    the field for anything a re-simulation cannot use."""
-    try:
-        with open(path) as f:
-            d = json.load(f)
-    except IsADirectoryError:
-        raise ValueError(f"--gains: {path} is a folder, not a gains file") from None
-    except OSError as exc:
-        raise ValueError(f"--gains: cannot read {path}: {exc.strerror}") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise ValueError(f"--gains: {path} is not JSON ({exc})") from None
-    if not isinstance(d, dict) or d.get("format") != GAINS_FORMAT:
-        raise ValueError(f"--gains: {path} is not a ppcr gains file (format {GAINS_FORMAT!r})")
-    g = d.get("gains")
-    names = ("k", "ks", "rho_inf", "kv", "l", "rho0")
-    if not isinstance(g, dict) or not all(_number(g.get(k)) for k in names):
-        raise ValueError(f"--gains: {path} has no finite k, ks, rho_inf, kv, l, rho0")
-    if not (_number(d.get("dt")) and d["dt"] > 0):
-        raise ValueError(f"--gains: {path}: dt must be a number > 0 s, got {d.get('dt')!r}")
-    if not isinstance(d.get("scenario"), str):
-        raise ValueError(f"--gains: {path}: scenario must be a name, got {d.get('scenario')!r}")
-    src = d.get("robot_file")
-    if src is not None and not (
-        isinstance(src, dict)
-        and (isinstance(src.get("urdf"), str) or isinstance(src.get("mjcf"), str))
-    ):
-        raise ValueError(f"--gains: {path}: robot_file must name a urdf or mjcf path")
-    if src is None and not isinstance(d.get("robot"), str):
-        raise ValueError(f"--gains: {path}: robot must be a robot's name, got {d.get('robot')!r}")
-    if d.get("axis") is not None and d["axis"] not in ("x", "y", "z"):
-        raise ValueError(f"--gains: {path}: axis must be x, y or z, got {d['axis']!r}")
-    st = d.get("strategy")
-    if st is not None:
-        from ..core.strategy import DEFAULTS, STRATEGIES
-
-        if not isinstance(st, dict) or st.get("name") not in STRATEGIES:
-            raise ValueError(
-                f"--gains: {path}: strategy must be {{name: {' | '.join(STRATEGIES)}, ...}}"
-            )
-        for k in DEFAULTS:
-            v = st.get(k)
-            if v is not None and not (_number(v) or v == math.inf):
-                raise ValueError(f"--gains: {path}: strategy.{k} must be a number, got {v!r}")
-    return d
+    """``core.gainsfile.load`` (the gains file's one validator; kept here for callers)."""
+    return gainsfile.load(path)
 
 
 from .safety_report import safety_report  # noqa: E402  (the report lives in its own file)

@@ -1,0 +1,312 @@
+"""The tuned controller outside JAX: law (27)-(28) at the control rate, in numpy on MuJoCo C.
+
+``Controller.step(t, q, dq) -> tau`` is what a 1 kHz loop next to the robot calls: the
+paper's prescribed-performance law with the gains of a ``ppcr tune --save`` file (or any
+``Params``), the same equations as ``engine.controllers`` (the JAX rollout is its test:
+``tests/test_deploy.py``, ≤ 1e-9 m in closed loop with a MuJoCo C plant).
+
+Dynamics: MuJoCo C on the robot's own ``MjModel`` (``Robot.load()``: the model every
+rollout of the simulator uses, URDF or MJCF, so no second model conversion can disagree).
+Per step: ``mj_kinematics`` + ``mj_comPos`` + ``mj_crb`` (``mj_fwdPosition`` without
+collision), p = site_xpos, J = ``mj_jacSite``, M = ``mj_fullM``, and the bias terms by
+MuJoCo's RNE at three velocities — G = b(q, 0), C(q, q̇)q̇_r by polarisation
+¼[b(q, q̇ + q̇_r) − b(q, q̇ − q̇_r)] (b(q, w) = C(q, w)w + G is quadratic in w with
+symmetric Christoffel coefficients, so this is exact) — and J̇q̇_r by ``mj_jacDot`` at the
+measured q̇. Every array is allocated once in ``__init__``; the 3×3 solve of the damped
+pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ is a closed-form adjugate.
+
+Output stage (``limits=True``, the default): the commanded torque is rate-limited to
+τ_rate·dt per period and saturated at τ_max (the robot file's limits,
+``robots.limits``), as the arm's firmware would; the flags of the last step are
+``saturated`` / ``rate_limited``. A non-finite q or q̇ returns the hold command — the
+gravity torque G at the last finite measurement, no motion asked — and sets ``fault``
+(it never raises inside a real-time callback).
+
+Not here yet: Remark 5's post-impact strategy (``core.strategy``) and the impedance
+baselines; a strategy in the gains file is refused.
+
+Units: s, m, rad, N·m. Shapes: nv joints, task space 3.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+__all__ = ["Controller"]
+
+
+class Controller:
+    """The proposed law (27)-(28) of one robot with fixed gains.
+
+    Args:
+      robot: name or ``robots.Robot`` (its ``load()`` model is the controller's model).
+      gains: {"k" [m/s], "ks" [1/s], "rho0" [m], "rho_inf" [m], "l" [1/s]}.
+      kv: K_v's diagonal (nv,) [N·m·s/rad].
+      task: (p0 (3,), pf (3,), duration [s]): the paper's quintic p_d(t); p0 = pf holds.
+      dt: the control period [s] (the rate limit's period).
+      feedforward: "full" (28) or "gravity" (u = −K_v s_q + g_scale·G).
+      damping: λ of the damped pseudo-inverse [m]; g_scale: the gravity model's scale.
+      limits: apply the robot file's torque and torque-rate limits (``robots.limits``).
+    """
+
+    def __init__(
+        self,
+        robot,
+        gains: dict,
+        kv,
+        task,
+        dt: float,
+        feedforward: str = "full",
+        damping: float = 0.0,
+        g_scale: float = 1.0,
+        limits: bool = True,
+    ):
+        from .. import robots
+
+        rb = robots.get(robot)
+        if feedforward not in ("full", "gravity"):
+            raise ValueError(f"feedforward must be full or gravity, got {feedforward!r}")
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a period > 0 s, got {dt}")
+        self.robot, self.dt, self.full = rb, float(dt), feedforward == "full"
+        self.m = rb.load()
+        self.d = mujoco.MjData(self.m)
+        nv = self.nv = int(self.m.nv)
+        self.sid = mujoco.mj_name2id(self.m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
+        missing = [k for k in ("k", "ks", "rho0", "rho_inf", "l") if k not in gains]
+        if missing:
+            raise ValueError(f"gains: missing {', '.join(missing)}")
+        self.k, self.ks = float(gains["k"]), float(gains["ks"])
+        self.rho0, self.rho_inf, self.l = (
+            float(gains["rho0"]),
+            float(gains["rho_inf"]),
+            float(gains["l"]),
+        )
+        self.kv = np.asarray(kv, dtype=float).reshape(-1)
+        if self.kv.shape != (nv,):
+            raise ValueError(f"kv must have {nv} values (one per joint), got {self.kv.size}")
+        p0, pf, T = task
+        self.p0, self.dp = np.asarray(p0, float), np.asarray(pf, float) - np.asarray(p0, float)
+        self.T = max(float(T), 1e-12)
+        self.lam2, self.g_scale = float(damping) ** 2, float(g_scale)
+        lim = robots.limits(rb)
+        self.tau_max = np.asarray(lim.tau_max, float) if limits else None
+        self.tau_rate = np.asarray(lim.tau_rate, float) if limits else None
+        # preallocated work arrays
+        self.J = np.zeros((3, nv))
+        self.Jd = np.zeros((3, nv))
+        self.M = np.zeros((nv, nv))
+        self.Jp = np.zeros((nv, 3))
+        self.A = np.zeros((3, 3))
+        self.Ainv = np.zeros((3, 3))
+        self.G = np.zeros(nv)
+        self.zero, self.w = np.zeros(nv), np.zeros(nv)
+        self.b1, self.b2 = np.zeros(nv), np.zeros(nv)
+        self.edot, self.tmp3 = np.zeros(3), np.zeros(3)
+        self.qr, self.qrdd, self.u = np.zeros(nv), np.zeros(nv), np.zeros(nv)
+        self.u_prev = None
+        self.q_good = None
+        self.e, self.xi, self.vr, self.vrd = (np.zeros(3) for _ in range(4))
+        self.fault = None
+        self.saturated = self.rate_limited = False
+
+    # ----------------------------------------------------------------- construction
+    @classmethod
+    def from_params(cls, robot, params, dt: float, feedforward: str = "full", limits=True):
+        """From ``core.types.Params`` (unbatched; its gains, K_v, task, λ, g_scale)."""
+        g = params.gains
+        gains = {
+            "k": float(g.k),
+            "ks": float(g.k_s),
+            "rho0": float(g.rho0),
+            "rho_inf": float(g.rho_inf),
+            "l": float(g.l),
+        }
+        task = (np.asarray(params.task.p0), np.asarray(params.task.pf), float(params.task.duration))
+        return cls(
+            robot,
+            gains,
+            np.asarray(params.kv, float),
+            task,
+            dt,
+            feedforward,
+            float(params.damping),
+            float(params.g_scale),
+            limits,
+        )
+
+    @classmethod
+    def from_gains(cls, path, robot=None, task=None, feedforward=None, limits=True):
+        """From a ``ppcr tune --save`` gains file: its robot (``robot`` must match it if
+        given), dt, gains and K_v; ``task`` (p0, pf, T) defaults to holding the robot's
+        p_e(q0); ``feedforward`` to the robot's stiffness-test variant."""
+        from .. import robots
+        from ..core import gainsfile
+
+        d = gainsfile.load(path)
+        if robot is not None and robots.get(robot).name != d["robot"]:
+            raise ValueError(
+                f"--gains: {path} holds gains of robot {d['robot']!r}, not "
+                f"{robots.get(robot).name!r}"
+            )
+        st = d.get("strategy")
+        if st and st.get("name") not in (None, "none"):
+            raise ValueError(
+                f"--gains: {path} asks for the post-impact strategy {st['name']!r}, which "
+                "the deployed controller does not run yet"
+            )
+        rb = robots.get(d["robot"])
+        g = d["gains"]
+        kv = d.get("kv_vector") or rb.kv_vector(float(g["kv"]))
+        if task is None:
+            p = rb.hold_point()
+            task = (p, p, 1.0)
+        return cls(
+            rb,
+            g,
+            kv,
+            task,
+            float(d["dt"]),
+            feedforward or rb.stiffness.feedforward,
+            float(rb.damping),
+            1.0,
+            limits,
+        )
+
+    # ------------------------------------------------------------------- the law
+    def _desired(self, t):
+        """p_d, ṗ_d, p̈_d of the quintic at t (views of preallocated arrays)."""
+        s = min(max(t / self.T, 0.0), 1.0)
+        pos = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+        if 0.0 <= t <= self.T:
+            vel = 30.0 * s * s * (1.0 - s) * (1.0 - s) / self.T
+            acc = 60.0 * s * (1.0 + s * (-3.0 + 2.0 * s)) / (self.T * self.T)
+        else:
+            vel = acc = 0.0
+        return pos, vel, acc
+
+    def _rne(self, qvel, out):
+        """b(q, qvel) = C(q, qvel)qvel + G(q) into ``out`` (kinematics already done)."""
+        d = self.d
+        d.qvel[:] = qvel
+        mujoco.mj_comVel(self.m, d)
+        mujoco.mj_rne(self.m, d, 0, out)
+
+    def step(self, t: float, q, dq) -> np.ndarray:
+        """The torque command τ (nv,) [N·m] for the measured joint positions q (nv,) [rad]
+        and velocities dq (nv,) [rad/s] at time t [s]. The returned array is reused by the
+        next call (copy it to keep it)."""
+        m, d = self.m, self.d
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and math.isfinite(t)):
+            return self._hold("non-finite measurement")
+        d.qpos[:] = q
+        d.qvel[:] = dq
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_crb(m, d)
+        mujoco.mj_jacSite(m, d, self.J, None, self.sid)
+        J, e, xi = self.J, self.e, self.xi
+        pos, vel, acc = self._desired(t)
+        # e = p − p_d, ė = J q̇ − ṗ_d
+        e[:] = d.site_xpos[self.sid] - (self.p0 + self.dp * pos)
+        e_dot = self.edot
+        np.matmul(J, dq, out=e_dot)
+        e_dot -= self.dp * vel
+        # ρ(t) = (ρ0 − ρ∞)e^{−lt} + ρ∞, α = −ρ̇/ρ
+        a0 = (self.rho0 - self.rho_inf) * math.exp(-self.l * t)
+        rho = a0 + self.rho_inf
+        alpha = self.l * a0 / rho
+        alpha_dot = -(self.l * self.l * a0 * rho - (self.l * a0) ** 2) / (rho * rho)
+        np.divide(e, rho, out=xi)
+        inside = np.abs(xi) < 1.0
+        c = np.clip(xi, -1.0, 1.0)
+        h = np.where(inside, 0.25 * math.pi * np.sin(math.pi * c), 0.0)
+        hp = np.where(inside, 0.25 * math.pi * math.pi * np.cos(math.pi * c), 0.0)
+        # v_r (27) and its time derivative
+        self.vr[:] = self.dp * vel - (alpha + self.ks) * e - self.k * h
+        xi_dot = (e_dot + alpha * e) / rho
+        self.vrd[:] = (
+            self.dp * acc - alpha_dot * e - (alpha + self.ks) * e_dot - self.k * hp * xi_dot
+        )
+        # J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with a closed-form 3×3 inverse
+        A = self.A
+        np.matmul(J, J.T, out=A)
+        A[0, 0] += self.lam2
+        A[1, 1] += self.lam2
+        A[2, 2] += self.lam2
+        _inv3(A, self.Ainv)
+        np.matmul(J.T, self.Ainv, out=self.Jp)
+        np.matmul(self.Jp, self.vr, out=self.qr)
+        # G and the feed-forward terms
+        self._rne(self.zero, self.G)
+        u = self.u
+        u[:] = -self.kv * (dq - self.qr) + self.g_scale * self.G
+        if self.full:
+            d.qvel[:] = dq
+            mujoco.mj_comVel(m, d)
+            mujoco.mj_jacDot(m, d, self.Jd, None, d.site_xpos[self.sid], m.site_bodyid[self.sid])
+            np.matmul(self.Jd, self.qr, out=self.tmp3)
+            np.subtract(self.vrd, self.tmp3, out=self.tmp3)
+            np.matmul(self.Jp, self.tmp3, out=self.qrdd)
+            mujoco.mj_fullM(m, d, self.M)
+            np.add(dq, self.qr, out=self.w)
+            self._rne(self.w, self.b1)
+            np.subtract(dq, self.qr, out=self.w)
+            self._rne(self.w, self.b2)
+            u += self.M @ self.qrdd
+            u += 0.25 * (self.b1 - self.b2)
+        if self.q_good is None:
+            self.q_good = np.zeros(self.nv)
+        self.q_good[:] = q
+        self.fault = None
+        return self._limit(u)
+
+    def _limit(self, u):
+        self.saturated = self.rate_limited = False
+        if self.tau_rate is not None and self.u_prev is not None:
+            step = self.tau_rate * self.dt
+            lo, hi = self.u_prev - step, self.u_prev + step
+            self.rate_limited = bool(np.any((u < lo) | (u > hi)))
+            np.clip(u, lo, hi, out=u)
+        if self.tau_max is not None:
+            self.saturated = bool(np.any(np.abs(u) > self.tau_max))
+            np.clip(u, -self.tau_max, self.tau_max, out=u)
+        if self.u_prev is None:
+            self.u_prev = u.copy()
+        else:
+            self.u_prev[:] = u
+        return u
+
+    def _hold(self, why: str):
+        """The hold command: G at the last finite q (zero before any), flagged."""
+        self.fault = why
+        if self.q_good is None:
+            self.u[:] = 0.0
+            return self.u
+        d = self.d
+        d.qpos[:] = self.q_good
+        mujoco.mj_kinematics(self.m, d)
+        mujoco.mj_comPos(self.m, d)
+        self._rne(self.zero, self.G)
+        self.u[:] = self.g_scale * self.G
+        return self.u
+
+
+def _inv3(A, out):
+    """The inverse of the 3×3 matrix A into ``out`` (adjugate / determinant)."""
+    a, b, c = A[0]
+    d, e, f = A[1]
+    g, h, i = A[2]
+    co0, co1, co2 = e * i - f * h, f * g - d * i, d * h - e * g
+    det = a * co0 + b * co1 + c * co2
+    r = 1.0 / det
+    out[0, 0], out[1, 0], out[2, 0] = co0 * r, co1 * r, co2 * r
+    out[0, 1] = (c * h - b * i) * r
+    out[1, 1] = (a * i - c * g) * r
+    out[2, 1] = (b * g - a * h) * r
+    out[0, 2] = (b * f - c * e) * r
+    out[1, 2] = (c * d - a * f) * r
+    out[2, 2] = (a * e - b * d) * r

@@ -1,0 +1,145 @@
+"""The deployed controller (``ppcr_jax.deploy.Controller``, numpy on MuJoCo C) in closed
+loop with a MuJoCo C plant, against the JAX rollout of the same gains: the issue's
+≤ 1e-9 m over the stiffness test of arm3, the LWR4+ and the Panda.
+
+The plant loop here is written in the test (``mj_step``, the pulse on the site through
+Jᵀ F at the start of each period, as ``engine.rollout`` defines it); the reference is the
+default engine's rollout. Also: a gains file drives it, the output stage clips as stated,
+and a non-finite measurement gives the hold command without raising."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from ppcr_jax import analysis, engine, robots
+from ppcr_jax.core.types import Config, replace
+from ppcr_jax.deploy import Controller
+
+# The issue's bound; the JAX engines agree with MuJoCo C to ~1e-12 m on these rollouts.
+DEPLOY_TOL_M = 1e-9
+# Each robot's stiffness test at one force in reaction mode (the law's nonlinear part
+# acts): arm3 40 N (threshold 10.8 N), LWR4+ 40 N, Panda 40 N (threshold ≈ 26 N).
+CASES = {"arm3": "pulse", "lwr4plus": "push", "panda": "pulse"}
+FORCE_N = 40.0
+
+
+def _pulse(t, imp):
+    s = float(imp.steepness)
+    mag = (
+        0.5
+        * float(imp.amplitude)
+        * (math.tanh(s * (t - float(imp.t_on))) - math.tanh(s * (t - float(imp.t_off))))
+    )
+    return mag * np.asarray(imp.direction, dtype=float)
+
+
+def _closed_loop(ctrl: Controller, rb, params, n, dt):
+    """MuJoCo C plant + the deployed controller: the site position at each period start."""
+    m = rb.load()
+    m.opt.timestep = dt
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(params.q0, float)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
+    J = np.zeros((3, m.nv))
+    p = np.zeros((n, 3))
+    for i in range(n):
+        t = i * dt
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_jacSite(m, d, J, None, sid)
+        p[i] = d.site_xpos[sid]
+        d.ctrl[:] = ctrl.step(t, d.qpos, d.qvel)
+        d.qfrc_applied[:] = J.T @ _pulse(t, params.impact)
+        mujoco.mj_step(m, d)
+    return p
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_deployed_controller_equals_the_jax_rollout(name):
+    su = analysis.setup(name, CASES[name])
+    rb = su.robot
+    params = replace(su.params, **{"impact.amplitude": FORCE_N})
+    n = int(round(su.duration / su.dt))
+    ref = engine.rollout(
+        su.m, params, Config(n_steps=n, site=rb.site, feedforward=su.feedforward)
+    ).obs
+    assert (
+        float(np.abs(np.asarray(ref.xi)).max()) > 1.0
+    )  # reaction mode: the law's h(ξ) = 0 part too
+    ctrl = Controller.from_params(rb, params, su.dt, su.feedforward, limits=False)
+    p = _closed_loop(ctrl, rb, params, n, su.dt)
+    np.testing.assert_allclose(p, np.asarray(ref.p), rtol=0, atol=DEPLOY_TOL_M)
+
+
+def test_from_gains_file_runs_the_files_gains(tmp_path):
+    rb = robots.get("lwr4plus")  # its q0 is regular (arm3's stretched q0 is singular)
+    g = {"k": 0.3, "ks": 5.0, "rho_inf": 1e-3, "kv": 1.0, "l": 20.0, "rho0": 0.02}
+    path = tmp_path / "g.json"
+    kv = rb.kv_vector(1.0).tolist()
+    path.write_text(
+        json.dumps({"format": "ppcr-gains/1", "robot": "lwr4plus", "dt": 1e-3,
+                    "scenario": "push", "gains": g, "kv_vector": kv})
+    )  # fmt: skip
+    ctrl = Controller.from_gains(path, limits=False)
+    assert ctrl.k == 0.3 and np.all(ctrl.kv == kv) and ctrl.dt == 1e-3
+    with pytest.raises(ValueError, match="holds gains of robot 'lwr4plus', not 'panda'"):
+        Controller.from_gains(path, robot="panda")
+    # holding p_e(q0) at rest from q0: the command is the gravity torque (e = 0, v_r = 0)
+    tau = ctrl.step(0.0, np.asarray(rb.q0, float), np.zeros(7)).copy()
+    m = rb.load()
+    d = mujoco.MjData(m)
+    d.qpos[:] = rb.q0
+    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(tau, d.qfrc_bias, rtol=0, atol=1e-9)
+
+
+def test_output_stage_and_bad_measurement():
+    rb = robots.get("panda")
+    p = rb.hold_point()
+    ctrl = Controller(rb, dict(k=0.06, ks=3.0, rho0=3e-3, rho_inf=3e-4, l=20.0),
+                      rb.kv_vector(), (p, p, 1.0), 1e-3)  # fmt: skip
+    lim = robots.limits(rb)
+    q0 = np.asarray(rb.q0, float)
+    first = ctrl.step(0.0, q0, np.zeros(7)).copy()
+    assert np.all(np.abs(first) <= np.asarray(lim.tau_max) + 1e-12)
+    # a jump of the measurement asks for a large torque: rate-limited to tau_rate*dt
+    second = ctrl.step(1e-3, q0 + 0.05, np.zeros(7)).copy()
+    assert ctrl.rate_limited
+    assert np.all(np.abs(second - first) <= np.asarray(lim.tau_rate) * 1e-3 + 1e-9)
+    # NaN in q: the hold command (gravity at the last finite q), flagged, no exception
+    hold = ctrl.step(2e-3, np.full(7, np.nan), np.zeros(7))
+    assert ctrl.fault == "non-finite measurement" and np.all(np.isfinite(hold))
+    m = rb.load()
+    d = mujoco.MjData(m)
+    d.qpos[:] = q0 + 0.05
+    mujoco.mj_forward(m, d)
+    np.testing.assert_allclose(hold, d.qfrc_bias, rtol=0, atol=1e-9)
+
+
+def test_cli_deploy_sim_prints_latency(tmp_path, capsys):
+    from ppcr_jax import cli
+
+    gains = tmp_path / "g.json"
+    rb = robots.get("lwr4plus")
+    g = {"k": 0.3, "ks": 5.0, "rho_inf": 1e-3, "kv": 1.0, "l": 20.0, "rho0": 0.02}
+    gains.write_text(json.dumps({"format": "ppcr-gains/1", "robot": "lwr4plus", "dt": 1e-3,
+                                 "scenario": "push", "gains": g,
+                                 "kv_vector": rb.kv_vector(1.0).tolist()}))  # fmt: skip
+    argv = ["deploy", "--gains", str(gains), "--sim", "--duration", "0.3", "--no-pace", "--json"]
+    assert cli.main(argv) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["steps"] == 300 and out["faults"] == 0 and out["overruns"] is None
+    assert 0 < out["latency_us"]["median"] <= out["latency_us"]["p99"] <= out["latency_us"]["max"]
+    for bad, words in (
+        (["--gains", str(gains)], "--sim is required"),
+        (["--gains", str(tmp_path / "none.json"), "--sim"], "--gains: cannot read"),
+        (["--gains", str(gains), "--sim", "--duration", "0"], "--duration must be > 0 s"),
+    ):
+        assert cli.main(["deploy", *bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and words in err[0], err
