@@ -26,6 +26,11 @@ DEPLOY_TOL_M = 1e-9
 # acts): arm3 40 N (threshold 10.8 N), LWR4+ 40 N, Panda 40 N (threshold ≈ 26 N).
 CASES = {"arm3": "pulse", "lwr4plus": "push", "panda": "pulse"}
 FORCE_N = 40.0
+# The clamping case: arm3's approach to the body meets a period-2 limit cycle in z from
+# 0.35 s (tests/test_strategy.py), which amplifies round-off between any two
+# implementations (MuJoCo C's oracle vs the engine: 2.4e-9 m; measured here 2.2e-9 m);
+# the strategy's own error would be of the order of its path (cm).
+CLAMP_TOL_M = 1e-8
 
 
 def _pulse(t, imp):
@@ -143,3 +148,58 @@ def test_cli_deploy_sim_prints_latency(tmp_path, capsys):
         assert cli.main(["deploy", *bad]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and words in err[0], err
+
+
+def _clamped_loop(ctrl: Controller, rb, params, n, dt):
+    """MuJoCo C plant against the clamped body of ``scenarios.clamping`` (a spring K in
+    front of a rigid surface, released ``wall.retreat_delay`` after first contact, then
+    walking away at ``retreat_speed``): the site position at each period start."""
+    m = rb.load()
+    m.opt.timestep = dt
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.asarray(params.q0, float)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
+    w = params.wall
+    K, n_w, pt = float(w.stiffness), np.asarray(w.normal, float), np.asarray(w.point, float)
+    J = np.zeros((3, m.nv))
+    p = np.zeros((n, 3))
+    s, t_c = 0.0, math.inf
+    for i in range(n):
+        t = i * dt
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_jacSite(m, d, J, None, sid)
+        p[i] = d.site_xpos[sid]
+        F = K * max(float((pt - s * n_w - p[i]) @ n_w), 0.0) * n_w
+        if t_c == math.inf and np.linalg.norm(F) > float(params.impedance.contact_threshold):
+            t_c = t
+        if t >= t_c + float(w.retreat_delay):
+            s += dt * float(w.retreat_speed)
+        d.ctrl[:] = ctrl.step(t, d.qpos, d.qvel)
+        d.qfrc_applied[:] = J.T @ F
+        mujoco.mj_step(m, d)
+    return p
+
+
+@pytest.mark.parametrize(
+    "name, leaves",
+    [("stop", {"t_p": 0.1}), ("retract", {"t_p": 0.1, "d_r": 0.03, "t_n": 0.3})],
+    ids=["stop", "retract+resume"],
+)
+def test_deployed_strategy_equals_the_jax_rollout(name, leaves):
+    """arm3's clamped hand at 0.2 m/s, the path going on 0.05 m (tests/test_strategy.py's
+    case): the deployed timer, time scaling and retraction against the JAX rollout."""
+    from ppcr_jax.core import strategy
+    from ppcr_jax.scenarios import clamping
+
+    su = analysis.setup("arm3", "pulse")
+    p = clamping.clamping_params("arm3", "hand", 0.2, through=0.05)
+    p = p._replace(strategy=strategy.default(**leaves))
+    n = clamping.n_steps(0.2, su.dt, 0.05)
+    ref = engine.rollout(su.m, p, Config(n_steps=n, strategy=name)).obs
+    pd = np.asarray(ref.pd)
+    assert np.linalg.norm(pd[-1] - np.asarray(p.task.pf)) > 0.005  # the strategy acted
+    ctrl = Controller.from_params("arm3", p, su.dt, "full", limits=False, strategy=name)
+    got = _clamped_loop(ctrl, robots.get("arm3"), p, n, su.dt)
+    np.testing.assert_allclose(got, np.asarray(ref.p), rtol=0, atol=CLAMP_TOL_M)
+    assert ctrl.t_stop < math.inf and (("t_n" in leaves) == (ctrl.t_resume < math.inf))

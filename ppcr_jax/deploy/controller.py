@@ -22,8 +22,11 @@ Output stage (``limits=True``, the default): the commanded torque is rate-limite
 gravity torque G at the last finite measurement, no motion asked — and sets ``fault``
 (it never raises inside a real-time callback).
 
-Not here yet: Remark 5's post-impact strategy (``core.strategy``) and the impedance
-baselines; a strategy in the gains file is refused.
+Remark 5's post-impact strategy (``strategy`` "stop" | "retract", the leaves of
+``core.strategy``): the same timer (consecutive periods in reaction mode with a
+non-receding ‖e‖) and the same closed-form time scaling τ(t), σ(t) and retraction, here
+as scalars along the path's direction (the retraction runs along it too). Not here yet:
+the impedance baselines.
 
 Units: s, m, rad, N·m. Shapes: nv joints, task space 3.
 """
@@ -63,8 +66,11 @@ class Controller:
         damping: float = 0.0,
         g_scale: float = 1.0,
         limits: bool = True,
+        strategy: str = "none",
+        leaves: dict | None = None,
     ):
         from .. import robots
+        from ..core.strategy import DEFAULTS, STRATEGIES
 
         rb = robots.get(robot)
         if feedforward not in ("full", "gravity"):
@@ -112,11 +118,28 @@ class Controller:
         self.e, self.xi, self.vr, self.vrd = (np.zeros(3) for _ in range(4))
         self.fault = None
         self.saturated = self.rate_limited = False
+        if strategy not in STRATEGIES:
+            raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
+        self.strategy = strategy
+        lv = {**DEFAULTS, **{k: v for k, v in (leaves or {}).items() if v is not None}}
+        self.t_p, self.t_s, self.d_r, self.t_r, self.t_n = (
+            float(lv[k]) for k in ("t_p", "t_s", "d_r", "t_r", "t_n")
+        )
+        L = float(np.linalg.norm(self.dp))
+        if strategy != "none" and L == 0.0:
+            raise ValueError(f"strategy {strategy!r} needs a path to leave: the task holds a point")
+        self.dr_over_L = self.d_r / L if (strategy == "retract" and L > 0) else 0.0
+        self.n_react = self.n_nominal = 0
+        self.e2_prev = math.inf
+        self.t_stop = self.t_resume = math.inf
 
     # ----------------------------------------------------------------- construction
     @classmethod
-    def from_params(cls, robot, params, dt: float, feedforward: str = "full", limits=True):
-        """From ``core.types.Params`` (unbatched; its gains, K_v, task, λ, g_scale)."""
+    def from_params(
+        cls, robot, params, dt: float, feedforward: str = "full", limits=True, strategy="none"
+    ):
+        """From ``core.types.Params`` (unbatched; its gains, K_v, task, λ, g_scale and,
+        with ``strategy``, ``params.strategy``'s leaves)."""
         g = params.gains
         gains = {
             "k": float(g.k),
@@ -126,6 +149,8 @@ class Controller:
             "l": float(g.l),
         }
         task = (np.asarray(params.task.p0), np.asarray(params.task.pf), float(params.task.duration))
+        sp = params.strategy
+        leaves = None if sp is None else {f: float(getattr(sp, f)) for f in sp._fields}
         return cls(
             robot,
             gains,
@@ -136,6 +161,8 @@ class Controller:
             float(params.damping),
             float(params.g_scale),
             limits,
+            strategy,
+            leaves,
         )
 
     @classmethod
@@ -152,12 +179,7 @@ class Controller:
                 f"--gains: {path} holds gains of robot {d['robot']!r}, not "
                 f"{robots.get(robot).name!r}"
             )
-        st = d.get("strategy")
-        if st and st.get("name") not in (None, "none"):
-            raise ValueError(
-                f"--gains: {path} asks for the post-impact strategy {st['name']!r}, which "
-                "the deployed controller does not run yet"
-            )
+        st = d.get("strategy") or {"name": "none"}
         rb = robots.get(d["robot"])
         g = d["gains"]
         kv = d.get("kv_vector") or rb.kv_vector(float(g["kv"]))
@@ -174,11 +196,13 @@ class Controller:
             float(rb.damping),
             1.0,
             limits,
+            st["name"],
+            {k: v for k, v in st.items() if k != "name"},
         )
 
     # ------------------------------------------------------------------- the law
-    def _desired(self, t):
-        """p_d, ṗ_d, p̈_d of the quintic at t (views of preallocated arrays)."""
+    def _quintic(self, t):
+        """(s, ṡ, s̈) of the quintic 10s³ − 15s⁴ + 6s⁵ of t/T: p_d = p0 + (pf − p0)·s."""
         s = min(max(t / self.T, 0.0), 1.0)
         pos = s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
         if 0.0 <= t <= self.T:
@@ -187,6 +211,46 @@ class Controller:
         else:
             vel = acc = 0.0
         return pos, vel, acc
+
+    def _desired(self, t):
+        """(s, ṡ, s̈) along p_f − p_0 at t: the quintic, or (after a stop) the time-scaled
+        and retracted one."""
+        if self.t_stop == math.inf:
+            return self._quintic(t)
+        Ts = self.t_s
+        tau = t - _area(t, self.t_stop, Ts) + _area(t, self.t_resume, Ts)
+        a1, a1d, _ = _ramp(t, self.t_stop, Ts)
+        a2, a2d, _ = _ramp(t, self.t_resume, Ts)
+        sig, sig_d = 1.0 - a1 + a2, a2d - a1d
+        pos, vel, acc = self._quintic(tau)
+        pos, vel, acc = pos, vel * sig, acc * sig * sig + vel * sig_d
+        if self.dr_over_L:
+            r1 = _ramp(t, self.t_stop + Ts, self.t_r)
+            r2 = _ramp(t, self.t_resume, self.t_r)
+            c = self.dr_over_L
+            pos, vel, acc = (
+                pos - c * (r1[0] - r2[0]),
+                vel - c * (r1[1] - r2[1]),
+                acc - c * (r1[2] - r2[2]),
+            )
+        return pos, vel, acc
+
+    def _timer(self, t):
+        """Remark 5's timer after the period at t (e, ξ of this period)."""
+        e, dt = self.e, self.dt
+        e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+        react = max(abs(self.xi[0]), abs(self.xi[1]), abs(self.xi[2])) >= 1.0
+        self.n_react = self.n_react + 1 if (react and e2 >= self.e2_prev) else 0
+        self.e2_prev = e2
+        if self.t_stop == math.inf and self.n_react * dt >= self.t_p - 0.5 * dt:
+            self.t_stop = t + dt
+        done = self.t_stop + self.t_s + (self.t_r if self.strategy == "retract" else 0.0)
+        if t >= done and self.t_resume == math.inf:
+            self.n_nominal = 0 if react else self.n_nominal + 1
+            if self.n_nominal * dt >= self.t_n - 0.5 * dt:
+                self.t_resume = t + dt
+        else:
+            self.n_nominal = 0
 
     def _rne(self, qvel, out):
         """b(q, qvel) = C(q, qvel)qvel + G(q) into ``out`` (kinematics already done)."""
@@ -261,6 +325,8 @@ class Controller:
         if self.q_good is None:
             self.q_good = np.zeros(self.nv)
         self.q_good[:] = q
+        if self.strategy != "none":
+            self._timer(t)
         self.fault = None
         return self._limit(u)
 
@@ -293,6 +359,32 @@ class Controller:
         self._rne(self.zero, self.G)
         self.u[:] = self.g_scale * self.G
         return self.u
+
+
+def _ramp(t, t0, T):
+    """(S, Ṡ, S̈) of the smoothstep 10u³ − 15u⁴ + 6u⁵ of u = (t − t0)/T (0 before t0 and
+    while t0 = ∞, 1 after t0 + T)."""
+    if not t > t0:
+        return 0.0, 0.0, 0.0
+    u = (t - t0) / T
+    if u >= 1.0:
+        return 1.0, 0.0, 0.0
+    w = 1.0 - u
+    return (
+        u * u * u * (10.0 - 15.0 * u + 6.0 * u * u),
+        30.0 * u * u * w * w / T,
+        (60.0 * u * w * (1.0 - 2.0 * u) / (T * T)),
+    )
+
+
+def _area(t, t0, T):
+    """∫ S dt from t0 to t [s]: T(5u⁴/2 − 3u⁵ + u⁶) on the ramp, T/2 + (t − t0 − T) after."""
+    if not t > t0:
+        return 0.0
+    u = (t - t0) / T
+    if u >= 1.0:
+        return t - t0 - 0.5 * T
+    return T * u**4 * (2.5 + u * (-3.0 + u))
 
 
 def _inv3(A, out):
