@@ -18,14 +18,7 @@ shift || true
 STEPS=${*:-c1 c2 c3 c4}
 mkdir -p "$OUT"
 NOMINAL=benchmarks/results/robust/panda_nominal_gains.json
-timed() {  # name, command...
-  local name=$1; shift
-  local t0=$(date +%s.%N)
-  "$@" > "$OUT/$name.json" 2> "$OUT/$name.log"
-  local rc=$?
-  local t1=$(date +%s.%N)
-  printf '%s rc=%d wall=%.1f s  %s\n' "$name" "$rc" "$(echo "$t1 - $t0" | bc)" "$*" | tee -a "$OUT/times.txt"
-}
+. "$(dirname "$0")/timed.sh"
 for s in $STEPS; do
   case $s in
     c1) for st in none stop retract; do

@@ -18,14 +18,7 @@ mkdir -p "$OUT"
 PANDA_SPEC="payload=0:1.5,payload_com=0.1,link_mass=0.1,coulomb=0:0.5,viscous=0:0.1,delay=0:2,q_counts=2**19,q_noise=1e-5,qd_noise=1e-3,seed=1"
 LWR_SPEC="payload=0:2,seed=2"
 N=256
-timed() {  # name, command...
-  local name=$1; shift
-  local t0=$(date +%s.%N)
-  "$@" > "$OUT/$name.json" 2> "$OUT/$name.log"
-  local rc=$?
-  local t1=$(date +%s.%N)
-  printf '%s rc=%d wall=%.1f s  %s\n' "$name" "$rc" "$(echo "$t1 - $t0" | bc)" "$*" | tee -a "$OUT/times.txt"
-}
+. "$(dirname "$0")/timed.sh"
 for s in $STEPS; do
   case $s in
     1a) timed panda_nominal_tune ppcr tune --robot panda --scenario pulse --threshold 14 \

@@ -43,8 +43,10 @@ def _pulse(t, imp):
     return mag * np.asarray(imp.direction, dtype=float)
 
 
-def _closed_loop(ctrl: Controller, rb, params, n, dt):
-    """MuJoCo C plant + the deployed controller: the site position at each period start."""
+def _closed_loop(ctrl: Controller, rb, params, n, dt, force=None):
+    """MuJoCo C plant + the deployed controller: the site position at each period start.
+    ``force(t, p) -> F`` (3,) [N] on the site (default: the params' pulse)."""
+    force = force or (lambda t, p: _pulse(t, params.impact))
     m = rb.load()
     m.opt.timestep = dt
     d = mujoco.MjData(m)
@@ -58,8 +60,9 @@ def _closed_loop(ctrl: Controller, rb, params, n, dt):
         mujoco.mj_comPos(m, d)
         mujoco.mj_jacSite(m, d, J, None, sid)
         p[i] = d.site_xpos[sid]
+        F = force(t, p[i])
         d.ctrl[:] = ctrl.step(t, d.qpos, d.qvel)
-        d.qfrc_applied[:] = J.T @ _pulse(t, params.impact)
+        d.qfrc_applied[:] = J.T @ F
         mujoco.mj_step(m, d)
     return p
 
@@ -150,35 +153,25 @@ def test_cli_deploy_sim_prints_latency(tmp_path, capsys):
         assert len(err) == 1 and words in err[0], err
 
 
-def _clamped_loop(ctrl: Controller, rb, params, n, dt):
-    """MuJoCo C plant against the clamped body of ``scenarios.clamping`` (a spring K in
-    front of a rigid surface, released ``wall.retreat_delay`` after first contact, then
-    walking away at ``retreat_speed``): the site position at each period start."""
-    m = rb.load()
-    m.opt.timestep = dt
-    d = mujoco.MjData(m)
-    d.qpos[:] = np.asarray(params.q0, float)
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
-    w = params.wall
-    K, n_w, pt = float(w.stiffness), np.asarray(w.normal, float), np.asarray(w.point, float)
-    J = np.zeros((3, m.nv))
-    p = np.zeros((n, 3))
-    s, t_c = 0.0, math.inf
-    for i in range(n):
-        t = i * dt
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        mujoco.mj_jacSite(m, d, J, None, sid)
-        p[i] = d.site_xpos[sid]
-        F = K * max(float((pt - s * n_w - p[i]) @ n_w), 0.0) * n_w
-        if t_c == math.inf and np.linalg.norm(F) > float(params.impedance.contact_threshold):
-            t_c = t
-        if t >= t_c + float(w.retreat_delay):
-            s += dt * float(w.retreat_speed)
-        d.ctrl[:] = ctrl.step(t, d.qpos, d.qvel)
-        d.qfrc_applied[:] = J.T @ F
-        mujoco.mj_step(m, d)
-    return p
+class _ClampedBody:
+    """``scenarios.clamping``'s body as a force on the site: a spring K in front of a rigid
+    surface, released ``wall.retreat_delay`` after first contact, then walking away at
+    ``retreat_speed`` (one explicit step per period, as ``engine.rollout``)."""
+
+    def __init__(self, params, dt):
+        w = params.wall
+        self.K, self.n, self.pt = float(w.stiffness), np.asarray(w.normal), np.asarray(w.point)
+        self.delay, self.speed = float(w.retreat_delay), float(w.retreat_speed)
+        self.thr, self.dt = float(params.impedance.contact_threshold), dt
+        self.s, self.t_c = 0.0, math.inf
+
+    def __call__(self, t, p):
+        F = self.K * max(float((self.pt - self.s * self.n - p) @ self.n), 0.0) * self.n
+        if self.t_c == math.inf and np.linalg.norm(F) > self.thr:
+            self.t_c = t
+        if t >= self.t_c + self.delay:
+            self.s += self.dt * self.speed
+        return F
 
 
 @pytest.mark.parametrize(
@@ -200,6 +193,6 @@ def test_deployed_strategy_equals_the_jax_rollout(name, leaves):
     pd = np.asarray(ref.pd)
     assert np.linalg.norm(pd[-1] - np.asarray(p.task.pf)) > 0.005  # the strategy acted
     ctrl = Controller.from_params("arm3", p, su.dt, "full", limits=False, strategy=name)
-    got = _clamped_loop(ctrl, robots.get("arm3"), p, n, su.dt)
+    got = _closed_loop(ctrl, robots.get("arm3"), p, n, su.dt, _ClampedBody(p, su.dt))
     np.testing.assert_allclose(got, np.asarray(ref.p), rtol=0, atol=CLAMP_TOL_M)
     assert ctrl.t_stop < math.inf and (("t_n" in leaves) == (ctrl.t_resume < math.inf))

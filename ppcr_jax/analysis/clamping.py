@@ -14,17 +14,14 @@ Units: N, m, s.
 from __future__ import annotations
 
 import dataclasses
-import math
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
 from .. import robots
 from ..core import iso15066
 from ..core.types import Config, Params, replace
-from ..engine import rollout_batch
 from ..scenarios import clamping, collision
+from . import safety
 
 __all__ = [
     "BATCH",
@@ -39,7 +36,7 @@ __all__ = [
 # The slowest speed a clamping search tries [m/s]: the 0.2 m path then lasts 15 s (17 s
 # simulated); one horizon for every speed of a search shares one compiled program.
 SPEED_MIN = 0.05
-BATCH = 16
+BATCH = safety.BATCH
 CONTACT_FORCE_N = 1e-9  # first contact: ‖F‖ above this (the spring is exactly 0 off contact)
 
 
@@ -70,21 +67,10 @@ class ClampingMetrics:
 
     def inside(self, region: iso15066.Region) -> np.ndarray:
         """(B,) bool: transient peak ≤ F_T and quasi-static ≤ F_qs, touched, not diverged."""
-        F_T = region.F_T if region.F_T is not None else 0.0
-        return (
-            (self.peak_transient_N <= F_T)
-            & (self.quasi_static_N <= region.F_qs)
-            & ~self.diverged
-            & np.isfinite(self.t_contact)
-        )
+        return safety.inside(self, region)
 
     def row(self, i: int) -> dict:
-        return {f.name: _py(getattr(self, f.name)[i]) for f in dataclasses.fields(self)}
-
-
-def _py(x):
-    x = np.asarray(x).item()
-    return None if isinstance(x, float) and not math.isfinite(x) else x
+        return safety.row(self, i)
 
 
 def clamping_metrics(t, fmag, react, hold, F_qs, diverged=None, speed=None) -> ClampingMetrics:
@@ -137,16 +123,6 @@ def clamping_metrics(t, fmag, react, hold, F_qs, diverged=None, speed=None) -> C
         return_time_s=out["ret"],
         returned=returned,
         diverged=np.zeros(B, bool) if diverged is None else np.asarray(diverged, bool),
-    )
-
-
-def _trace(rollout):
-    """‖F‖ (S,), any |ξ_i| ≥ 1 (S,), diverged (): reduced on the device."""
-    obs = rollout.obs
-    return (
-        jnp.linalg.norm(obs.force, axis=-1),
-        jnp.any(jnp.abs(obs.xi) >= 1.0, axis=-1),
-        rollout.summary.diverged,
     )
 
 
@@ -215,19 +191,9 @@ def clamp(
             p = replace(p, **{"impedance.kp_high": kp, "impedance.delay": 1e9})
         rows.append(p)
     t = np.arange(cfg.n_steps) * dt
-    fmag, react, div = [], [], []
-    for i in range(0, len(rows), BATCH):
-        chunk = rows[i : i + BATCH]
-        pad = chunk + [chunk[-1]] * (BATCH - len(chunk))
-        P = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *pad)
-        f, r, dv = rollout_batch(m, P, cfg, reduce=_trace)
-        k = len(chunk)
-        fmag.append(np.asarray(f)[:k])
-        react.append(np.asarray(r)[:k])
-        div.append(np.asarray(dv)[:k])
-    fmag, react = np.concatenate(fmag), np.concatenate(react)
+    fmag, react, div = safety.run_rows(m, rows, cfg, safety._trace)
     hold = np.array([clamping.release_time(float(V), d) for V in v])
-    res = clamping_metrics(t, fmag, react, hold, reg.F_qs, np.concatenate(div), v)
+    res = clamping_metrics(t, fmag, react, hold, reg.F_qs, div, v)
     return (res, t, fmag, react) if traces else res
 
 
@@ -236,10 +202,8 @@ def max_speed(m, robot, base: Params, region: str, **kw):
     [``SPEED_MIN``, ``safety.SPEED_MAX``] below which every tested speed's clamping of
     ``region`` stays inside its limits (``safety.search_speed``: 16 geometric speeds, then
     2 × 16 linear ones, ≈ 0.2 %); ``kw`` go to ``clamp`` (dt, through, strategy, ...)."""
-    from .safety import search_speed
-
     reg = iso15066.region(region)
-    return search_speed(lambda v: clamp(m, robot, base, v, region, **kw), reg, lo=SPEED_MIN)
+    return safety.search_speed(lambda v: clamp(m, robot, base, v, region, **kw), reg, lo=SPEED_MIN)
 
 
 def plot_forces(t, forces: dict, region: str, path, title: str = "", t_release=None):

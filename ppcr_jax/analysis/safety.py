@@ -76,16 +76,42 @@ class CollisionMetrics:
 
     def inside(self, region: iso15066.Region) -> np.ndarray:
         """(B,) bool: peak transient ≤ F_T and quasi-static ≤ F_qs, not diverged."""
-        F_T = region.F_T if region.F_T is not None else 0.0
-        return (
-            (self.peak_transient_N <= F_T)
-            & (self.quasi_static_N <= region.F_qs)
-            & ~self.diverged
-            & np.isfinite(self.t_contact)
-        )
+        return inside(self, region)
 
     def row(self, i: int) -> dict:
-        return {f.name: _py(getattr(self, f.name)[i]) for f in dataclasses.fields(self)}
+        return row(self, i)
+
+
+def inside(res, region: iso15066.Region) -> np.ndarray:
+    """(B,) bool of metrics ``res`` (``CollisionMetrics``, ``ClampingMetrics``): its
+    peak_transient_N ≤ F_T and quasi_static_N ≤ F_qs, touched, not diverged."""
+    F_T = region.F_T if region.F_T is not None else 0.0
+    return (
+        (res.peak_transient_N <= F_T)
+        & (res.quasi_static_N <= region.F_qs)
+        & ~res.diverged
+        & np.isfinite(res.t_contact)
+    )
+
+
+def row(res, i: int) -> dict:
+    """Rollout ``i`` of a metrics dataclass as a dict of Python numbers (NaN/inf: None)."""
+    return {f.name: _py(getattr(res, f.name)[i]) for f in dataclasses.fields(res)}
+
+
+def run_rows(m, rows, cfg, reduce):
+    """``rollout_batch`` over a list of unbatched ``Params``, ``BATCH`` at a time (the last
+    chunk padded with its last row, so one program serves every call), with ``reduce``;
+    each leaf of the result concatenated over the rows, numpy."""
+    outs = []
+    for i in range(0, len(rows), BATCH):
+        chunk = rows[i : i + BATCH]
+        pad = chunk + [chunk[-1]] * (BATCH - len(chunk))
+        P = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *pad)
+        res = rollout_batch(m, P, cfg, reduce=reduce)
+        k = len(chunk)
+        outs.append(jax.tree_util.tree_map(lambda x, k=k: np.asarray(x)[:k], res))
+    return jax.tree_util.tree_map(lambda *x: np.concatenate(x), *outs)
 
 
 def _py(x):
@@ -218,18 +244,8 @@ def collide(
             p = replace(p, **{"impedance.kp_high": kp, "impedance.delay": 1e9})
         rows.append(p)
     t = np.arange(cfg.n_steps) * dt
-    fmag, react, div = [], [], []
-    for i in range(0, len(rows), BATCH):
-        chunk = rows[i : i + BATCH]
-        pad = chunk + [chunk[-1]] * (BATCH - len(chunk))
-        P = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *pad)
-        f, r, d = rollout_batch(m, P, cfg, reduce=_trace)
-        k = len(chunk)
-        fmag.append(np.asarray(f)[:k])
-        react.append(np.asarray(r)[:k])
-        div.append(np.asarray(d)[:k])
-    fmag = np.concatenate(fmag)
-    res = _metrics(t, fmag, np.concatenate(react), np.concatenate(div), v)
+    fmag, react, div = run_rows(m, rows, cfg, _trace)
+    res = _metrics(t, fmag, react, div, v)
     return (res, t, fmag) if traces else res
 
 
