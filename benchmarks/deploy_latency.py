@@ -26,6 +26,9 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=100_000)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
     from ppcr_jax import analysis
     from ppcr_jax.core.types import replace
     from ppcr_jax.deploy import Controller
@@ -39,6 +42,10 @@ def main(argv=None) -> int:
     sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
     J = np.zeros((3, m.nv))
     imp = params.impact
+    steep, amp = float(imp.steepness), float(imp.amplitude)
+    t_on, t_off = float(imp.t_on), float(imp.t_off)
+    direction = np.asarray(imp.direction, float)
+    q0 = np.asarray(params.q0, float)
     period = int(round(su.duration / dt))
     lat = np.zeros(a.steps)
 
@@ -47,7 +54,7 @@ def main(argv=None) -> int:
             k = i % period
             if k == 0:
                 mujoco.mj_resetData(m, d)
-                d.qpos[:] = np.asarray(params.q0, float)
+                d.qpos[:] = q0
                 ctrl.u_prev = None
             t = k * dt
             mujoco.mj_kinematics(m, d)
@@ -64,7 +71,7 @@ def main(argv=None) -> int:
             if timed:
                 lat[i] = time.perf_counter_ns() - t0
             d.ctrl[:] = tau
-            d.qfrc_applied[:] = J.T @ (f * np.asarray(imp.direction, float))
+            d.qfrc_applied[:] = J.T @ (f * direction)
             mujoco.mj_step(m, d)
 
     run(1000, timed=False)  # warm-up
