@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import sys
 
-from . import deploy, reproduce, robustness, stiffness, sweep, tune
+from . import deploy, identify, reproduce, robustness, stiffness, sweep, tune
 from .common import Parser
 
 __all__ = ["build_parser", "main"]
 
-_COMMANDS = (stiffness, sweep, tune, robustness, reproduce, deploy)
+_COMMANDS = (stiffness, sweep, tune, robustness, reproduce, deploy, identify)
 
 
 def build_parser() -> Parser:

@@ -1,0 +1,276 @@
+"""Identify the plant from a log: payload, joint friction and the control delay.
+
+Method: the inverse-dynamics equation error, linear least squares, the delay searched.
+The plant's dynamics are the nominal model's plus terms that are *linear* in the unknowns:
+
+  τ_cmd(i − d) − ID₀(q_i, q̇_i, q̈_i) = Y_i π + diag(q̇_i) f_v + diag(tanh(q̇_i/w)) f_c
+
+with ID₀ MuJoCo C's inverse dynamics of the nominal model (``mj_inverse``: M q̈ + bias −
+passive, armature included), π = (m, m·c (3), I_o (6)) the payload's ten inertial
+parameters in the site frame (I_o about the site point), Y_i its regressor at the site
+(the Newton–Euler wrench m(a_o − g) + ω̇×mc + ω×(ω×mc), I_oω̇ + ω×I_oω + mc×(a_o − g)
+through J_siteᵀ, with ω, ω̇, a_o from ``mj_jacSite``/``mj_jacDot``), f_v, f_c the viscous
+and Coulomb coefficients per joint (w the smooth Coulomb model's width,
+``core.plant.FRICTION_WIDTH``), d the delay in control periods. For each d in 0..D the
+problem is one linear least-squares solve; the d with the smallest residual wins. Why
+this and not simulation error through the differentiable simulator: it is linear, so it
+has no starting point to get wrong (the issue's reference stalls at 2.05 kg from a
+centre-of-mass guess of exactly zero), its standard errors are exact for the linear
+model (σ²(AᵀA)⁻¹), and it costs one pass of MuJoCo C per sample; its price is q̈ from the
+log. q̇ and q̈ are the semi-implicit Euler differences of a zero-phase low-pass of q
+(Butterworth, order 4, ``cutoff_hz``), and τ gets the same filter; ``decimate`` keeps
+every k-th period (the filtered signals are smooth).
+
+The centre of mass is c = mc/m (its standard error by the delta method) and the inertia
+about it I_c = I_o − m(|c|²·1 − c cᵀ). A parameter whose standard error exceeds
+``UNIDENTIFIED_REL`` of its scale is named as not identifiable from this log.
+
+Units: kg, m, kg·m², N·m·s/rad, N·m, control periods, s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+
+__all__ = ["FITS", "Identification", "identify"]
+
+FITS = ("payload", "friction", "delay")
+CUTOFF_HZ = 10.0  # the low-pass of q and τ before differentiating (excitation ≤ 0.5 Hz)
+DECIMATE = 5  # keep every 5th period of a 1 kHz log (the filtered signals are smooth)
+EDGE_S = 0.5  # dropped at each end (the zero-phase filter's edge transient)
+UNIDENTIFIED_REL = 0.2  # standard error above 20 % of the scale: not identifiable here
+COM_SCALE_M = 0.05  # the scale a centre-of-mass coordinate's standard error is read on
+
+
+@dataclasses.dataclass
+class Identification:
+    """The fit. payload_mass [kg] ± se; payload_com (3,) [m] ± se (site frame);
+    payload_inertia_com (3, 3) [kg·m²] about the com; viscous, coulomb (n,) ± se; delay
+    [periods] and the residual per candidate delay; residual_rms (n,) [N·m] per joint;
+    unidentified (list of messages); samples; seconds."""
+
+    robot: str
+    fit: tuple
+    payload_mass: float | None
+    payload_mass_se: float | None
+    payload_com: np.ndarray | None
+    payload_com_se: np.ndarray | None
+    payload_inertia_com: np.ndarray | None
+    viscous: np.ndarray | None
+    viscous_se: np.ndarray | None
+    coulomb: np.ndarray | None
+    coulomb_se: np.ndarray | None
+    delay: int
+    delay_rss: dict
+    residual_rms: np.ndarray
+    unidentified: list
+    samples: int
+    seconds: float
+
+    def to_dict(self) -> dict:
+        def py(x):
+            return None if x is None else np.asarray(x).tolist()
+
+        return {k: py(v) if isinstance(v, np.ndarray) else v for k, v in vars(self).items()}
+
+    def plant_spec(self, n_sigma: float = 2.0) -> dict:
+        """A plant file (``core.plantspec``, JSON) from the estimate: the payload's mass
+        as a range of ± ``n_sigma`` standard errors, its com as the fixed vector, the
+        friction as the range of the joints' estimates, the delay as found."""
+        out = {"delay": int(self.delay)}
+        if self.payload_mass is not None:
+            m, s = self.payload_mass, n_sigma * self.payload_mass_se
+            out["payload"] = [max(m - s, 0.0), m + s]
+            out["payload_com"] = [float(x) for x in self.payload_com]
+        if self.viscous is not None:
+            v = np.maximum(self.viscous, 0.0)
+            c = np.maximum(self.coulomb, 0.0)
+            out["viscous"] = [float(v.min()), float(v.max())]
+            out["coulomb"] = [float(c.min()), float(c.max())]
+        return out
+
+
+def _lowpass(x, dt, cutoff_hz):
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(4, cutoff_hz, btype="low", fs=1.0 / dt, output="sos")
+    return sosfiltfilt(sos, x, axis=0)
+
+
+def _skew_apply(w, v):
+    return np.cross(w, v)
+
+
+def _regressor(m, d, sid, q, dq, ddq, Jp, Jr, Jpd, Jrd):
+    """(ID₀ (n,), Y (n, 10)) at one sample (MuJoCo C, nominal model)."""
+    import mujoco
+
+    d.qpos[:], d.qvel[:], d.qacc[:] = q, dq, ddq
+    mujoco.mj_inverse(m, d)
+    id0 = d.qfrc_inverse.copy()
+    mujoco.mj_jacSite(m, d, Jp, Jr, sid)
+    mujoco.mj_jacDot(m, d, Jpd, Jrd, d.site_xpos[sid], m.site_bodyid[sid])
+    w = Jr @ dq
+    wd = Jr @ ddq + Jrd @ dq
+    a = Jp @ ddq + Jpd @ dq - m.opt.gravity
+    R = d.site_xmat[sid].reshape(3, 3)
+    Y = np.zeros((m.nv, 10))
+    Y[:, 0] = Jp.T @ a
+    for k in range(3):
+        mc = R[:, k]
+        f = np.cross(wd, mc) + np.cross(w, np.cross(w, mc))
+        Y[:, 1 + k] = Jp.T @ f + Jr.T @ np.cross(mc, a)
+    basis = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+    for j, (r, c) in enumerate(basis):
+        E = np.zeros((3, 3))
+        E[r, c] = E[c, r] = 1.0
+        Iw = R @ E @ R.T
+        Y[:, 4 + j] = Jr.T @ (Iw @ wd + np.cross(w, Iw @ w))
+    return id0, Y
+
+
+def identify(
+    robot,
+    log,
+    fit=FITS,
+    *,
+    max_delay: int = 2,
+    cutoff_hz: float = CUTOFF_HZ,
+    decimate: int = DECIMATE,
+    friction_width: float | None = None,
+    progress=None,
+) -> Identification:
+    """Fit ``fit`` (a subset of ``FITS``) of ``robot``'s plant to ``log`` (a checked
+    ``logs.Log``). See the module docstring. Raises ``ValueError`` naming what is wrong
+    (an unknown fit key, a log that does not excite what is asked)."""
+    import mujoco
+
+    from .. import robots
+    from ..core.plant import FRICTION_WIDTH
+    from .logs import check
+
+    t0 = time.perf_counter()
+    fit = tuple(fit.split(",")) if isinstance(fit, str) else tuple(fit)
+    bad = [f for f in fit if f not in FITS]
+    if bad or not fit:
+        raise ValueError(f"--fit must name some of {', '.join(FITS)}, got {','.join(fit)!r}")
+    if not (isinstance(max_delay, int) and 0 <= max_delay <= 10):
+        raise ValueError(f"--max-delay must be a whole number of periods in 0..10, got {max_delay}")
+    rb = robots.get(robot)
+    m = rb.load()
+    m.opt.timestep = log.dt
+    check(log, int(m.nv))
+    if not 0 < cutoff_hz < 0.5 / log.dt:
+        raise ValueError(f"--cutoff must be in (0, {0.5 / log.dt:g}) Hz, got {cutoff_hz}")
+    w_f = FRICTION_WIDTH if friction_width is None else float(friction_width)
+    dt, n = log.dt, int(m.nv)
+    qf = _lowpass(log.q, dt, cutoff_hz)
+    tauf = _lowpass(log.tau, dt, cutoff_hz)
+    # semi-implicit Euler: q̇_i = (q_i − q_{i−1})/h, q̈_i = (q̇_{i+1} − q̇_i)/h
+    dqf = np.zeros_like(qf)
+    dqf[1:] = np.diff(qf, axis=0) / dt
+    ddqf = np.zeros_like(qf)
+    ddqf[:-1] = np.diff(dqf, axis=0) / dt
+    edge = max(int(round(EDGE_S / dt)), max_delay + 2)
+    idx = np.arange(edge, log.t.size - edge, max(int(decimate), 1))
+    if idx.size < 50:
+        raise ValueError(f"{log.source}: too short once the filter's edges are dropped")
+    d = mujoco.MjData(m)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
+    Jp, Jr, Jpd, Jrd = (np.zeros((3, n)) for _ in range(4))
+    ID0 = np.zeros((idx.size, n))
+    Yp = np.zeros((idx.size, n, 10))
+    for k, i in enumerate(idx):
+        ID0[k], Yp[k] = _regressor(m, d, sid, qf[i], dqf[i], ddqf[i], Jp, Jr, Jpd, Jrd)
+    if progress:
+        progress(f"regressor: {idx.size} samples x {n} joints")
+    blocks, names = [], []
+    if "payload" in fit:
+        blocks.append(Yp)
+        names += ["m", "mcx", "mcy", "mcz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"]
+    if "friction" in fit:
+        V = np.zeros((idx.size, n, n))
+        C = np.zeros((idx.size, n, n))
+        r = np.arange(n)
+        V[:, r, r] = dqf[idx]
+        C[:, r, r] = np.tanh(dqf[idx] / w_f)
+        blocks += [V, C]
+        names += [f"fv{j + 1}" for j in range(n)] + [f"fc{j + 1}" for j in range(n)]
+    A = np.concatenate(blocks, axis=2).reshape(idx.size * n, -1)
+    delays = range(max_delay + 1) if "delay" in fit else (0,)
+    best = None
+    rss = {}
+    for dl in delays:
+        y = (tauf[idx - dl] - ID0).reshape(-1)
+        theta, *_ = np.linalg.lstsq(A, y, rcond=None)
+        res = y - A @ theta
+        rss[dl] = float(res @ res)
+        if best is None or rss[dl] < rss[best[0]]:
+            best = (dl, theta, res)
+    dl, theta, res = best
+    dof = max(A.shape[0] - A.shape[1], 1)
+    sigma2 = rss[dl] / dof
+    AtA = A.T @ A
+    cov = sigma2 * np.linalg.pinv(AtA)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    out = dict(payload_mass=None, payload_mass_se=None, payload_com=None, payload_com_se=None,
+               payload_inertia_com=None, viscous=None, viscous_se=None, coulomb=None,
+               coulomb_se=None)  # fmt: skip
+    unident = []
+    col = {nm: i for i, nm in enumerate(names)}
+    if "payload" in fit:
+        mass = float(theta[col["m"]])
+        mc = theta[[col["mcx"], col["mcy"], col["mcz"]]]
+        c = mc / mass if mass != 0 else np.full(3, np.nan)
+        # delta method: c = mc/m, ∂c/∂mc = 1/m, ∂c/∂m = −mc/m²
+        ii = [col["m"], col["mcx"], col["mcy"], col["mcz"]]
+        Cm = cov[np.ix_(ii, ii)]
+        c_se = np.zeros(3)
+        for k in range(3):
+            g = np.zeros(4)
+            g[0], g[1 + k] = -mc[k] / mass**2, 1.0 / mass
+            c_se[k] = math.sqrt(max(g @ Cm @ g, 0.0))
+        I6 = theta[col["Ixx"] : col["Iyz"] + 1]
+        Io = np.array([[I6[0], I6[3], I6[4]], [I6[3], I6[1], I6[5]], [I6[4], I6[5], I6[2]]])
+        Ic = Io - mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
+        out.update(payload_mass=mass, payload_mass_se=float(se[col["m"]]), payload_com=c,
+                   payload_com_se=c_se, payload_inertia_com=Ic)  # fmt: skip
+        scale = max(abs(mass), 0.1)
+        if se[col["m"]] > UNIDENTIFIED_REL * scale:
+            unident.append(
+                f"the payload's mass is not identifiable from this log (± {se[col['m']]:.3g} kg)"
+            )
+        axes = [a for k, a in enumerate("xyz") if c_se[k] > UNIDENTIFIED_REL * COM_SCALE_M]
+        if axes:
+            unident.append(
+                f"the payload's centre of mass along {','.join(axes)} is not identifiable from "
+                f"this log (± {max(c_se):.3g} m): the wrist joints move too little"
+            )
+    if "friction" in fit:
+        fv = theta[[col[f"fv{j + 1}"] for j in range(n)]]
+        fc = theta[[col[f"fc{j + 1}"] for j in range(n)]]
+        fv_se = se[[col[f"fv{j + 1}"] for j in range(n)]]
+        fc_se = se[[col[f"fc{j + 1}"] for j in range(n)]]
+        out.update(viscous=fv, viscous_se=fv_se, coulomb=fc, coulomb_se=fc_se)
+        bad_j = [j + 1 for j in range(n) if fc_se[j] > UNIDENTIFIED_REL * max(abs(fc[j]), 0.1)]
+        if bad_j:
+            unident.append(
+                f"Coulomb friction of joint(s) {','.join(map(str, bad_j))} is not identifiable "
+                "from this log (they rarely change direction or barely move)"
+            )
+    rms = np.sqrt(np.mean(res.reshape(idx.size, n) ** 2, axis=0))
+    return Identification(
+        robot=rb.name,
+        fit=fit,
+        delay=int(dl),
+        delay_rss={int(k): v for k, v in rss.items()},
+        residual_rms=rms,
+        unidentified=unident,
+        samples=int(idx.size),
+        seconds=time.perf_counter() - t0,
+        **out,
+    )
