@@ -60,12 +60,7 @@ def main(argv=None) -> int:
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             mujoco.mj_jacSite(m, d, J, None, sid)
-            s = float(imp.steepness)
-            f = (
-                0.5
-                * float(imp.amplitude)
-                * (math.tanh(s * (t - float(imp.t_on))) - math.tanh(s * (t - float(imp.t_off))))
-            )
+            f = 0.5 * amp * (math.tanh(steep * (t - t_on)) - math.tanh(steep * (t - t_off)))
             t0 = time.perf_counter_ns()
             tau = ctrl.step(t, d.qpos, d.qvel)
             if timed:
