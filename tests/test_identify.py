@@ -145,3 +145,46 @@ def test_excite_stays_inside_the_ranges_and_speeds(tmp_path, capsys):
     speed = np.asarray(robots.limits(robots.get("panda")).speed_limit)
     assert np.all(np.abs(dq) <= 0.5 * speed + 1e-12)
     assert np.all(np.ptp(q, axis=0) > 0.05)  # every joint moves
+
+
+def _write_bag(folder, log, names, topic="/joint_states"):
+    """The log as sensor_msgs/JointState on ``topic`` of a rosbag2 (sqlite3) folder,
+    written with rosbags (the joints in reverse order, to exercise the name matching)."""
+    from rosbags.rosbag2 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    JS = ts.types["sensor_msgs/msg/JointState"]
+    Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
+    rev = slice(None, None, -1)
+    with Writer(folder, version=8) as w:
+        c = w.add_connection(topic, JS.__msgtype__, typestore=ts)
+        for i, t in enumerate(log.t):
+            ns = int(round(t * 1e9))
+            msg = JS(
+                header=Header(stamp=Time(sec=ns // 10**9, nanosec=ns % 10**9), frame_id=""),
+                name=list(names[rev]),
+                position=log.q[i][rev].copy(),
+                velocity=log.dq[i][rev].copy(),
+                effort=log.tau[i][rev].copy(),
+            )
+            w.write(c, ns, ts.serialize_cdr(msg, JS.__msgtype__))
+
+
+def test_identify_from_a_ros2_bag(tmp_path, capsys, panda_fit):
+    P, _ = panda_fit
+    log = record.record("panda", P, duration=8.0)
+    m = robots.get("panda").load()
+    names = np.array([m.joint(j).name for j in range(m.njnt)])
+    bag = tmp_path / "bag"
+    _write_bag(bag, log, names)
+    assert cli.main(["identify", str(bag), "--robot", "panda", "--json"]) == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["delay"] == 1 and abs(res["payload_mass"] / 1.7 - 1) <= MASS_REL
+    assert np.linalg.norm(np.array(res["payload_com"]) - PAYLOAD["payload_com"]) <= COM_TOL_M
+    # names that do not match the robot: one line naming them
+    bad = tmp_path / "bad"
+    _write_bag(bad, log, np.array([f"j{k}" for k in range(7)]))
+    assert cli.main(["identify", str(bad), "--robot", "panda"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "do not match the robot's" in err[0], err

@@ -18,7 +18,8 @@ def add_parser(sub) -> None:
         "least squares on the robot's model, with standard errors; writes a plant file "
         "that --plant accepts (ppcr_jax.ident.fit).",
     )
-    s.add_argument("log", metavar="LOG", help="the log (.csv or .npz)")
+    s.add_argument("log", metavar="LOG", help="the log (.csv, .npz or a ROS 2 bag)")
+    s.add_argument("--topic", default=None, help="a bag's JointState topic (its first)")
     add_robot_args(s)
     s.add_argument("--fit", default="payload,friction,delay", help="payload,friction,delay")
     s.add_argument("--max-delay", type=int, default=2, help="delays searched: 0..D periods")
@@ -43,11 +44,14 @@ def add_parser(sub) -> None:
 
 
 def cmd_identify(args) -> int:
+    from .. import robots
     from ..ident import identify, read
     from ..ident.fit import CUTOFF_HZ
 
-    log = read(args.log)
-    robot = resolve_robot(args, log.dt if log.dt == log.dt else 1e-3)
+    robot = resolve_robot(args)
+    m = robots.get(robot).load()
+    names = [m.joint(j).name for j in range(m.njnt)]
+    log = read(args.log, topic=args.topic, joint_names=names)
     res = identify(
         robot,
         log,

@@ -6,7 +6,12 @@ measured velocities dq (S, n) [rad/s], and the *commanded* joint torques tau (S,
 Formats (``read``):
   CSV  a header ``t, q1..qn, dq1..dqn, tau1..taun`` (the dq columns optional), one row
        per control period, SI units;
-  NPZ  arrays ``t``, ``q``, ``tau`` and optionally ``dq``.
+  NPZ  arrays ``t``, ``q``, ``tau`` and optionally ``dq``;
+  ROS 2 bag (a rosbag2 folder, ``.db3`` or ``.mcap``; the ``rosbags`` library, extra
+       ``[ros]``, no ROS install): ``sensor_msgs/msg/JointState`` messages on ``topic``
+       (default: the bag's first JointState topic) — t from ``header.stamp``, q =
+       ``position``, dq = ``velocity`` (if filled), τ = ``effort`` (publish the commanded
+       torque there); joints are matched to the robot's by ``name``.
 
 ``check`` refuses, with one line naming what is wrong: NaN or inf, a time that does not
 increase or is not uniform to 1e-6 of the period, a joint count that does not match the
@@ -71,12 +76,63 @@ def _csv(path: pathlib.Path):
     return data[:, col["t"]], q, dq, tau
 
 
-def read(path) -> Log:
-    """The ``Log`` in ``path`` (``.csv`` or ``.npz``), not yet checked against a robot."""
+def _bag(p: pathlib.Path, topic: str | None, joint_names):
+    try:
+        from rosbags.highlevel import AnyReader
+    except ImportError:
+        raise ValueError(
+            f"LOG: {p} is a ROS 2 bag; reading it needs the rosbags library "
+            "(pip install 'ppcr-jax[ros]')"
+        ) from None
+    folder = p.parent if p.is_file() else p
+    rows = []
+    with AnyReader([folder]) as r:
+        js = [c for c in r.connections if c.msgtype == "sensor_msgs/msg/JointState"]
+        if topic is not None:
+            js = [c for c in js if c.topic == topic]
+        if not js:
+            what = f"on topic {topic!r}" if topic else "on any topic"
+            raise ValueError(f"LOG: {p} has no sensor_msgs/msg/JointState messages {what}")
+        conn = js[0]
+        for c, _, raw in r.messages(connections=[conn]):
+            m = r.deserialize(raw, c.msgtype)
+            rows.append((m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec, list(m.name),
+                         np.asarray(m.position, float), np.asarray(m.velocity, float),
+                         np.asarray(m.effort, float)))  # fmt: skip
+    if not rows:
+        raise ValueError(f"LOG: {p}: topic {conn.topic} has no messages")
+    names = rows[0][1]
+    if joint_names is not None:
+        missing = [j for j in joint_names if j not in names]
+        if missing:
+            raise ValueError(
+                f"LOG: {p}: joint names {names} do not match the robot's {list(joint_names)} "
+                f"(missing {missing[0]!r})"
+            )
+        order = [names.index(j) for j in joint_names]
+    else:
+        order = list(range(len(names)))
+    t = np.array([r[0] for r in rows])
+    for field, k in (("position", 2), ("effort", 4)):
+        if any(r[k].size != len(names) for r in rows):
+            raise ValueError(f"LOG: {p}: JointState.{field} must have one value per joint")
+    q = np.stack([r[2][order] for r in rows])
+    tau = np.stack([r[4][order] for r in rows])
+    has_v = all(r[3].size == len(names) for r in rows)
+    dq = np.stack([r[3][order] for r in rows]) if has_v else None
+    return t, q, dq, tau
+
+
+def read(path, topic: str | None = None, joint_names=None) -> Log:
+    """The ``Log`` in ``path`` (``.csv``, ``.npz`` or a ROS 2 bag), not yet checked
+    against a robot; ``topic``, ``joint_names``: a bag's JointState topic and the robot's
+    joint order (``joint_names`` of ``check``'s robot)."""
     p = pathlib.Path(path)
-    if not p.is_file():
+    if not p.exists():
         raise ValueError(f"LOG: no such file {str(p)!r}")
-    if p.suffix.lower() == ".csv":
+    if p.is_dir() or p.suffix.lower() in (".db3", ".mcap"):
+        t, q, dq, tau = _bag(p, topic, joint_names)
+    elif p.suffix.lower() == ".csv":
         t, q, dq, tau = _csv(p)
     elif p.suffix.lower() == ".npz":
         z = np.load(p)
@@ -86,7 +142,7 @@ def read(path) -> Log:
         t, q, tau = z["t"], z["q"], z["tau"]
         dq = z["dq"] if "dq" in z else None
     else:
-        raise ValueError(f"LOG: {p.name} is neither .csv nor .npz")
+        raise ValueError(f"LOG: {p.name} is neither .csv, .npz nor a ROS 2 bag")
     t = np.asarray(t, float).reshape(-1)
     dt = float(np.median(np.diff(t))) if t.size > 1 else float("nan")
     q, tau = np.asarray(q, float), np.asarray(tau, float)
