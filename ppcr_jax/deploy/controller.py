@@ -275,26 +275,30 @@ class Controller:
         J, e, xi = self.J, self.e, self.xi
         pos, vel, acc = self._desired(t)
         # e = p − p_d, ė = J q̇ − ṗ_d
-        e[:] = d.site_xpos[self.sid] - (self.p0 + self.dp * pos)
-        e_dot = self.edot
-        np.matmul(J, dq, out=e_dot)
-        e_dot -= self.dp * vel
+        np.matmul(J, dq, out=self.edot)  # J q̇
         # ρ(t) = (ρ0 − ρ∞)e^{−lt} + ρ∞, α = −ρ̇/ρ
         a0 = (self.rho0 - self.rho_inf) * math.exp(-self.l * t)
         rho = a0 + self.rho_inf
         alpha = self.l * a0 / rho
         alpha_dot = -(self.l * self.l * a0 * rho - (self.l * a0) ** 2) / (rho * rho)
-        np.divide(e, rho, out=xi)
-        inside = np.abs(xi) < 1.0
-        c = np.clip(xi, -1.0, 1.0)
-        h = np.where(inside, 0.25 * math.pi * np.sin(math.pi * c), 0.0)
-        hp = np.where(inside, 0.25 * math.pi * math.pi * np.cos(math.pi * c), 0.0)
-        # v_r (27) and its time derivative
-        self.vr[:] = self.dp * vel - (alpha + self.ks) * e - self.k * h
-        xi_dot = (e_dot + alpha * e) / rho
-        self.vrd[:] = (
-            self.dp * acc - alpha_dot * e - (alpha + self.ks) * e_dot - self.k * hp * xi_dot
-        )
+        # per task axis, in scalars (3 axes: cheaper than ~30 tiny numpy calls):
+        # e = p − p_d, ė = J q̇ − ṗ_d, ξ = e/ρ, h(ξ) (13), v_r (27) and v̇_r
+        p, p0, dp, ed = d.site_xpos[self.sid], self.p0, self.dp, self.edot
+        k, ksa = self.k, alpha + self.ks
+        for i in range(3):
+            ei = p[i] - (p0[i] + dp[i] * pos)
+            edi = ed[i] - dp[i] * vel
+            xii = ei / rho
+            if -1.0 < xii < 1.0:
+                h = 0.25 * math.pi * math.sin(math.pi * xii)
+                hp = 0.25 * math.pi * math.pi * math.cos(math.pi * xii)
+            else:
+                h = hp = 0.0
+            e[i], ed[i], xi[i] = ei, edi, xii
+            self.vr[i] = dp[i] * vel - ksa * ei - k * h
+            self.vrd[i] = (
+                dp[i] * acc - alpha_dot * ei - ksa * edi - k * hp * (edi + alpha * ei) / rho
+            )
         # J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with a closed-form 3×3 inverse
         A = self.A
         np.matmul(J, J.T, out=A)
