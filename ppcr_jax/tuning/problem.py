@@ -354,8 +354,11 @@ def make_problem(
         / core_theorem1.discretisation_ratio(1.0, 1.0, dt, KIND)
         / (1.0 + BOUND_EPS)
     )
-    # inner loop: dt·λ_max(M⁻¹K_v) ≤ L along the whole path; linear in kv
-    inner_unit = core_theorem1.inner_loop_ratio(kv_pattern, Ms, dt)
+    # inner loop: dt·λ_max(M⁻¹K_v) ≤ L along the whole path and at q0 (where the rollout
+    # starts and ``analysis.check_gains`` checks it: on arm3 p_e(q0) ≠ p_d(0), and q0's
+    # λ_max is the larger; without it the grid tuner returned kv 18.35 > 18.04); linear in kv
+    M_all = np.concatenate([Ms, rb.inertia(np.asarray(params.q0, float))[None]])
+    inner_unit = core_theorem1.inner_loop_ratio(kv_pattern, M_all, dt)
     kv_hi = inner_limit / inner_unit / (1.0 + BOUND_EPS)
     spec = _Spec(
         f_guard=F_t,
