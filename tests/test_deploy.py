@@ -61,7 +61,7 @@ def _closed_loop(ctrl: Controller, rb, params, n, dt, force=None):
         mujoco.mj_jacSite(m, d, J, None, sid)
         p[i] = d.site_xpos[sid]
         F = force(t, p[i])
-        d.ctrl[:] = ctrl.step(t, d.qpos, d.qvel)
+        d.ctrl[:] = ctrl.step(t, d.qpos, d.qvel, F)  # F: the switched law's detector
         d.qfrc_applied[:] = J.T @ F
         mujoco.mj_step(m, d)
     return p
@@ -196,3 +196,62 @@ def test_deployed_strategy_equals_the_jax_rollout(name, leaves):
     got = _closed_loop(ctrl, robots.get("arm3"), p, n, su.dt, _ClampedBody(p, su.dt))
     np.testing.assert_allclose(got, np.asarray(ref.p), rtol=0, atol=CLAMP_TOL_M)
     assert ctrl.t_stop < math.inf and (("t_n" in leaves) == (ctrl.t_resume < math.inf))
+
+
+# The impedance baselines (law="impedance" | "switched"): the deployed law against the chain
+# engine's rollout of the same Params, through one compiled program per robot (the switched
+# law; the constant impedance is the switched one whose switch never comes, delay 1e9 s).
+# Measured 6.7e-16 m on both robots: the impedance is stiff (K_p = 28 kN/m on arm3,
+# 254 kN/m on the Panda), so nothing amplifies round-off; the proposed law's bound holds.
+BASELINE_TOL_M = DEPLOY_TOL_M
+# The switch after the first contact (‖F‖ > 0.01 N): inside the pulse, so that K_p_low acts
+# under load (arm3's pulse 0.95-1.05 s: contact at 0.909 s, switch at 0.959 s; the Panda's
+# 0.5-0.8 s: contact at 0.362 s, its default 0.2 s switches at 0.562 s).
+BASELINE_DELAY_S = {"arm3": 0.05, "panda": 0.2}
+
+
+@pytest.mark.parametrize("name", list(BASELINE_DELAY_S))
+def test_deployed_impedance_baselines_equal_the_jax_rollout(name):
+    from ppcr_jax.deploy.controller import impedance_defaults
+
+    su = analysis.setup(name, "pulse")
+    rb = su.robot
+    n = int(round(su.duration / su.dt))
+    # the gains a gains file's controller gets (impedance_defaults) are the JAX side's
+    imp = su.params.impedance
+    for k, v in impedance_defaults(rb).items():
+        assert float(getattr(imp, k)) == v, k
+    cfg = Config(n_steps=n, site=rb.site, controller="switched", engine="chain")
+    got = {}
+    for law, delay in (("impedance", 1e9), ("switched", BASELINE_DELAY_S[name])):
+        params = replace(su.params, **{"impact.amplitude": FORCE_N, "impedance.delay": delay})
+        ref = engine.rollout(su.m, params, cfg).obs
+        ctrl = Controller.from_params(rb, params, su.dt, limits=False, law=law)
+        got[law] = _closed_loop(ctrl, rb, params, n, su.dt)
+        dev = float(np.abs(got[law] - np.asarray(ref.p)).max())
+        print(f"{name} {law}: max |p - p_jax| = {dev:.2g} m")
+        assert dev <= BASELINE_TOL_M
+        assert ctrl.t_contact + delay < su.duration or law == "impedance"
+    # the switch acted: K_p_low under the pulse moves the hand by cm, not round-off
+    assert float(np.abs(got["switched"] - got["impedance"]).max()) > 1e-3
+
+
+def test_limits_the_robot_file_does_not_know_are_not_applied():
+    """arm3 knows no limit, the LWR4+ no torque rate: limits=True applies what is known (an
+    unknown one read as NaN would clip every torque to NaN and the plant would reset)."""
+    for name in ("arm3", "lwr4plus"):
+        rb = robots.get(name)
+        p = rb.hold_point()
+        q0 = np.asarray(rb.q0, float)
+        taus = []
+        for limits in (True, False):
+            ctrl = Controller(rb, dict(k=0.06, ks=3.0, rho0=3e-3, rho_inf=3e-4, l=20.0),
+                              rb.kv_vector(), (p, p, 1.0), 1e-3, limits=limits)  # fmt: skip
+            ctrl.step(0.0, q0, np.zeros(len(q0)))
+            taus.append(ctrl.step(1e-3, q0 + 1e-3, np.zeros(len(q0))).copy())
+        assert np.all(np.isfinite(taus[0])), name
+        lim = robots.limits(rb)
+        if lim.tau_max is None:
+            np.testing.assert_array_equal(taus[0], taus[1])
+        else:
+            np.testing.assert_array_equal(taus[0], np.clip(taus[1], -lim.tau_max, lim.tau_max))

@@ -1,9 +1,20 @@
-"""The tuned controller outside JAX: law (27)-(28) at the control rate, in numpy on MuJoCo C.
+"""The tuned controller outside JAX: law (27)-(28) and the impedance baselines at the control
+rate, in numpy on MuJoCo C.
 
 ``Controller.step(t, q, dq) -> tau`` is what a 1 kHz loop next to the robot calls: the
 paper's prescribed-performance law with the gains of a ``ppcr tune --save`` file (or any
 ``Params``), the same equations as ``engine.controllers`` (the JAX rollout is its test:
 ``tests/test_deploy.py``, ≤ 1e-9 m in closed loop with a MuJoCo C plant).
+
+``law`` picks ``engine.controllers``' law: "proposed" (27)-(28), "impedance" (the force-free
+impedance M_d = Λ(q), K_d = 2ζ√K_p Λ^½, K_p = kp_high, null-space damping K_v) or
+"switched" (K_p → kp_low ``delay`` after the first contact; the detector reads the
+``f_ext`` passed to ``step``: ‖f_ext‖ > contact_threshold, the ideal detector of the
+simulator). Their gains are ``core.types.Impedance``'s fields; a gains file carries none,
+so ``from_gains`` takes the robot's (``impedance_defaults``). Λ = (J M⁻¹ Jᵀ)⁻¹ from MuJoCo's
+own LDLᵀ factor of M (``mj_factorM`` + ``mj_solveM`` on J's rows), the closed-form 3×3
+inverse, and Λ^½ in closed form (``_sqrtm3``: the eigenvalues of the 3×3 by the
+trigonometric cubic, then Cayley–Hamilton), so no LAPACK call and no per-step array.
 
 Dynamics: MuJoCo C on the robot's own ``MjModel`` (``Robot.load()``: the model every
 rollout of the simulator uses, URDF or MJCF, so no second model conversion can disagree).
@@ -25,8 +36,8 @@ gravity torque G at the last finite measurement, no motion asked — and sets ``
 Remark 5's post-impact strategy (``strategy`` "stop" | "retract", the leaves of
 ``core.strategy``): the same timer (consecutive periods in reaction mode with a
 non-receding ‖e‖) and the same closed-form time scaling τ(t), σ(t) and retraction, here
-as scalars along the path's direction (the retraction runs along it too). Not here yet:
-the impedance baselines.
+as scalars along the path's direction (the retraction runs along it too), for every law
+(the engine's timer reads ξ = e/ρ of whichever law runs).
 
 Units: s, m, rad, N·m. Shapes: nv joints, task space 3.
 """
@@ -38,11 +49,28 @@ import math
 import mujoco
 import numpy as np
 
-__all__ = ["Controller"]
+__all__ = ["IMPEDANCE_FIELDS", "LAWS", "Controller", "impedance_defaults"]
+
+# The laws of ``engine.controllers.REGISTRY`` (``core.types.CONTROLLERS``).
+LAWS = ("proposed", "impedance", "switched")
+# ``core.types.Impedance``'s fields, in its order.
+IMPEDANCE_FIELDS = ("kp_high", "kp_low", "delay", "zeta", "contact_threshold")
+
+
+def impedance_defaults(robot) -> dict:
+    """The impedance baselines' gains ``Robot.params()`` gives a robot (without building
+    JAX arrays): K_p before/after the switch = the robot's ``impedance_kp`` [N/m], the
+    switch 0.2 s after the first contact, ζ = 1, contact at ‖F‖ > 0.01 N.
+    (tests/test_deploy.py checks that these equal ``Robot.params().impedance``.)"""
+    from .. import robots
+
+    rb = robots.get(robot)
+    kp_high, kp_low = (float(v) for v in rb.impedance_kp)
+    return dict(kp_high=kp_high, kp_low=kp_low, delay=0.2, zeta=1.0, contact_threshold=0.01)
 
 
 class Controller:
-    """The proposed law (27)-(28) of one robot with fixed gains.
+    """The proposed law (27)-(28), or an impedance baseline, of one robot with fixed gains.
 
     Args:
       robot: name or ``robots.Robot`` (its ``load()`` model is the controller's model).
@@ -52,7 +80,12 @@ class Controller:
       dt: the control period [s] (the rate limit's period).
       feedforward: "full" (28) or "gravity" (u = −K_v s_q + g_scale·G).
       damping: λ of the damped pseudo-inverse [m]; g_scale: the gravity model's scale.
-      limits: apply the robot file's torque and torque-rate limits (``robots.limits``).
+      limits: apply the robot file's torque and torque-rate limits (``robots.limits``;
+        a limit the file does not know is not applied).
+      strategy, leaves: Remark 5's post-impact strategy and its leaves (``core.strategy``).
+      law: "proposed" | "impedance" | "switched" (``LAWS``).
+      impedance: the baselines' {kp_high, kp_low [N/m], delay [s], zeta, contact_threshold
+        [N]} (``IMPEDANCE_FIELDS``); missing ones are the robot's ``impedance_defaults``.
     """
 
     def __init__(
@@ -68,16 +101,21 @@ class Controller:
         limits: bool = True,
         strategy: str = "none",
         leaves: dict | None = None,
+        law: str = "proposed",
+        impedance: dict | None = None,
     ):
         from .. import robots
         from ..core.strategy import DEFAULTS, STRATEGIES
 
         rb = robots.get(robot)
+        if law not in LAWS:
+            raise ValueError(f"law must be one of {', '.join(LAWS)}, got {law!r}")
         if feedforward not in ("full", "gravity"):
             raise ValueError(f"feedforward must be full or gravity, got {feedforward!r}")
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a period > 0 s, got {dt}")
         self.robot, self.dt, self.full = rb, float(dt), feedforward == "full"
+        self.law = law
         self.m = rb.load()
         self.d = mujoco.MjData(self.m)
         nv = self.nv = int(self.m.nv)
@@ -99,8 +137,10 @@ class Controller:
         self.T = max(float(T), 1e-12)
         self.lam2, self.g_scale = float(damping) ** 2, float(g_scale)
         lim = robots.limits(rb)
-        self.tau_max = np.asarray(lim.tau_max, float) if limits else None
-        self.tau_rate = np.asarray(lim.tau_rate, float) if limits else None
+        # a limit the robot file does not know (None) is not applied (np.asarray(None)
+        # would be NaN, and NaN bounds clip every torque to NaN)
+        self.tau_max = _limit_array(lim.tau_max, nv) if limits else None
+        self.tau_rate = _limit_array(lim.tau_rate, nv) if limits else None
         # preallocated work arrays
         self.J = np.zeros((3, nv))
         self.Jd = np.zeros((3, nv))
@@ -116,8 +156,23 @@ class Controller:
         self.u_prev = None
         self.q_good = None
         self.e, self.xi, self.vr, self.vrd = (np.zeros(3) for _ in range(4))
+        self.JMi = np.zeros((3, nv))
+        self.JT = self.J.T  # a view of J's buffer (J is written in place)
+        self.Lam, self.Lam_half = np.zeros((3, 3)), np.zeros((3, 3))
+        self.A2, self.A3 = np.zeros((3, 3)), np.zeros((3, 3))
+        self.f, self.tmp3b = np.zeros(3), np.zeros(3)
         self.fault = None
         self.saturated = self.rate_limited = False
+        imp = impedance_defaults(rb) | {k: v for k, v in (impedance or {}).items() if v is not None}
+        unknown = set(imp) - set(IMPEDANCE_FIELDS)
+        if unknown:
+            raise ValueError(f"impedance: unknown {', '.join(sorted(unknown))}")
+        self.kp_high, self.kp_low, self.delay, self.zeta, self.contact_threshold = (
+            float(imp[k]) for k in IMPEDANCE_FIELDS
+        )
+        if law != "proposed" and not (self.kp_high > 0 and self.kp_low > 0 and self.zeta >= 0):
+            raise ValueError(f"impedance: kp_high, kp_low must be > 0 N/m and zeta >= 0, got {imp}")
+        self.t_contact = math.inf
         if strategy not in STRATEGIES:
             raise ValueError(f"strategy must be one of {', '.join(STRATEGIES)}, got {strategy!r}")
         self.strategy = strategy
@@ -136,10 +191,17 @@ class Controller:
     # ----------------------------------------------------------------- construction
     @classmethod
     def from_params(
-        cls, robot, params, dt: float, feedforward: str = "full", limits=True, strategy="none"
+        cls,
+        robot,
+        params,
+        dt: float,
+        feedforward: str = "full",
+        limits=True,
+        strategy="none",
+        law="proposed",
     ):
-        """From ``core.types.Params`` (unbatched; its gains, K_v, task, λ, g_scale and,
-        with ``strategy``, ``params.strategy``'s leaves)."""
+        """From ``core.types.Params`` (unbatched; its gains, K_v, task, λ, g_scale,
+        ``params.impedance`` and, with ``strategy``, ``params.strategy``'s leaves)."""
         g = params.gains
         gains = {
             "k": float(g.k),
@@ -163,13 +225,27 @@ class Controller:
             limits,
             strategy,
             leaves,
+            law,
+            {f: float(getattr(params.impedance, f)) for f in IMPEDANCE_FIELDS},
         )
 
     @classmethod
-    def from_gains(cls, path, robot=None, task=None, feedforward=None, limits=True):
+    def from_gains(
+        cls,
+        path,
+        robot=None,
+        task=None,
+        feedforward=None,
+        limits=True,
+        law="proposed",
+        impedance=None,
+    ):
         """From a ``ppcr tune --save`` gains file: its robot (``robot`` must match it if
         given), dt, gains and K_v; ``task`` (p0, pf, T) defaults to holding the robot's
-        p_e(q0); ``feedforward`` to the robot's stiffness-test variant."""
+        p_e(q0); ``feedforward`` to the robot's stiffness-test variant. ``law`` "impedance"
+        or "switched": a gains file carries no impedance gains, so they are the robot's
+        defaults (``impedance_defaults``: what ``Robot.params()`` gives the JAX side),
+        each replaced by ``impedance``'s entries."""
         from .. import robots
         from ..core import gainsfile
 
@@ -198,6 +274,8 @@ class Controller:
             limits,
             st["name"],
             {k: v for k, v in st.items() if k != "name"},
+            law,
+            impedance,
         )
 
     # ------------------------------------------------------------------- the law
@@ -259,10 +337,13 @@ class Controller:
         mujoco.mj_comVel(self.m, d)
         mujoco.mj_rne(self.m, d, 0, out)
 
-    def step(self, t: float, q, dq) -> np.ndarray:
+    def step(self, t: float, q, dq, f_ext=None) -> np.ndarray:
         """The torque command τ (nv,) [N·m] for the measured joint positions q (nv,) [rad]
-        and velocities dq (nv,) [rad/s] at time t [s]. The returned array is reused by the
-        next call (copy it to keep it)."""
+        and velocities dq (nv,) [rad/s] at time t [s]. ``f_ext`` (3,) [N], optional: the
+        external force on the end-effector (measured or estimated), read only by the
+        switched impedance's contact detector (‖f_ext‖ > contact_threshold; a non-finite
+        or absent one detects nothing). The returned array is reused by the next call
+        (copy it to keep it)."""
         m, d = self.m, self.d
         if not (np.all(np.isfinite(q)) and np.all(np.isfinite(dq)) and math.isfinite(t)):
             return self._hold("non-finite measurement")
@@ -272,13 +353,28 @@ class Controller:
         mujoco.mj_comPos(m, d)
         mujoco.mj_crb(m, d)
         mujoco.mj_jacSite(m, d, self.J, None, self.sid)
-        J, e, xi = self.J, self.e, self.xi
         pos, vel, acc = self._desired(t)
-        # e = p − p_d, ė = J q̇ − ṗ_d
-        np.matmul(J, dq, out=self.edot)  # J q̇
         # ρ(t) = (ρ0 − ρ∞)e^{−lt} + ρ∞, α = −ρ̇/ρ
         a0 = (self.rho0 - self.rho_inf) * math.exp(-self.l * t)
         rho = a0 + self.rho_inf
+        if self.law == "proposed":
+            u = self._proposed(t, dq, pos, vel, acc, a0, rho)
+        else:
+            u = self._impedance(t, dq, pos, vel, acc, rho, f_ext)
+        if self.q_good is None:
+            self.q_good = np.zeros(self.nv)
+        self.q_good[:] = q
+        if self.strategy != "none":
+            self._timer(t)
+        self.fault = None
+        return self._limit(u)
+
+    def _proposed(self, t, dq, pos, vel, acc, a0, rho):
+        """Law (27)-(28) at the state set by ``step`` (kinematics, M's CRB, J done)."""
+        m, d = self.m, self.d
+        J, e, xi = self.J, self.e, self.xi
+        # e = p − p_d, ė = J q̇ − ṗ_d
+        np.matmul(J, dq, out=self.edot)  # J q̇
         alpha = self.l * a0 / rho
         alpha_dot = -(self.l * self.l * a0 * rho - (self.l * a0) ** 2) / (rho * rho)
         # per task axis, in scalars (3 axes: cheaper than ~30 tiny numpy calls):
@@ -326,13 +422,64 @@ class Controller:
             self._rne(self.w, self.b2)
             u += self.M @ self.qrdd
             u += 0.25 * (self.b1 - self.b2)
-        if self.q_good is None:
-            self.q_good = np.zeros(self.nv)
-        self.q_good[:] = q
-        if self.strategy != "none":
-            self._timer(t)
-        self.fault = None
-        return self._limit(u)
+        return u
+
+    def _impedance(self, t, dq, pos, vel, acc, rho, f_ext):
+        """The force-free impedance of ``engine.controllers._impedance_law`` at the state
+        set by ``step``: x̃ = p_d − p, Λ = (J M⁻¹ Jᵀ)⁻¹, K_d = 2ζ√K_p Λ^½,
+        f = Λ(p̈_d − J̇q̇) + K_d x̃̇ + K_p x̃, u = Jᵀf + b(q, q̇) − (1 − g_scale)G − N K_v q̇
+        with the null-space projector N = I − Jᵀ(M⁻¹JᵀΛ)ᵀ; K_p = kp_high, or (switched)
+        kp_low from ``delay`` after the first ‖f_ext‖ > contact_threshold."""
+        m, d = self.m, self.d
+        J, e, xi, ed = self.J, self.e, self.xi, self.edot
+        if f_ext is not None and self.t_contact == math.inf:
+            fx, fy, fz = float(f_ext[0]), float(f_ext[1]), float(f_ext[2])
+            if math.sqrt(fx * fx + fy * fy + fz * fz) > self.contact_threshold:
+                self.t_contact = t
+        switched = self.law == "switched" and t >= self.t_contact + self.delay
+        kp = self.kp_low if switched else self.kp_high
+        # x̃ = p_d − p = −e and x̃̇ = ṗ_d − J q̇ (in ``edot``); x_dd = p̈_d − J̇ q̇
+        np.matmul(J, dq, out=ed)
+        d.qvel[:] = dq
+        mujoco.mj_comVel(m, d)
+        mujoco.mj_jacDot(m, d, self.Jd, None, d.site_xpos[self.sid], m.site_bodyid[self.sid])
+        np.matmul(self.Jd, dq, out=self.tmp3)  # J̇ q̇
+        p, p0, dp, x_dd = d.site_xpos[self.sid], self.p0, self.dp, self.tmp3
+        for i in range(3):
+            ei = p[i] - (p0[i] + dp[i] * pos)
+            e[i], xi[i] = ei, ei / rho
+            ed[i] = dp[i] * vel - ed[i]
+            x_dd[i] = dp[i] * acc - x_dd[i]
+        # M⁻¹Jᵀ by MuJoCo's own LDLᵀ factor of M (rows of J M⁻¹), Λ⁻¹ = J M⁻¹ Jᵀ
+        mujoco.mj_factorM(m, d)
+        mujoco.mj_solveM(m, d, self.JMi, J)
+        A = self.A
+        np.matmul(self.JMi, self.JT, out=A)
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            A[i, j] = A[j, i] = 0.5 * (A[i, j] + A[j, i])
+        _inv3(A, self.Lam)
+        _sqrtm3(self.Lam, self.Lam_half, self.A2, self.A3)
+        # f = Λ x_dd + K_d x̃̇ + K_p x̃ + Λ J M⁻¹ K_v q̇ (the null-space term's task part)
+        f, w = self.f, self.w
+        np.multiply(self.kv, dq, out=w)
+        np.matmul(self.JMi, w, out=self.tmp3b)
+        np.add(x_dd, self.tmp3b, out=x_dd)
+        np.matmul(self.Lam, x_dd, out=f)
+        np.matmul(self.Lam_half, ed, out=self.tmp3b)
+        c = 2.0 * self.zeta * math.sqrt(kp)
+        f[0] += c * self.tmp3b[0] - kp * e[0]
+        f[1] += c * self.tmp3b[1] - kp * e[1]
+        f[2] += c * self.tmp3b[2] - kp * e[2]
+        # u = Jᵀ f + b(q, q̇) − (1 − g_scale) G − K_v q̇
+        self._rne(dq, self.b1)
+        self._rne(self.zero, self.G)
+        u = self.u
+        np.matmul(self.JT, f, out=u)
+        u += self.b1
+        u -= w
+        if self.g_scale != 1.0:
+            u -= (1.0 - self.g_scale) * self.G
+        return u
 
     def _limit(self, u):
         self.saturated = self.rate_limited = False
@@ -363,6 +510,11 @@ class Controller:
         self._rne(self.zero, self.G)
         self.u[:] = self.g_scale * self.G
         return self.u
+
+
+def _limit_array(values, nv):
+    """A per-joint limit (nv,) of the robot file, or None where it is unknown."""
+    return None if values is None else np.broadcast_to(np.asarray(values, float), (nv,)).copy()
 
 
 def _ramp(t, t0, T):
@@ -406,3 +558,42 @@ def _inv3(A, out):
     out[0, 2] = (b * f - c * e) * r
     out[1, 2] = (c * d - a * f) * r
     out[2, 2] = (a * e - b * d) * r
+
+
+def _sqrtm3(S, out, W, X):
+    """The symmetric square root of the symmetric positive definite 3×3 S into ``out``
+    (W, X: 3×3 work arrays), in closed form: S's eigenvalues μ by the trigonometric
+    solution of its characteristic cubic, s = √μ, the invariants I1 = Σs, I2 = Σ sᵢsⱼ,
+    I3 = Πs of B = √S, and Cayley–Hamilton: B³ − I1B² + I2B − I3I = 0 with B² = S gives
+    B(S + I2I) = I1S + I3I, so B = (I1S + I3I)(S + I2I)⁻¹ (S + I2I is well conditioned:
+    its eigenvalues are μ + I2 ≥ I2 > 0). The same matrix as ``(V √w) Vᵀ`` of ``eigh``
+    (the JAX law's), to round-off."""
+    a, b, c = S[0, 0], S[1, 1], S[2, 2]
+    x, y, z = S[0, 1], S[0, 2], S[1, 2]
+    q = (a + b + c) / 3.0
+    p1 = x * x + y * y + z * z
+    aq, bq, cq = a - q, b - q, c - q
+    p2 = aq * aq + bq * bq + cq * cq + 2.0 * p1
+    if p2 <= 1e-30 * q * q:  # S = qI (to round-off)
+        mu0 = mu1 = mu2 = q
+    else:
+        pp = math.sqrt(p2 / 6.0)
+        # det((S − qI)/pp) / 2, clipped to the acos domain
+        det = aq * (bq * cq - z * z) - x * (x * cq - z * y) + y * (x * z - bq * y)
+        r = min(max(det / (2.0 * pp * pp * pp), -1.0), 1.0)
+        phi = math.acos(r) / 3.0
+        mu0 = q + 2.0 * pp * math.cos(phi)
+        mu2 = q + 2.0 * pp * math.cos(phi + 2.0 * math.pi / 3.0)
+        mu1 = 3.0 * q - mu0 - mu2
+    s0, s1, s2 = (math.sqrt(max(v, 0.0)) for v in (mu0, mu1, mu2))
+    i1, i2, i3 = s0 + s1 + s2, s0 * s1 + s0 * s2 + s1 * s2, s0 * s1 * s2
+    W[:] = S
+    W[0, 0] += i2
+    W[1, 1] += i2
+    W[2, 2] += i2
+    _inv3(W, X)
+    np.multiply(S, i1, out=W)
+    W[0, 0] += i3
+    W[1, 1] += i3
+    W[2, 2] += i3
+    np.matmul(W, X, out=out)
