@@ -1,6 +1,13 @@
 """``ppcr deploy``: the tuned controller outside JAX (``ppcr_jax.deploy.Controller``) in
 closed loop with a MuJoCo C plant paced at the control rate (``--sim``), with its
-step-latency statistics. (The pylibfranka adapter for a real Franka arm is not built.)"""
+step-latency statistics.
+
+``--franka`` (a Panda gains file): the same through the Franka adapter
+(``deploy.franka.FrankaAdapter``: pylibfranka's torque callback, τ − G, libfranka's rate
+limiter) against ``SimFrankaRobot`` — the callback a real arm runs, timed. ``--robot-ip
+HOST``: that callback on a real arm through pylibfranka (an optional extra; without it,
+one line and exit 2). The adapter is chosen by the flag, not by the file's robot, so
+``ppcr deploy --gains panda.json --sim`` is the plain controller as before."""
 
 from __future__ import annotations
 
@@ -16,7 +23,25 @@ def add_parser(sub) -> None:
         "holding p_e(q0) with the robot's stiffness-test pulse, and prints step latency.",
     )
     s.add_argument("--gains", metavar="FILE", required=True, help="a ppcr tune --save file")
-    s.add_argument("--sim", action="store_true", help="against a MuJoCo C plant (required)")
+    s.add_argument("--sim", action="store_true", help="against a MuJoCo C plant")
+    s.add_argument(
+        "--franka",
+        action="store_true",
+        help="through the Franka adapter (pylibfranka's torque callback; a Panda gains file)",
+    )
+    s.add_argument(
+        "--robot-ip",
+        metavar="HOST",
+        default=None,
+        help="a real Franka arm through pylibfranka (pip install ppcr_jax[franka]); holds "
+        "the arm's start for --duration",
+    )
+    s.add_argument(
+        "--law",
+        choices=("proposed", "impedance", "switched"),
+        default="proposed",
+        help="the law (proposed; the impedance baselines take the robot's K_p defaults)",
+    )
     s.add_argument("--duration", type=float, default=3.0, help="simulated time [s] (3)")
     s.add_argument("--force", type=float, default=40.0, help="the pulse's amplitude [N] (40)")
     s.add_argument("--no-pace", action="store_true", help="run as fast as possible")
@@ -37,14 +62,22 @@ def cmd_deploy(args) -> int:
     from ..core.types import AXES
     from ..deploy import Controller
 
-    if not args.sim:
-        raise ValueError("--sim is required: the pylibfranka adapter for a real arm is not built")
+    if args.sim and args.robot_ip:
+        raise ValueError("--sim and --robot-ip: a simulated or a real arm, not both")
+    if not (args.sim or args.robot_ip):
+        raise ValueError("--sim is required (or --robot-ip HOST for a real Franka arm)")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     if not (math.isfinite(args.force) and args.force >= 0):
         raise ValueError(f"--force must be >= 0 N, got {args.force}")
+    if args.robot_ip:
+        from ..deploy.franka import _pylibfranka
+
+        _pylibfranka()  # one line (ValueError) before anything is built
     d_file = gainsfile.load(args.gains)
-    ctrl = Controller.from_gains(args.gains, limits=not args.no_limits)
+    if args.franka or args.robot_ip:
+        return _franka(args, d_file)
+    ctrl = Controller.from_gains(args.gains, limits=not args.no_limits, law=args.law)
     rb = robots.get(d_file["robot"])
     st = rb.stiffness
     direction = np.asarray(AXES[d_file.get("axis") or st.axis], float)
@@ -70,13 +103,14 @@ def cmd_deploy(args) -> int:
             * args.force
             * (math.tanh(st.steepness * (t - st.t_on)) - math.tanh(st.steepness * (t - st.t_off)))
         )
+        F = f * direction
         t0 = time.perf_counter_ns()
-        tau = ctrl.step(t, d.qpos, d.qvel)
+        tau = ctrl.step(t, d.qpos, d.qvel, F)
         lat[i] = (time.perf_counter_ns() - t0) / 1e3
         faults += ctrl.fault is not None
         e_max = max(e_max, float(np.abs(ctrl.e).max()))
         d.ctrl[:] = tau
-        d.qfrc_applied[:] = J.T @ (f * direction)
+        d.qfrc_applied[:] = J.T @ F
         mujoco.mj_step(m, d)
         if not args.no_pace:
             t_next += ctrl.dt
@@ -101,6 +135,7 @@ def cmd_deploy(args) -> int:
         "max_abs_e_m": e_max,
         "faults": faults,
         "limits": not args.no_limits,
+        "law": args.law,
     }
     if args.json:
         print(dumps(out))
@@ -113,4 +148,85 @@ def cmd_deploy(args) -> int:
             + (f"; {overrun} overruns" if not args.no_pace else "")
         )
         print(f"max |e_i| {e_max:.3e} m under a {args.force:g} N pulse; {faults} faulted steps")
+    return 0
+
+
+def _franka(args, d_file) -> int:
+    """--franka / --robot-ip: the Franka adapter's callback, in simulation or on the arm."""
+    import math
+
+    import numpy as np
+
+    from .. import robots
+    from ..core.types import AXES
+    from ..deploy.franka import (
+        FrankaAdapter,
+        SimFrankaRobot,
+        SimTorques,
+        control_loop,
+        run_real,
+    )
+
+    if d_file["robot"] != "panda":
+        raise ValueError(
+            f"--franka: {args.gains} holds gains of robot {d_file['robot']!r}; the Franka "
+            "adapter drives the Panda"
+        )
+    lim = not args.no_limits
+    adapter = FrankaAdapter.from_gains(args.gains, law=args.law, limit_rate=lim, saturate=lim)
+    dt = adapter.ctrl.dt
+    lat = np.full(int(round(args.duration / dt)) + 2, np.nan)
+    if args.robot_ip:
+        n = run_real(adapter, args.robot_ip, args.duration, lat)
+        overruns, target = None, f"Franka arm at {args.robot_ip}"
+    else:
+        st = robots.get("panda").stiffness
+        direction = np.asarray(AXES[d_file.get("axis") or st.axis], float)
+        s, A = st.steepness, args.force
+
+        def force(t, p):
+            return (
+                0.5 * A * (math.tanh(s * (t - st.t_on)) - math.tanh(s * (t - st.t_off)))
+            ) * direction
+
+        robot = SimFrankaRobot("panda", dt=dt, force=force, pace=not args.no_pace)
+        n = control_loop(adapter, robot, SimTorques, args.duration, lat)
+        overruns = robot.overruns if not args.no_pace else None
+        target = "SimFrankaRobot (MuJoCo C plant, " + ("paced)" if not args.no_pace else "unpaced)")
+    lat = lat[: min(n, len(lat))]
+    out = {
+        "robot": "panda",
+        "gains": str(args.gains),
+        "adapter": "franka",
+        "target": "real" if args.robot_ip else "sim",
+        "steps": n,
+        "period_us": dt * 1e6,
+        "latency_us": {
+            "median": float(np.median(lat)),
+            "p99": float(np.percentile(lat, 99)),
+            "max": float(lat.max()),
+        },
+        "overruns": overruns,
+        "max_abs_e_m": adapter.max_abs_e,
+        "faults": adapter.faults,
+        "rate_limited_periods": adapter.rate_limited_periods,
+        "saturated_periods": adapter.saturated_periods,
+        "limits": lim,
+        "law": args.law,
+    }
+    if args.json:
+        print(dumps(out))
+    else:
+        lt = out["latency_us"]
+        print(
+            f"panda via the Franka adapter: {n:,} periods of {dt * 1e3:g} ms against {target}; "
+            f"callback median {lt['median']:.1f} us, p99 {lt['p99']:.1f} us, "
+            f"max {lt['max']:.1f} us" + (f"; {overruns} overruns" if overruns is not None else "")
+        )
+        print(
+            f"max |e_i| {adapter.max_abs_e:.3e} m"
+            + (f" under a {args.force:g} N pulse" if not args.robot_ip else "")
+            + f"; {adapter.faults} faulted, {adapter.rate_limited_periods} rate-limited, "
+            f"{adapter.saturated_periods} saturated periods"
+        )
     return 0
