@@ -198,6 +198,19 @@ def test_robot_ip_runs_the_callback_through_pylibfrankas_interface(panda_gains, 
     assert made == [("172.16.0.2", "enforce")]
     assert out["target"] == "real" and out["steps"] == 200 and out["faults"] == 0
     assert out["max_abs_e_m"] < 1e-9  # held its start at rest
+    # pylibfranka's own errors (here: no FCI at that address) are one line too
+    refused = type("NetworkException", (RuntimeError,), {"__module__": "pylibfranka._pylibfranka"})
+
+    def no_fci(host, cfg):
+        raise refused("libfranka: Connection to FCI refused. Please install FCI feature or\n"
+                      "enable FCI mode in Desk.")  # fmt: skip
+
+    fake.Robot = no_fci
+    err = _one_line_error(argv, capsys)
+    assert err.endswith(
+        "--robot-ip 172.16.0.2: NetworkException: libfranka: Connection to FCI refused. "
+        "Please install FCI feature or enable FCI mode in Desk."
+    )
 
 
 def test_cli_sim_franka_prints_latency(panda_gains, tmp_path, capsys):

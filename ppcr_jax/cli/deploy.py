@@ -177,7 +177,13 @@ def _franka(args, d_file) -> int:
     dt = adapter.ctrl.dt
     lat = np.full(int(round(args.duration / dt)) + 2, np.nan)
     if args.robot_ip:
-        n = run_real(adapter, args.robot_ip, args.duration, lat)
+        try:
+            n = run_real(adapter, args.robot_ip, args.duration, lat)
+        except Exception as exc:  # libfranka's (network, reflex, realtime): one line
+            if not type(exc).__module__.startswith("pylibfranka"):
+                raise
+            msg = " ".join(str(exc).split())
+            raise ValueError(f"--robot-ip {args.robot_ip}: {type(exc).__name__}: {msg}") from None
         overruns, target = None, f"Franka arm at {args.robot_ip}"
     else:
         st = robots.get("panda").stiffness
