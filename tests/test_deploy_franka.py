@@ -128,6 +128,14 @@ def test_the_adapters_rate_limit_on_a_step_of_the_demand(panda_gains):
     prev = np.linspace(-1.0, 1.0, 7)
     got = lim.callback(_state(q0 + 0.05, np.zeros(7), prev), 1e-3)
     assert np.all(np.abs(got - prev) <= STEP_NM + 1e-12)
+    # the adapter's scalar output stage is the numpy limit_rate / lowpass, bit for bit
+    filt = FrankaAdapter.from_gains(panda_gains, saturate=False, cutoff_frequency=100.0)
+    filt.hold_at(q0)
+    want = free.callback(_state(q0 + 0.05, np.zeros(7)), 1e-3).copy()
+    got = filt.callback(_state(q0 + 0.05, np.zeros(7), prev), 1e-3)  # at free's t
+    ref, tmp = np.zeros(7), np.zeros(7)
+    limit_rate(lowpass(want, prev, tmp, 100.0), prev, ref)
+    np.testing.assert_array_equal(got, ref)
 
 
 def test_non_finite_state_gives_the_hold_command_and_a_flag(panda_gains):

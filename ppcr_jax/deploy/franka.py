@@ -135,9 +135,10 @@ class FrankaAdapter:
         self.cutoff = cutoff_frequency
         lim = robots.limits(controller.robot)
         self.tau_max = None if (not saturate or lim.tau_max is None) else np.asarray(lim.tau_max)
+        self._tau_max = None if self.tau_max is None else self.tau_max.tolist()
         self.t = 0.0
         self.sent = np.zeros(7)
-        self._target, self._last, self._out, self._tmp = (np.zeros(7) for _ in range(4))
+        self._out = np.zeros(7)
         self._fext = np.zeros(3)
         self.fault = None
         self.rate_limited = self.saturated = False
@@ -167,18 +168,22 @@ class FrankaAdapter:
         """The torque to send (7,) [N·m] for a pylibfranka ``RobotState`` (or anything with
         its fields q, dq, tau_J_d and O_F_ext_hat_K) after ``period`` (a ``Duration`` or
         seconds; 0 at the first call). τ − G_ours(q), saturated and rate-limited; the
-        returned array is reused by the next call. Never raises."""
+        returned array is reused by the next call. Never raises.
+
+        The output stage runs on the 7 joints as Python floats (a dozen tiny numpy calls
+        cost ~30 µs; the loop ~5 µs), with ``limit_rate``'s and ``lowpass``'s arithmetic
+        operation for operation (tests/test_deploy_franka.py compares them)."""
         self.calls += 1
         self.fault = None
-        target, last, out = self._target, self._last, self._out
         self.saturated = False
+        last = self.sent.tolist()
+        target = [0.0] * 7
         try:
-            last[:] = self.sent
             tjd = getattr(state, "tau_J_d", None)  # what the robot received last
             if tjd is not None:
-                np.copyto(self._tmp, tjd)
-                if np.all(np.isfinite(self._tmp)):
-                    last[:] = self._tmp
+                v = [float(x) for x in tjd]
+                if len(v) == 7 and all(map(math.isfinite, v)):
+                    last = v
             dt = _seconds(period)
             if not (math.isfinite(dt) and dt >= 0.0):
                 raise ValueError(f"non-finite or negative period {dt}")
@@ -195,30 +200,41 @@ class FrankaAdapter:
             if self.fault is None:
                 e = c.e
                 self.max_abs_e = max(self.max_abs_e, abs(e[0]), abs(e[1]), abs(e[2]))
-                target[:] = tau
-                if self.tau_max is not None:
-                    self.saturated = bool(np.any(np.abs(target) > self.tau_max))
-                    np.clip(target, -self.tau_max, self.tau_max, out=target)
-                # libfranka adds the arm's gravity: send τ − G (the G the law's τ holds)
-                if c.g_scale == 1.0:
-                    target -= c.G
-                else:
-                    target -= c.g_scale * c.G
-            else:  # the hold command G(q_good) less the same G: ask for no torque
-                target[:] = 0.0
-            if not np.all(np.isfinite(target)):
-                self.fault = "non-finite command"
-                target[:] = 0.0
+                # saturate τ, then send τ − G: libfranka adds the arm's gravity (G: the
+                # g_scale·G the law's τ holds)
+                tm, gs, G, tl = self._tau_max, c.g_scale, c.G.tolist(), tau.tolist()
+                for j in range(7):
+                    x = tl[j]
+                    if tm is not None:
+                        if x > tm[j]:
+                            x, self.saturated = tm[j], True
+                        elif x < -tm[j]:
+                            x, self.saturated = -tm[j], True
+                    target[j] = x - gs * G[j]
+                if not all(map(math.isfinite, target)):
+                    self.fault = "non-finite command"
+                    target = [0.0] * 7
+            # else: the hold command G(q_good) less the same G: ask for no torque (0)
         except Exception as exc:  # never raise inside the 1 kHz loop
             self.fault = f"{type(exc).__name__}: {exc}"
-            target[:] = 0.0
-        if not np.all(np.isfinite(last)):
-            last[:] = 0.0
-        if self.cutoff is not None:
-            lowpass(target, last, self._tmp, self.cutoff)
-            target[:] = self._tmp
+            target = [0.0] * 7
+        if not all(map(math.isfinite, last)):
+            last = [0.0] * 7
+        if self.cutoff is not None:  # franka::lowpassFilter about the last command
+            g = K_DELTA_T / (K_DELTA_T + 1.0 / (2.0 * math.pi * self.cutoff))
+            target = [g * x + (1.0 - g) * y for x, y in zip(target, last, strict=True)]
+        self.rate_limited = False
+        if self.limit:  # franka::limitRate(kMaxTorqueRate, target, last)
+            r = MAX_TORQUE_RATE
+            for j in range(7):
+                dx = (target[j] - last[j]) / K_DELTA_T
+                if dx > r:
+                    dx, self.rate_limited = r, True
+                elif dx < -r:
+                    dx, self.rate_limited = -r, True
+                target[j] = dx * K_DELTA_T + last[j]
+        out = self._out
         out[:] = target
-        self.rate_limited = self.limit and limit_rate(target, last, out)
         self.sent[:] = out
         self.faults += self.fault is not None
         self.rate_limited_periods += self.rate_limited
