@@ -243,3 +243,24 @@ def test_cli_sim_franka_prints_latency(panda_gains, tmp_path, capsys):
         (["--gains", str(panda_gains), "--sim", "--robot-ip", "h"], "not both"),
     ):
         assert words in _one_line_error(["deploy", *bad], capsys)
+
+
+def test_the_limiter_holds_libfrankas_rate_where_the_law_jumps(panda_gains):
+    """40 N on the Panda (reaction mode): where ξ crosses ±1 the law's h'(ξ) jumps and so
+    does M q̈_r (unlimited: 87 N·m in one period, measured); the sent torque never changes
+    by more than libfranka's step."""
+    rb = robots.get("panda")
+    params = replace(rb.params(), **{"impact.amplitude": 40.0})
+    adapter = FrankaAdapter.from_gains(panda_gains)
+    sim = SimFrankaRobot(force=lambda t, p: _pulse(t, params.impact), pace=False)
+    sent = []
+
+    class Log:
+        def __init__(self, tau_J):
+            sent.append(np.array(tau_J))
+            self.tau_J, self.motion_finished = tau_J, False
+
+    control_loop(adapter, sim, Log, rb.stiffness.duration)
+    steps = np.abs(np.diff(np.asarray(sent), axis=0))
+    assert adapter.rate_limited_periods > 10 and adapter.faults == 0
+    assert steps.max() <= STEP_NM + 1e-12

@@ -31,6 +31,14 @@ the arm checks (``controller_torque_discontinuity``); pylibfranka's active contr
 applies neither this limiter nor libfranka's optional low-pass (``cutoff_frequency``:
 offered here too, off by default, ``franka::lowpassFilter``).
 
+The limit binds in reaction mode: where ξ crosses ±1, h'(ξ) jumps and so does M q̈_r.
+Measured on ``SimFrankaRobot`` with the Panda's default gains and a 40 N stiffness-test
+pulse: the unlimited law asks for steps of up to 87 N·m in one period (37 N·m where ξ
+re-enters the funnel at ≈ 2 s, after which it holds again); with the limiter the loop
+does not re-enter but settles into a limit cycle (|ξ| up to 4.6, 2.8 mm peak to peak in
+x, 15-20 % of the periods limited, still at 6 s). At 20 N (inside the funnel) it never
+binds. Gains for a Franka arm should be checked against this on ``--sim --franka``.
+
 Faults: a non-finite q or dq (or period) gives the controller's hold command — G at the
 last finite q, no motion asked — whose gravity-free part is zero: the adapter ramps the
 sent torque to 0 (the arm holds itself against gravity) at the rate limit, sets ``fault``
