@@ -31,15 +31,24 @@ jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
 HARNESS_PREFIXES = ("XLA_", "JAX_", "PPCR_", "PYTEST_", "MPLBACKEND")
 
 
+# The one input every subprocess gets: the tests' compilation cache (a documented setting
+# of the package, ``runtime``; where compiled programs are stored changes no result). A CLI
+# program that one test's ``ppcr`` compiled is then loaded by the next test's ``ppcr`` (and
+# by the README's blocks and the notebooks) instead of being compiled again in every
+# subprocess, and nothing is written to the user's ``~/.cache``.
+SHARED_INPUTS = {"PPCR_JAX_CACHE": os.environ["PPCR_JAX_CACHE"]}
+
+
 @pytest.fixture
 def user_env():
     """``make(**inputs)``: a clean environment for a subprocess that must run as a user's
     would (a notebook kernel, a README snippet): the environment the tests started with, minus
-    ``HARNESS_PREFIXES`` and everything set above (XLA_FLAGS, PPCR_JAX_CACHE), plus exactly the
-    given inputs."""
+    ``HARNESS_PREFIXES`` and everything set above (XLA_FLAGS), plus ``SHARED_INPUTS`` (the
+    compilation cache's folder) and exactly the given inputs."""
 
     def make(**inputs: str) -> dict[str, str]:
         env = {k: v for k, v in _STARTED_WITH.items() if not k.startswith(HARNESS_PREFIXES)}
+        env.update(SHARED_INPUTS)
         env.update(inputs)
         return env
 

@@ -207,21 +207,14 @@ def test_output_checks_find_their_blocks():
     assert list(claims(api).values()) == [["0.323", "0.677"]], claims(api)
 
 
-@pytest.fixture(scope="module")
-def readme_cache(tmp_path_factory):
-    """One compilation cache for all blocks (read by ``ppcr``), so later blocks reuse what
-    earlier ones compiled and nothing is written to the user's ``~/.cache``."""
-    return str(tmp_path_factory.mktemp("readme-jax-cache"))
-
-
 @pytest.mark.parametrize(
     "block",
     [pytest.param(b, marks=pytest.mark.skip(reason=NO_TEST)) if b.no_test else b for b in RUNNABLE],
     ids=[b.id for b in RUNNABLE],
 )
-def test_readme_block_runs(block, tmp_path, user_env, readme_cache):
+def test_readme_block_runs(block, tmp_path, user_env):
     bindir = os.path.dirname(sys.executable)  # the venv's bin, not resolved past its symlink
-    env = user_env(PPCR_JAX_CACHE=readme_cache)
+    env = user_env()  # with the tests' compilation cache (conftest.SHARED_INPUTS)
     env["PATH"] = bindir + os.pathsep + env.get("PATH", "")
     if block.lang == "python":
         script = tmp_path / "block.py"
