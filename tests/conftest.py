@@ -39,17 +39,19 @@ HARNESS_PREFIXES = ("XLA_", "JAX_", "PPCR_", "PYTEST_", "MPLBACKEND")
 SHARED_INPUTS = {"PPCR_JAX_CACHE": os.environ["PPCR_JAX_CACHE"]}
 
 
+def user_environment(**inputs: str) -> dict[str, str]:
+    """A clean environment for a subprocess that must run as a user's would (``ppcr``, a
+    notebook kernel, a README snippet): the environment the tests started with, minus
+    ``HARNESS_PREFIXES`` and everything set above (XLA_FLAGS), plus ``SHARED_INPUTS`` (the
+    compilation cache's folder) and exactly the given inputs. ``ppcr_cli.run_ppcr`` uses it
+    by default."""
+    env = {k: v for k, v in _STARTED_WITH.items() if not k.startswith(HARNESS_PREFIXES)}
+    env.update(SHARED_INPUTS)
+    env.update(inputs)
+    return env
+
+
 @pytest.fixture
 def user_env():
-    """``make(**inputs)``: a clean environment for a subprocess that must run as a user's
-    would (a notebook kernel, a README snippet): the environment the tests started with, minus
-    ``HARNESS_PREFIXES`` and everything set above (XLA_FLAGS), plus ``SHARED_INPUTS`` (the
-    compilation cache's folder) and exactly the given inputs."""
-
-    def make(**inputs: str) -> dict[str, str]:
-        env = {k: v for k, v in _STARTED_WITH.items() if not k.startswith(HARNESS_PREFIXES)}
-        env.update(SHARED_INPUTS)
-        env.update(inputs)
-        return env
-
-    return make
+    """``make(**inputs)``: ``user_environment`` as a fixture."""
+    return user_environment

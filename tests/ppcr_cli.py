@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import subprocess
 import sys
 
@@ -11,12 +10,15 @@ DEFAULT_TIMEOUT_S = 900  # a Panda tune with its report, on a loaded 2-core mach
 
 def run_ppcr(*argv: str, env=None, cwd=None, timeout: float = DEFAULT_TIMEOUT_S):
     """``subprocess.CompletedProcess`` of ``ppcr ARGV`` (text output captured); ``env``
-    defaults to this process's environment (pass ``user_env()`` for a user's)."""
+    defaults to a user's environment (``conftest.user_environment()``: the one every
+    subprocess of the tests gets)."""
+    from conftest import user_environment
+
     return subprocess.run(
         [sys.executable, "-m", "ppcr_jax.cli", *argv],
         capture_output=True,
         text=True,
-        env=dict(os.environ) if env is None else env,
+        env=user_environment() if env is None else env,
         cwd=cwd,
         timeout=timeout,
     )
