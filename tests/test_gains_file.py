@@ -203,3 +203,27 @@ def test_panda_hand_case(tmp_path, user_env):
     assert {"safety.md", "safety.json", "safety_force.png"} <= {p.name for p in report.iterdir()}
     table = json.loads((report / "safety.json").read_text())["speed_table"]
     assert len([r for r in table if r["F_T_N"]]) >= 3
+
+
+def test_a_robust_tunes_file_carries_the_plants_verdict(tmp_path):
+    """``save_gains`` of a robust tune (``ppcr tune --plant --save``) keeps the plants'
+    verdict: ``robust`` as given and ``feasible`` from it, not the last nominal round's."""
+    from ppcr_jax.core import gainsfile
+    from ppcr_jax.tuning import make_problem
+    from ppcr_jax.tuning.safety import save_gains
+
+    problem = make_problem(20.0, 650.0, robot="arm3")
+    g = {"k": 0.2, "ks": 0.5, "rho_inf": 1e-3, "kv": 1.0, "l": 20.0, "rho0": 3e-3}
+    robust = {"feasible": True, "quantile": 0.95, "plant_spec": {"payload": [0.0, 0.2]}}
+    nominal = {
+        "gains": g,
+        "targets": {"threshold_N": 20.0, "K_reaction_N_per_m": 650.0, "f_ref_N": 40.0},
+        "achieved": {"threshold_N": 27.0, "K_reaction_N_per_m": 600.0},
+        "feasible": False,  # the nominal round at the moved goals
+        "robust": robust,
+    }
+    path = save_gains(tmp_path / "g.json", problem, nominal)
+    d = gainsfile.load(path)
+    assert d["robust"] == robust
+    assert d["feasible"] is True
+    assert d["achieved"] == nominal["achieved"]

@@ -8,7 +8,10 @@ Format ``ppcr-gains/1``: ``robot`` (a registered name) or ``robot_file`` ({urdf 
 (a scale on the robot's K_v pattern), l [1/s], rho0 [m]}; ``kv_vector`` (K_v's diagonal
 [N·m·s/rad]); ``targets``, ``achieved``, ``feasible``, ``binding_constraints``,
 ``margins``; ``safety`` (the region tuning, or null); ``strategy`` (Remark 5's
-post-impact strategy {name, t_p, t_s, d_r, t_r, t_n}, or null). No JAX, no MuJoCo here.
+post-impact strategy {name, t_p, t_s, d_r, t_r, t_n}, or null); ``robust`` (only from a
+robust tune, ``ppcr tune --plant``: the plants' verdict, statistics and spec; ``feasible``
+is then theirs, ``achieved`` the last round's nominal tune on the model). No JAX, no
+MuJoCo here.
 """
 
 from __future__ import annotations

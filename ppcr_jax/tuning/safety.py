@@ -474,6 +474,14 @@ def save_gains(path, problem: Problem, result_dict: dict, robot_source: dict | N
         "safety": result_dict.get("safety"),
         "strategy": (result_dict.get("safety") or {}).get("strategy"),
     }
+    robust = result_dict.get("robust")
+    if robust is not None:
+        # a robust tune (``ppcr tune --plant``): ``achieved`` stays what the last round's
+        # nominal tune reached on the model (at its moved goals); the verdict is the
+        # plants' (their statistics, the spec, the binding constraint in ``robust``), so
+        # ``feasible`` is theirs.
+        d["robust"] = robust
+        d["feasible"] = bool(robust.get("feasible", False))
     try:
         with open(path, "w") as f:
             f.write(jsonio.dumps(d, indent=1) + "\n")
