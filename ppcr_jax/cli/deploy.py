@@ -126,11 +126,7 @@ def cmd_deploy(args) -> int:
         "gains": str(args.gains),
         "steps": n,
         "period_us": ctrl.dt * 1e6,
-        "latency_us": {
-            "median": float(np.median(lat)),
-            "p99": float(np.percentile(lat, 99)),
-            "max": float(lat.max()),
-        },
+        "latency_us": _latency_us(lat),
         "overruns": overrun if not args.no_pace else None,
         "max_abs_e_m": e_max,
         "faults": faults,
@@ -149,6 +145,17 @@ def cmd_deploy(args) -> int:
         )
         print(f"max |e_i| {e_max:.3e} m under a {args.force:g} N pulse; {faults} faulted steps")
     return 0
+
+
+def _latency_us(lat) -> dict:
+    """Median, p99 and max of the step latencies ``lat`` [µs]."""
+    import numpy as np
+
+    return {
+        "median": float(np.median(lat)),
+        "p99": float(np.percentile(lat, 99)),
+        "max": float(lat.max()),
+    }
 
 
 def _franka(args, d_file) -> int:
@@ -207,11 +214,7 @@ def _franka(args, d_file) -> int:
         "target": "real" if args.robot_ip else "sim",
         "steps": n,
         "period_us": dt * 1e6,
-        "latency_us": {
-            "median": float(np.median(lat)),
-            "p99": float(np.percentile(lat, 99)),
-            "max": float(lat.max()),
-        },
+        "latency_us": _latency_us(lat),
         "overruns": overruns,
         "max_abs_e_m": adapter.max_abs_e,
         "faults": adapter.faults,
