@@ -147,6 +147,28 @@ def test_excite_stays_inside_the_ranges_and_speeds(tmp_path, capsys):
     assert np.all(np.ptp(q, axis=0) > 0.05)  # every joint moves
 
 
+def test_excitation_is_the_best_conditioned_candidate():
+    """``optimised_trajectory`` returns the draw of its reported seed, and no other
+    candidate's problem (rebuilt here, its condition from numpy's ``cond`` of the
+    unit-column matrix) is better conditioned."""
+    from ppcr_jax.ident import excite
+    from ppcr_jax.ident.fit import design
+
+    rb = robots.get("panda")
+    m = rb.load()
+    t = np.arange(5000) * 1e-3
+    q, dq, ddq, info = excite.optimised_trajectory(rb, t, candidates=4, seed=3)
+    np.testing.assert_array_equal(q, excite.fourier_trajectory(rb, t, seed=info["seed"])[0])
+    pick = np.unique(np.linspace(0, t.size - 1, excite.CONDITION_SAMPLES).astype(int))
+    conds = []
+    for s in range(3, 7):
+        qs, dqs, ddqs = excite.fourier_trajectory(rb, t, seed=s)
+        _, A, _ = design(rb, m, qs[pick], dqs[pick], ddqs[pick], ("payload", "friction"))
+        conds.append(np.linalg.cond(A / np.linalg.norm(A, axis=0)))
+    assert info["seed"] == 3 + int(np.argmin(conds))
+    np.testing.assert_allclose(info["conditions"], conds, rtol=1e-9)
+
+
 def _write_bag(folder, log, names, topic="/joint_states"):
     """The log as sensor_msgs/JointState on ``topic`` of a rosbag2 (sqlite3) folder,
     written with rosbags (the joints in reverse order, to exercise the name matching)."""

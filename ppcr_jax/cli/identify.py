@@ -39,6 +39,13 @@ def add_parser(sub) -> None:
     e.add_argument("--duration", type=float, default=20.0, help="[s] (20)")
     e.add_argument("--dt", type=float, default=1e-3, help="sample period [s] (0.001)")
     e.add_argument("--seed", type=int, default=0, help="the coefficients' seed")
+    e.add_argument(
+        "--candidates",
+        type=int,
+        default=16,
+        help="draws (seeds seed..seed+N-1) of which the best-conditioned is written (16; 1: "
+        "the seed's draw)",
+    )
     e.add_argument("--out", metavar="FILE", required=True, help="the CSV to write")
     e.set_defaults(func=cmd_excite)
 
@@ -98,15 +105,17 @@ def cmd_excite(args) -> int:
     import numpy as np
 
     from .. import robots
-    from ..ident.excite import fourier_trajectory
+    from ..ident.excite import optimised_trajectory
 
+    if not (isinstance(args.candidates, int) and args.candidates >= 1):
+        raise ValueError(f"--candidates must be a whole number >= 1, got {args.candidates}")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     if not (math.isfinite(args.dt) and args.dt > 0):
         raise ValueError(f"--dt must be > 0 s, got {args.dt}")
     rb = robots.get(resolve_robot(args, args.dt))
     t = np.arange(int(round(args.duration / args.dt))) * args.dt
-    q, dq, ddq = fourier_trajectory(rb, t, seed=args.seed)
+    q, dq, ddq, info = optimised_trajectory(rb, t, candidates=args.candidates, seed=args.seed)
     n = q.shape[1]
     cols = ["t"] + [f"{p}{k + 1}" for p in ("q", "dq", "ddq") for k in range(n)]
     try:
@@ -114,5 +123,9 @@ def cmd_excite(args) -> int:
                    header=",".join(cols), comments="", fmt="%.12g")  # fmt: skip
     except OSError as exc:
         raise ValueError(f"--out: cannot write {args.out}: {exc.strerror}") from None
-    print(f"wrote {args.out}: {t.size} samples of {rb.name}'s excitation ({args.duration:g} s)")
+    print(
+        f"wrote {args.out}: {t.size} samples of {rb.name}'s excitation ({args.duration:g} s; "
+        f"seed {info['seed']}, the best-conditioned of {args.candidates}: condition "
+        f"{info['condition']:.3g}, worst {max(info['conditions']):.3g})"
+    )
     return 0

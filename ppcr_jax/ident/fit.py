@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-__all__ = ["FITS", "Identification", "identify"]
+__all__ = ["FITS", "Identification", "condition", "design", "identify"]
 
 FITS = ("payload", "friction", "delay")
 CUTOFF_HZ = 10.0  # the low-pass of q and τ before differentiating (excitation ≤ 0.5 Hz)
@@ -133,6 +133,49 @@ def _regressor(m, d, sid, q, dq, ddq, Jp, Jr, Jpd, Jrd):
     return id0, Y
 
 
+def design(rb, m, q, dq, ddq, fit=FITS, friction_width: float | None = None):
+    """The identification problem at S samples (q, dq, ddq (S, n)) of ``rb`` (a
+    ``Robot``; ``m`` its ``MjModel``): (ID₀ (S, n) [N·m], A (S·n, p), the p column names)
+    for the unknowns of ``fit`` (the payload's ten parameters, then f_v and f_c per joint)."""
+    import mujoco
+
+    from ..core.plant import FRICTION_WIDTH
+
+    w_f = FRICTION_WIDTH if friction_width is None else float(friction_width)
+    S, n = q.shape
+    d = mujoco.MjData(m)
+    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
+    Jp, Jr, Jpd, Jrd = (np.zeros((3, n)) for _ in range(4))
+    ID0 = np.zeros((S, n))
+    Yp = np.zeros((S, n, 10))
+    for k in range(S):
+        ID0[k], Yp[k] = _regressor(m, d, sid, q[k], dq[k], ddq[k], Jp, Jr, Jpd, Jrd)
+    blocks, names = [], []
+    if "payload" in fit:
+        blocks.append(Yp)
+        names += ["m", "mcx", "mcy", "mcz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"]
+    if "friction" in fit:
+        V = np.zeros((S, n, n))
+        C = np.zeros((S, n, n))
+        r = np.arange(n)
+        V[:, r, r] = dq
+        C[:, r, r] = np.tanh(dq / w_f)
+        blocks += [V, C]
+        names += [f"fv{j + 1}" for j in range(n)] + [f"fc{j + 1}" for j in range(n)]
+    return ID0, np.concatenate(blocks, axis=2).reshape(S * n, -1), names
+
+
+def condition(A) -> float:
+    """The condition number of the identification problem ``A`` with its columns scaled
+    to unit norm (so that the unknowns' units do not enter): σ_max/σ_min; inf if a column
+    is zero or the columns are dependent."""
+    norms = np.linalg.norm(A, axis=0)
+    if not np.all(norms > 0):
+        return math.inf
+    sv = np.linalg.svd(A / norms, compute_uv=False)
+    return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
+
+
 def identify(
     robot,
     log,
@@ -147,7 +190,6 @@ def identify(
     """Fit ``fit`` (a subset of ``FITS``) of ``robot``'s plant to ``log`` (a checked
     ``logs.Log``). See the module docstring. Raises ``ValueError`` naming what is wrong
     (an unknown fit key, a log that does not excite what is asked)."""
-    import mujoco
 
     from .. import robots
     from ..core.plant import FRICTION_WIDTH
@@ -179,28 +221,9 @@ def identify(
     idx = np.arange(edge, log.t.size - edge, max(int(decimate), 1))
     if idx.size < 50:
         raise ValueError(f"{log.source}: too short once the filter's edges are dropped")
-    d = mujoco.MjData(m)
-    sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
-    Jp, Jr, Jpd, Jrd = (np.zeros((3, n)) for _ in range(4))
-    ID0 = np.zeros((idx.size, n))
-    Yp = np.zeros((idx.size, n, 10))
-    for k, i in enumerate(idx):
-        ID0[k], Yp[k] = _regressor(m, d, sid, qf[i], dqf[i], ddqf[i], Jp, Jr, Jpd, Jrd)
+    ID0, A, names = design(rb, m, qf[idx], dqf[idx], ddqf[idx], fit, w_f)
     if progress:
         progress(f"regressor: {idx.size} samples x {n} joints")
-    blocks, names = [], []
-    if "payload" in fit:
-        blocks.append(Yp)
-        names += ["m", "mcx", "mcy", "mcz", "Ixx", "Iyy", "Izz", "Ixy", "Ixz", "Iyz"]
-    if "friction" in fit:
-        V = np.zeros((idx.size, n, n))
-        C = np.zeros((idx.size, n, n))
-        r = np.arange(n)
-        V[:, r, r] = dqf[idx]
-        C[:, r, r] = np.tanh(dqf[idx] / w_f)
-        blocks += [V, C]
-        names += [f"fv{j + 1}" for j in range(n)] + [f"fc{j + 1}" for j in range(n)]
-    A = np.concatenate(blocks, axis=2).reshape(idx.size * n, -1)
     delays = range(max_delay + 1) if "delay" in fit else (0,)
     best = None
     rss = {}
