@@ -89,6 +89,8 @@ def test_lwr4plus_payload_and_delay_from_a_20s_log():
     assert np.linalg.norm(res.payload_com - PAYLOAD["payload_com"]) <= COM_TOL_M
     # Coulomb on joints 1-6 (joint 7: see the README; measured −47 %)
     np.testing.assert_allclose(res.coulomb[:6], P.coulomb[:6], rtol=FRICTION_REL)
+    # ... and joint 7 is named: its simulated joint chatters, which the model cannot fit
+    assert any(u.startswith("joint(s) 7: the equation error") for u in res.unidentified)
 
 
 def test_cli_identify_writes_a_plant_file_that_plant_accepts(tmp_path, capsys, panda_fit):

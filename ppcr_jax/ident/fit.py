@@ -23,7 +23,9 @@ every k-th period (the filtered signals are smooth).
 
 The centre of mass is c = mc/m (its standard error by the delta method) and the inertia
 about it I_c = I_o − m(|c|²·1 − c cᵀ). A parameter whose standard error exceeds
-``UNIDENTIFIED_REL`` of its scale is named as not identifiable from this log.
+``UNIDENTIFIED_REL`` of its scale is named as not identifiable from this log, and a joint
+whose equation error is over ``MISFIT_REL`` of its torque is named as not described by
+the model.
 
 Units: kg, m, kg·m², N·m·s/rad, N·m, control periods, s.
 """
@@ -44,6 +46,13 @@ DECIMATE = 5  # keep every 5th period of a 1 kHz log (the filtered signals are s
 EDGE_S = 0.5  # dropped at each end (the zero-phase filter's edge transient)
 UNIDENTIFIED_REL = 0.2  # standard error above 20 % of the scale: not identifiable here
 COM_SCALE_M = 0.05  # the scale a centre-of-mass coordinate's standard error is read on
+VISCOUS_SCALE = 0.02  # [N·m·s/rad] the smallest scale a viscous coefficient is read on
+# A joint whose equation-error RMS exceeds this fraction of its commanded torque's RMS is
+# not described by the model's terms (e.g. a joint that chatters): its friction is named
+# as unreliable. Measured on 20 s logs of the Panda and the LWR4+ with friction and a
+# payload: 0.000-0.017 on every joint but the LWR4+'s 7th (0.318, where the simulated
+# joint chatters and its viscous estimate is off by +630 %).
+MISFIT_REL = 0.1
 
 
 @dataclasses.dataclass
@@ -285,7 +294,23 @@ def identify(
                 f"Coulomb friction of joint(s) {','.join(map(str, bad_j))} is not identifiable "
                 "from this log (they rarely change direction or barely move)"
             )
+        bad_v = [
+            j + 1 for j in range(n) if fv_se[j] > UNIDENTIFIED_REL * max(abs(fv[j]), VISCOUS_SCALE)
+        ]
+        if bad_v:
+            unident.append(
+                f"viscous friction of joint(s) {','.join(map(str, bad_v))} is not identifiable "
+                "from this log (± more than 20 %: their speed is small against their torque)"
+            )
     rms = np.sqrt(np.mean(res.reshape(idx.size, n) ** 2, axis=0))
+    tau_rms = np.sqrt(np.mean(tauf[idx] ** 2, axis=0))
+    misfit = [j + 1 for j in range(n) if rms[j] > MISFIT_REL * max(tau_rms[j], 1e-12)]
+    if misfit:
+        unident.append(
+            f"joint(s) {','.join(map(str, misfit))}: the equation error is over "
+            f"{100 * MISFIT_REL:.0f} % of the torque (RMS) — the model does not describe "
+            "them (a joint that chatters or sticks?); their friction estimates are unreliable"
+        )
     return Identification(
         robot=rb.name,
         fit=fit,
