@@ -44,22 +44,23 @@ def test_payload_regressor_equals_mujoco_c_merged_body(name):
     P = _hidden(name)
     sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
     _, pm = oplant.models(m, P, sid)
-    d, dp = mujoco.MjData(m), mujoco.MjData(pm)
+    dp = mujoco.MjData(pm)
     n = m.nv
-    J = [np.zeros((3, n)) for _ in range(4)]
     # the ten parameters of the payload about the site point, in the site frame
     mass, c = float(P.payload_mass), np.asarray(P.payload_com)
     Ic = np.diag(P.payload_inertia)
     Io = Ic + mass * (c @ c * np.eye(3) - np.outer(c, c))
     pi = np.r_[mass, mass * c, Io[0, 0], Io[1, 1], Io[2, 2], Io[0, 1], Io[0, 2], Io[1, 2]]
     rng = np.random.default_rng(0)
-    for _ in range(5):
-        q = rb.q0 + 0.3 * rng.standard_normal(n)
-        dq, ddq = rng.standard_normal((2, n))
-        id0, Y = fit._regressor(m, d, sid, q, dq, ddq, *J)
-        dp.qpos[:], dp.qvel[:], dp.qacc[:] = q, dq, ddq
+    q = rb.q0 + 0.3 * rng.standard_normal((5, n))
+    dq, ddq = rng.standard_normal((2, 5, n))
+    id0, A, names = fit.design(rb, m, q, dq, ddq, ("payload",))
+    assert names[:4] == ["m", "mcx", "mcy", "mcz"]
+    for k in range(5):
+        dp.qpos[:], dp.qvel[:], dp.qacc[:] = q[k], dq[k], ddq[k]
         mujoco.mj_inverse(pm, dp)
-        np.testing.assert_allclose(id0 + Y @ pi, dp.qfrc_inverse, rtol=0, atol=REGRESSOR_TOL)
+        Y = A.reshape(5, n, -1)[k]
+        np.testing.assert_allclose(id0[k] + Y @ pi, dp.qfrc_inverse, rtol=0, atol=REGRESSOR_TOL)
 
 
 @pytest.fixture(scope="module")
@@ -74,14 +75,29 @@ def test_panda_payload_friction_delay_from_a_20s_log(panda_fit):
     assert abs(res.payload_mass / 1.7 - 1) <= MASS_REL
     assert np.linalg.norm(res.payload_com - PAYLOAD["payload_com"]) <= COM_TOL_M
     np.testing.assert_allclose(res.coulomb, P.coulomb, rtol=FRICTION_REL)
-    # viscous: within 10 % on joints 2-7; joint 1 measured 11 % (its q̇ is the slowest of
-    # the excitation's relative to its Coulomb share)
-    np.testing.assert_allclose(res.viscous[1:], P.viscous[1:], rtol=FRICTION_REL)
-    assert abs(res.viscous[0] / P.viscous[0] - 1) <= 0.2
+    np.testing.assert_allclose(res.viscous, P.viscous, rtol=FRICTION_REL)
     assert res.unidentified == []
 
 
-def test_lwr4plus_payload_and_delay_from_a_20s_log():
+# The LWR4+'s last link has M77 ~ 0.002 kg·m²: with the default smooth-Coulomb width
+# (0.02 rad/s) the hidden plant's explicit friction makes joint 7 chatter
+# (h·c/(w·M77) ~ 12 > 2), a plant the model cannot describe; at 0.1 rad/s it does not.
+NO_CHATTER_WIDTH = 0.1
+
+
+def test_lwr4plus_payload_friction_delay_from_a_20s_log():
+    w = NO_CHATTER_WIDTH
+    P = _hidden("lwr4plus", friction_width=w)
+    log = record.record("lwr4plus", P, duration=20.0)
+    res = identify("lwr4plus", log, max_delay=2, friction_width=w)
+    assert res.delay == 1
+    assert abs(res.payload_mass / 1.7 - 1) <= MASS_REL
+    assert np.linalg.norm(res.payload_com - PAYLOAD["payload_com"]) <= COM_TOL_M
+    np.testing.assert_allclose(res.coulomb, P.coulomb, rtol=FRICTION_REL)
+    np.testing.assert_allclose(res.viscous, P.viscous, rtol=FRICTION_REL)
+
+
+def test_lwr4plus_chattering_joint_is_named():
     P = _hidden("lwr4plus")
     res = identify("lwr4plus", record.record("lwr4plus", P, duration=20.0), max_delay=2)
     assert res.delay == 1

@@ -17,9 +17,14 @@ this and not simulation error through the differentiable simulator: it is linear
 has no starting point to get wrong (the issue's reference stalls at 2.05 kg from a
 centre-of-mass guess of exactly zero), its standard errors are exact for the linear
 model (σ²(AᵀA)⁻¹), and it costs one pass of MuJoCo C per sample; its price is q̈ from the
-log. q̇ and q̈ are the semi-implicit Euler differences of a zero-phase low-pass of q
-(Butterworth, order 4, ``cutoff_hz``), and τ gets the same filter; ``decimate`` keeps
-every k-th period (the filtered signals are smooth).
+log. q̇ and q̈ are the semi-implicit Euler differences of q after a zero-phase low-pass at
+``PRE_CUTOFF_HZ`` (Butterworth, order 4; against the differences' noise only); the
+regressor is evaluated at every ``REGRESSOR_STEP``-th period, and then τ, ID₀ and every
+regressor column pass through the same zero-phase low-pass at ``cutoff_hz`` ("parallel
+filtering": the filter commutes with the linear model, filter(Yθ) = filter(Y)θ, where
+filtering q alone before the nonlinear Y does not — measured: the Panda's viscous
+friction of joint 1 was +11 % that way, within 2.5 % on every joint this way); ``decimate``
+keeps every k-th filtered sample for the solve.
 
 The centre of mass is c = mc/m (its standard error by the delta method) and the inertia
 about it I_c = I_o − m(|c|²·1 − c cᵀ). A parameter whose standard error exceeds
@@ -41,8 +46,10 @@ import numpy as np
 __all__ = ["FITS", "Identification", "condition", "design", "identify"]
 
 FITS = ("payload", "friction", "delay")
-CUTOFF_HZ = 10.0  # the low-pass of q and τ before differentiating (excitation ≤ 0.5 Hz)
-DECIMATE = 5  # keep every 5th period of a 1 kHz log (the filtered signals are smooth)
+CUTOFF_HZ = 10.0  # the parallel low-pass of τ, ID₀ and the regressor (excitation ≤ 0.5 Hz)
+PRE_CUTOFF_HZ = 30.0  # the low-pass of q before it is differentiated (the differences' noise)
+REGRESSOR_STEP = 2  # the regressor at every 2nd period of the log (500 Hz for a 1 kHz log)
+DECIMATE = 3  # then every 3rd of those samples in the solve (the filtered signals are smooth)
 EDGE_S = 0.5  # dropped at each end (the zero-phase filter's edge transient)
 UNIDENTIFIED_REL = 0.2  # standard error above 20 % of the scale: not identifiable here
 COM_SCALE_M = 0.05  # the scale a centre-of-mass coordinate's standard error is read on
@@ -110,38 +117,6 @@ def _lowpass(x, dt, cutoff_hz):
     return sosfiltfilt(sos, x, axis=0)
 
 
-def _skew_apply(w, v):
-    return np.cross(w, v)
-
-
-def _regressor(m, d, sid, q, dq, ddq, Jp, Jr, Jpd, Jrd):
-    """(ID₀ (n,), Y (n, 10)) at one sample (MuJoCo C, nominal model)."""
-    import mujoco
-
-    d.qpos[:], d.qvel[:], d.qacc[:] = q, dq, ddq
-    mujoco.mj_inverse(m, d)
-    id0 = d.qfrc_inverse.copy()
-    mujoco.mj_jacSite(m, d, Jp, Jr, sid)
-    mujoco.mj_jacDot(m, d, Jpd, Jrd, d.site_xpos[sid], m.site_bodyid[sid])
-    w = Jr @ dq
-    wd = Jr @ ddq + Jrd @ dq
-    a = Jp @ ddq + Jpd @ dq - m.opt.gravity
-    R = d.site_xmat[sid].reshape(3, 3)
-    Y = np.zeros((m.nv, 10))
-    Y[:, 0] = Jp.T @ a
-    for k in range(3):
-        mc = R[:, k]
-        f = np.cross(wd, mc) + np.cross(w, np.cross(w, mc))
-        Y[:, 1 + k] = Jp.T @ f + Jr.T @ np.cross(mc, a)
-    basis = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
-    for j, (r, c) in enumerate(basis):
-        E = np.zeros((3, 3))
-        E[r, c] = E[c, r] = 1.0
-        Iw = R @ E @ R.T
-        Y[:, 4 + j] = Jr.T @ (Iw @ wd + np.cross(w, Iw @ w))
-    return id0, Y
-
-
 def design(rb, m, q, dq, ddq, fit=FITS, friction_width: float | None = None):
     """The identification problem at S samples (q, dq, ddq (S, n)) of ``rb`` (a
     ``Robot``; ``m`` its ``MjModel``): (ID₀ (S, n) [N·m], A (S·n, p), the p column names)
@@ -154,11 +129,35 @@ def design(rb, m, q, dq, ddq, fit=FITS, friction_width: float | None = None):
     S, n = q.shape
     d = mujoco.MjData(m)
     sid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, rb.site)
-    Jp, Jr, Jpd, Jrd = (np.zeros((3, n)) for _ in range(4))
+    bid = int(m.site_bodyid[sid])
     ID0 = np.zeros((S, n))
+    Jp, Jr, Jpd, Jrd = (np.zeros((S, 3, n)) for _ in range(4))
+    R = np.zeros((S, 3, 3))
+    for k in range(S):  # MuJoCo C per sample; the regressor's algebra below, vectorised
+        d.qpos[:], d.qvel[:], d.qacc[:] = q[k], dq[k], ddq[k]
+        mujoco.mj_inverse(m, d)
+        ID0[k] = d.qfrc_inverse
+        mujoco.mj_jacSite(m, d, Jp[k], Jr[k], sid)
+        mujoco.mj_jacDot(m, d, Jpd[k], Jrd[k], d.site_xpos[sid], bid)
+        R[k] = d.site_xmat[sid].reshape(3, 3)
+    # the payload's Newton-Euler wrench at the site, linear in (m, m·c, I_o): world frame
+    mv = np.einsum
+    w = mv("sij,sj->si", Jr, dq)
+    wd = mv("sij,sj->si", Jr, ddq) + mv("sij,sj->si", Jrd, dq)
+    a = mv("sij,sj->si", Jp, ddq) + mv("sij,sj->si", Jpd, dq) - m.opt.gravity
     Yp = np.zeros((S, n, 10))
-    for k in range(S):
-        ID0[k], Yp[k] = _regressor(m, d, sid, q[k], dq[k], ddq[k], Jp, Jr, Jpd, Jrd)
+    Yp[:, :, 0] = mv("sij,si->sj", Jp, a)
+    for k in range(3):
+        mc = R[:, :, k]  # the site frame's k-th axis (m·c along it)
+        f = np.cross(wd, mc) + np.cross(w, np.cross(w, mc))
+        Yp[:, :, 1 + k] = mv("sij,si->sj", Jp, f) + mv("sij,si->sj", Jr, np.cross(mc, a))
+    basis = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
+    for j, (r, c) in enumerate(basis):
+        E = np.zeros((3, 3))
+        E[r, c] = E[c, r] = 1.0
+        Iw = mv("sab,bc,sdc->sad", R, E, R)  # R E Rᵀ
+        tq = mv("sab,sb->sa", Iw, wd) + np.cross(w, mv("sab,sb->sa", Iw, w))
+        Yp[:, :, 4 + j] = mv("sij,si->sj", Jr, tq)
     blocks, names = [], []
     if "payload" in fit:
         blocks.append(Yp)
@@ -215,29 +214,41 @@ def identify(
     m = rb.load()
     m.opt.timestep = log.dt
     check(log, int(m.nv))
-    if not 0 < cutoff_hz < 0.5 / log.dt:
-        raise ValueError(f"--cutoff must be in (0, {0.5 / log.dt:g}) Hz, got {cutoff_hz}")
+    step = REGRESSOR_STEP
+    fs = log.dt * step  # the regressor's sample period [s]
+    if not 0 < cutoff_hz < 0.5 / fs:
+        raise ValueError(f"--cutoff must be in (0, {0.5 / fs:g}) Hz, got {cutoff_hz}")
     w_f = FRICTION_WIDTH if friction_width is None else float(friction_width)
     dt, n = log.dt, int(m.nv)
-    qf = _lowpass(log.q, dt, cutoff_hz)
-    tauf = _lowpass(log.tau, dt, cutoff_hz)
-    # semi-implicit Euler: q̇_i = (q_i − q_{i−1})/h, q̈_i = (q̇_{i+1} − q̇_i)/h
+    # q̇, q̈: semi-implicit Euler differences (q̇_i = (q_i − q_{i−1})/h, q̈_i = (q̇_{i+1} −
+    # q̇_i)/h) of q low-passed at PRE_CUTOFF_HZ, only against the differences' noise
+    qf = _lowpass(log.q, dt, min(PRE_CUTOFF_HZ, 0.4 / dt))
     dqf = np.zeros_like(qf)
     dqf[1:] = np.diff(qf, axis=0) / dt
     ddqf = np.zeros_like(qf)
     ddqf[:-1] = np.diff(dqf, axis=0) / dt
-    edge = max(int(round(EDGE_S / dt)), max_delay + 2)
-    idx = np.arange(edge, log.t.size - edge, max(int(decimate), 1))
-    if idx.size < 50:
+    sub = np.arange(0, log.t.size, step)
+    edge = max(int(round(EDGE_S / fs)), max_delay + 2)
+    keep = np.arange(edge, sub.size - edge, max(int(decimate), 1))
+    if keep.size < 50:
         raise ValueError(f"{log.source}: too short once the filter's edges are dropped")
-    ID0, A, names = design(rb, m, qf[idx], dqf[idx], ddqf[idx], fit, w_f)
+    ID0s, As, names = design(rb, m, qf[sub], dqf[sub], ddqf[sub], fit, w_f)
     if progress:
-        progress(f"regressor: {idx.size} samples x {n} joints")
+        progress(f"regressor: {sub.size} samples x {n} joints")
+    # parallel filtering: τ, ID₀ and every regressor column through the same low-pass, so
+    # that filter(Y(q)·θ) = filter(Y(q))·θ holds exactly (filtering q alone and evaluating
+    # the nonlinear Y at it does not commute with the filter on τ: that biased viscous
+    # friction by up to 11 % at 10 Hz on the Panda)
+    S, p_cols = sub.size, As.shape[1]
+    A = _lowpass(As.reshape(S, -1), fs, cutoff_hz).reshape(S, n, p_cols)[keep]
+    A = A.reshape(keep.size * n, p_cols)
+    ID0 = _lowpass(ID0s, fs, cutoff_hz)[keep]
     delays = range(max_delay + 1) if "delay" in fit else (0,)
     best = None
-    rss = {}
+    rss, taus = {}, {}
     for dl in delays:
-        y = (tauf[idx - dl] - ID0).reshape(-1)
+        taus[dl] = _lowpass(log.tau[np.maximum(sub - dl, 0)], fs, cutoff_hz)[keep]
+        y = (taus[dl] - ID0).reshape(-1)
         theta, *_ = np.linalg.lstsq(A, y, rcond=None)
         res = y - A @ theta
         rss[dl] = float(res @ res)
@@ -302,8 +313,8 @@ def identify(
                 f"viscous friction of joint(s) {','.join(map(str, bad_v))} is not identifiable "
                 "from this log (± more than 20 %: their speed is small against their torque)"
             )
-    rms = np.sqrt(np.mean(res.reshape(idx.size, n) ** 2, axis=0))
-    tau_rms = np.sqrt(np.mean(tauf[idx] ** 2, axis=0))
+    rms = np.sqrt(np.mean(res.reshape(keep.size, n) ** 2, axis=0))
+    tau_rms = np.sqrt(np.mean(taus[dl] ** 2, axis=0))
     misfit = [j + 1 for j in range(n) if rms[j] > MISFIT_REL * max(tau_rms[j], 1e-12)]
     if misfit:
         unident.append(
@@ -318,7 +329,7 @@ def identify(
         delay_rss={int(k): v for k, v in rss.items()},
         residual_rms=rms,
         unidentified=unident,
-        samples=int(idx.size),
+        samples=int(keep.size),
         seconds=time.perf_counter() - t0,
         **out,
     )
