@@ -55,3 +55,29 @@ def user_environment(**inputs: str) -> dict[str, str]:
 def user_env():
     """``make(**inputs)``: ``user_environment`` as a fixture."""
     return user_environment
+
+
+# The test files that take longest (seconds of a cold run on the 2-core machine, measured
+# with --durations=0), first: ``--dist loadfile`` hands out whole files in collection
+# order, so a long file collected last would run alone at the end while the other worker
+# idles. Every other file keeps its place after these.
+LONGEST_FIRST = (
+    "test_readme.py",
+    "test_notebooks.py",
+    "test_strategy.py",
+    "test_robustness.py",
+    "test_tuning.py",
+    "test_plant_cli.py",
+    "test_robot_files.py",
+    "test_safety.py",
+    "test_plant.py",
+    "test_robust_tuning.py",
+    "test_gains_file.py",
+    "test_builtin_urdf_robots.py",
+    "test_reproduce.py",
+)
+
+
+def pytest_collection_modifyitems(session, config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda it: rank.get(it.path.name, len(rank)))  # stable: files keep order
