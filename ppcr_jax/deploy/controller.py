@@ -58,15 +58,12 @@ IMPEDANCE_FIELDS = ("kp_high", "kp_low", "delay", "zeta", "contact_threshold")
 
 
 def impedance_defaults(robot) -> dict:
-    """The impedance baselines' gains ``Robot.params()`` gives a robot (without building
-    JAX arrays): K_p before/after the switch = the robot's ``impedance_kp`` [N/m], the
-    switch 0.2 s after the first contact, ζ = 1, contact at ‖F‖ > 0.01 N.
-    (tests/test_deploy.py checks that these equal ``Robot.params().impedance``.)"""
+    """The impedance baselines' gains ``Robot.params()`` gives a robot, as plain floats
+    (``Robot.impedance_defaults``, the one place they are set; tests/test_deploy.py checks
+    them against ``Robot.params().impedance``)."""
     from .. import robots
 
-    rb = robots.get(robot)
-    kp_high, kp_low = (float(v) for v in rb.impedance_kp)
-    return dict(kp_high=kp_high, kp_low=kp_low, delay=0.2, zeta=1.0, contact_threshold=0.01)
+    return robots.get(robot).impedance_defaults()
 
 
 class Controller:

@@ -150,6 +150,14 @@ class Robot:
 
         return site_position(self.load(), self.site, np.asarray(self.q0 if q is None else q))
 
+    def impedance_defaults(self) -> dict:
+        """The impedance baselines' gains ``params()`` uses, as plain floats (what the
+        deployed controller takes without JAX): K_p before/after the switch =
+        ``impedance_kp`` [N/m], the switch 0.2 s after the first contact, ζ = 1, contact at
+        ‖F‖ > 0.01 N."""
+        kp_high, kp_low = (float(v) for v in self.impedance_kp)
+        return dict(kp_high=kp_high, kp_low=kp_low, delay=0.2, zeta=1.0, contact_threshold=0.01)
+
     def params(self, dtype=None, **overrides) -> Params:
         """The robot's default ``Params`` (float ``dtype`` leaves): its gains, K_v, q0,
         nominal task, a ``stiffness.amplitude`` pulse along ``stiffness.axis`` at the
@@ -187,13 +195,7 @@ class Robot:
                 retreat_delay=np.inf,
                 retreat_speed=0.0,
             ),
-            impedance=Impedance(
-                kp_high=self.impedance_kp[0],
-                kp_low=self.impedance_kp[1],
-                delay=0.2,
-                zeta=1.0,
-                contact_threshold=0.01,
-            ),
+            impedance=Impedance(**self.impedance_defaults()),
             damping=float(self.damping),
         )
         params = params._replace(**overrides)
