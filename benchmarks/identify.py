@@ -3,12 +3,13 @@ recorded from hidden MuJoCo C plants (``ident.record``).
 
 Default: the Panda and the LWR4+, payload 1.7 kg at (0.03, −0.02, 0.08) m with principal
 moments (2, 3, 1)e-3 kg·m², viscous 0.02–0.1 N·m·s/rad and Coulomb 0.1–0.5 N·m per joint
-(seeded), a 1-period delay, q noise 1e-5 rad; the LWR4+ once with the default smooth-
-Coulomb width (0.02 rad/s: its joint 7 chatters) and once at 0.1 rad/s.
+(seeded), a 1-period delay, q noise 1e-5 rad, the default smooth-Coulomb width
+(0.02 rad/s; the LWR4+'s light last link, h·c/(w·M₇₇) ≈ 12, sticks since the plant's
+friction slope is implicit) and the LWR4+ once more at 0.1 rad/s.
 
 ``--sweep``: issue 21's range on both arms — payload 0.5 and 3 kg (com (0.03, −0.02,
 0.08) and (−0.02, 0.04, 0.06) m), delay 0 and 2 periods, each plant's friction drawn
-from its own seed, the LWR4+ at 0.1 rad/s — and whether each meets the acceptance (mass
+from its own seed, the default width — and whether each meets the acceptance (mass
 within 3 %, com within 5 mm, friction within 10 %, delay exact).
 
 Prints the estimates against the truth and the fit's wall time (recording not counted).
@@ -26,7 +27,7 @@ import numpy as np
 
 COM_A = (0.03, -0.02, 0.08)
 COM_B = (-0.02, 0.04, 0.06)
-NO_CHATTER_WIDTH = 0.1  # [rad/s] the LWR4+'s joint 7 does not chatter at this width
+WIDE = 0.1  # [rad/s] a wider smooth Coulomb, the slope 5× less steep
 MASS_REL, COM_TOL_M, FRICTION_REL = 0.03, 5e-3, 0.10  # the issue's acceptance
 
 
@@ -77,7 +78,7 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.sweep:
         cases = [
-            (name, mass, com, delay, None if name == "panda" else NO_CHATTER_WIDTH, seed)
+            (name, mass, com, delay, None, seed)
             for name in ("panda", "lwr4plus")
             for seed, (mass, com, delay) in enumerate(
                 [(0.5, COM_A, 0), (0.5, COM_B, 2), (3.0, COM_A, 2), (3.0, COM_B, 0)], start=10
@@ -87,7 +88,7 @@ def main(argv=None) -> int:
         cases = [
             ("panda", 1.7, COM_A, 1, None, 3),
             ("lwr4plus", 1.7, COM_A, 1, None, 3),
-            ("lwr4plus", 1.7, COM_A, 1, NO_CHATTER_WIDTH, 3),
+            ("lwr4plus", 1.7, COM_A, 1, WIDE, 3),
         ]
     rows = [_one(*c) for c in cases]
     if a.json:

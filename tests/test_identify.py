@@ -5,6 +5,7 @@ inverse dynamics of the merged-body model."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import mujoco
@@ -79,34 +80,41 @@ def test_panda_payload_friction_delay_from_a_20s_log(panda_fit):
     assert res.unidentified == []
 
 
-# The LWR4+'s last link has M77 ~ 0.002 kg·m²: with the default smooth-Coulomb width
-# (0.02 rad/s) the hidden plant's explicit friction makes joint 7 chatter
-# (h·c/(w·M77) ~ 12 > 2), a plant the model cannot describe; at 0.1 rad/s it does not.
-NO_CHATTER_WIDTH = 0.1
+# The LWR4+'s last link has M77 ~ 0.002 kg·m²: at the default smooth-Coulomb width
+# (0.02 rad/s) its friction slope is stiff against it (h·c/(w·M77) ~ 12 > 2). The plant
+# integrates that slope implicitly (``core.plant``), so the joint sticks as a real one does
+# and the model describes it; with the friction explicit it chattered and joint 7's
+# Coulomb came out −47 %, its viscous +617 % (measured before the change).
+@pytest.fixture(scope="module")
+def lwr4plus_log():
+    P = _hidden("lwr4plus")
+    return P, record.record("lwr4plus", P, duration=20.0)
 
 
-def test_lwr4plus_payload_friction_delay_from_a_20s_log():
-    w = NO_CHATTER_WIDTH
-    P = _hidden("lwr4plus", friction_width=w)
-    log = record.record("lwr4plus", P, duration=20.0)
-    res = identify("lwr4plus", log, max_delay=2, friction_width=w)
+def test_lwr4plus_payload_friction_delay_from_a_20s_log(lwr4plus_log):
+    P, log = lwr4plus_log
+    res = identify("lwr4plus", log, max_delay=2)
     assert res.delay == 1
     assert abs(res.payload_mass / 1.7 - 1) <= MASS_REL
     assert np.linalg.norm(res.payload_com - PAYLOAD["payload_com"]) <= COM_TOL_M
     np.testing.assert_allclose(res.coulomb, P.coulomb, rtol=FRICTION_REL)
     np.testing.assert_allclose(res.viscous, P.viscous, rtol=FRICTION_REL)
+    assert res.unidentified == []
 
 
-def test_lwr4plus_chattering_joint_is_named():
-    P = _hidden("lwr4plus")
-    res = identify("lwr4plus", record.record("lwr4plus", P, duration=20.0), max_delay=2)
-    assert res.delay == 1
-    assert abs(res.payload_mass / 1.7 - 1) <= MASS_REL
-    assert np.linalg.norm(res.payload_com - PAYLOAD["payload_com"]) <= COM_TOL_M
-    # Coulomb on joints 1-6 (joint 7: see the README; measured −47 %)
-    np.testing.assert_allclose(res.coulomb[:6], P.coulomb[:6], rtol=FRICTION_REL)
-    # ... and joint 7 is named: its simulated joint chatters, which the model cannot fit
-    assert any(u.startswith("joint(s) 7: the equation error") for u in res.unidentified)
+# A torque the model has no term for (a slow cable drag on joint 7: 0.5 Hz, 40 % of that
+# joint's torque RMS), added to the log: four times ``fit.MISFIT_REL``.
+CABLE_HZ, CABLE_REL = 0.5, 0.4
+
+
+def test_a_joint_the_model_does_not_describe_is_named(lwr4plus_log):
+    P, log = lwr4plus_log
+    tau = log.tau.copy()
+    rms = np.sqrt(np.mean(tau[:, 6] ** 2))
+    tau[:, 6] += CABLE_REL * rms * np.sqrt(2) * np.sin(2 * np.pi * CABLE_HZ * log.t)
+    res = identify("lwr4plus", dataclasses.replace(log, tau=tau), max_delay=2)
+    named = [u for u in res.unidentified if "the equation error" in u]
+    assert named and named[0].startswith("joint(s) 7:"), res.unidentified
 
 
 def test_cli_identify_writes_a_plant_file_that_plant_accepts(tmp_path, capsys, panda_fit):

@@ -55,6 +55,15 @@ CASES = {
     "filtered_qd": dict(q_step=Q_STEP, q_noise=1e-5, qd_filter_hz=100.0, seed=4.0),
 }
 CASES["all"] = {k: v for case in CASES.values() for k, v in case.items()}
+# A Coulomb torque whose slope c/w is stiff against arm3's wrist (M33 = 0.066 kg·m² at
+# q0): h·c/(w·M33) = 3.8 > 2, where an explicit friction step oscillates around q̇ = 0
+# (measured on the oracle with the friction explicit: q̇3 changed sign 215 times in
+# 1.5 s; with its slope implicit, 3). Kept out of "all", which is the nominal widths.
+STICKY = dict(coulomb=[0.0, 0.0, 5.0], friction_width=0.02)
+CASES["sticky_friction"] = STICKY
+# Sign changes of the sticky joint's q̇ that a joint which sticks can show: it stops and
+# restarts a few times with the motion (3 measured), against hundreds when it chatters.
+MAX_STICKY_SIGN_CHANGES = 10
 
 
 def _stack(trees):
@@ -112,6 +121,18 @@ def test_each_perturbation_changes_the_rollout(arm3_case, arm3_runs):
         du = np.abs(ref["u"] - ideal["u"]).max() / np.abs(ideal["u"]).max()
         print(f"{case}: |u − u_ideal|/max|u| = {du:.2e}")
         assert du > 1e3 * TOL_U_REL, case
+
+
+@pytest.mark.parametrize("side", ["mjc", "chain", "mjx"])
+def test_a_stiff_coulomb_slope_sticks_instead_of_chattering(arm3_runs, side):
+    """The friction's slope is integrated implicitly (``core.plant`` step 4) on every
+    side: the joint sticks rather than oscillating from step to step."""
+    i = list(CASES).index("sticky_friction")
+    run = arm3_runs[side]
+    qd = run[i]["qd"][:, 2] if side == "mjc" else np.asarray(run.obs.qd[i, :, 2])
+    flips = int(np.sum(np.sign(qd[1:]) != np.sign(qd[:-1])))
+    print(f"{side}: q̇3 changed sign {flips} times")
+    assert flips <= MAX_STICKY_SIGN_CHANGES
 
 
 def test_limit_cases_bind(arm3_runs):

@@ -26,7 +26,13 @@ the MuJoCo C oracle implement exactly this):
    at the *true* state, and the friction (``friction``)
    τ_f = viscous·q̇ + coulomb·tanh(q̇/w), w = ``friction_width`` (a smooth Coulomb
    model, so that the loop stays differentiable; tanh(q̇/w) is within 1 % of sign(q̇) for
-   |q̇| > 2.65 w). Friction is explicit (evaluated at the start of each physics step).
+   |q̇| > 2.65 w). Friction is *linearly implicit*: with its slope
+   D_f = ∂τ_f/∂q̇ = viscous + (coulomb/w)·(1 − tanh²(q̇/w)) (``friction_slope``) at the
+   start of the step, (M_p + h·diag(D_f)) q̈ = u − τ_f(q̇) − b_p + JᵀF, q̇' = q̇ + h q̈
+   (MuJoCo's implicit damping, applied to the friction's local slope). Explicit, a joint
+   whose h·D_f/M_jj exceeds 2 oscillates from step to step around q̇ = 0 (the LWR4+'s
+   last link at w = 0.02 rad/s: h·c/(w·M₇₇) ≈ 12); implicit it sticks, as the real joint
+   does. The robot file's own joint damping stays explicit (``robots.contract``).
 5. **Flag**: a joint speed |q̇_j| > ``speed_limit_j`` at any period sets
    ``PlantSummary.over_speed``; time with any |u_r,j| > τ_max,j is the saturation time.
 
@@ -48,6 +54,7 @@ __all__ = [
     "PlantSummary",
     "actuate",
     "friction",
+    "friction_slope",
     "ideal",
     "measure",
     "noise",
@@ -112,8 +119,9 @@ FIELDS_PER_JOINT = (
     "speed_limit",
 )
 # Default width of the smooth Coulomb model [rad/s]: tanh(q̇/w) reaches 99 % of the
-# Coulomb torque at 0.053 rad/s, well below the joint speeds of a task (0.1–1 rad/s) and
-# wide enough that its slope coulomb/w stays explicit-stable (``validate``).
+# Coulomb torque at 0.053 rad/s, well below the joint speeds of a task (0.1–1 rad/s). Its
+# slope coulomb/w near rest is integrated implicitly (step 4 above), so a narrower width
+# stays stable too; it only makes the loop's derivatives steeper.
 FRICTION_WIDTH = 0.02
 
 
@@ -236,6 +244,14 @@ def friction(plant: Plant, qd):
     """Joint friction torque τ_f = viscous·q̇ + coulomb·tanh(q̇/w) (nv,) [N·m], opposing
     the motion (the plant's equation subtracts it). qd (nv,) [rad/s]."""
     return plant.viscous * qd + plant.coulomb * jnp.tanh(qd / plant.friction_width)
+
+
+def friction_slope(plant: Plant, qd):
+    """D_f = ∂τ_f/∂q̇ = viscous + (coulomb/w)·(1 − tanh²(q̇/w)) (nv,) [N·m·s/rad], ≥ 0:
+    the diagonal that each physics step integrates implicitly (module docstring, step 4)."""
+    w = plant.friction_width
+    th = jnp.tanh(qd / w)
+    return plant.viscous + plant.coulomb / w * (1.0 - th * th)
 
 
 def quantise(x, step):

@@ -65,9 +65,10 @@ class MJX:
     def finish(self, d, u, F, J, M, L):
         return self.finish_applied(d, u, J.T @ F, M, L)
 
-    def finish_applied(self, d, u, qfrc, M, L):
-        """``finish`` with the applied joint torque qfrc (nv,) given directly."""
-        dn = model.finish(self.m, d, u, qfrc, L)
+    def finish_applied(self, d, u, qfrc, M, L, damping=None):
+        """``finish`` with the applied joint torque qfrc (nv,) given directly, and
+        ``damping`` (nv,) [N·m·s/rad] integrated implicitly (``model.finish``)."""
+        dn = model.finish(self.m, d, u, qfrc, L, M, damping)
         return self.state(dn.qpos, dn.qvel)
 
 
@@ -111,9 +112,10 @@ class Chain:
     def finish(self, d, u, F, J, M, L):
         return self.finish_applied(d, u, linalg.matvec(J.T, F), M, L)
 
-    def finish_applied(self, d, u, qfrc, M, L):
-        """``finish`` with the applied joint torque qfrc (nv,) given directly."""
-        return self.state(*chain.step(self.s, d, u, qfrc, M, L, self.h))
+    def finish_applied(self, d, u, qfrc, M, L, damping=None):
+        """``finish`` with the applied joint torque qfrc (nv,) given directly, and
+        ``damping`` (nv,) [N·m·s/rad] integrated implicitly (``chain.step``)."""
+        return self.state(*chain.step(self.s, d, u, qfrc, M, L, self.h, damping))
 
 
 def resolve(m, engine: str) -> str:

@@ -601,13 +601,19 @@ def coriolis_times(s: Spec, d: ChainData, v):
     return 0.25 * (rne(s, d, d.qd + v, False) - rne(s, d, d.qd - v, False))
 
 
-def step(s: Spec, d: ChainData, u, qfrc_applied, M, L, h):
+def step(s: Spec, d: ChainData, u, qfrc_applied, M, L, h, damping=None):
     """One semi-implicit Euler step of MuJoCo (damping implicit unless ``eulerdamp`` is
     disabled): M q̈ = passive − b + actuation + applied, q̇' = q̇ + h q̈, q' = q + h q̇'.
-    M (nv, nv) and its Cholesky factor L; h: the physics step [s]. -> (q', q̇')"""
+    M (nv, nv) and its Cholesky factor L; h: the physics step [s]; ``damping`` (nv,)
+    [N·m·s/rad]: a further diagonal integrated implicitly, (M + h·diag) q̈ = f, whose
+    explicit force is already in ``qfrc_applied`` (the plant's friction slope,
+    ``core.plant``). -> (q', q̇')"""
     f = passive(s, d) - d.bias + actuation(s, u) + qfrc_applied
-    if s.eulerdamp:
-        L = linalg.cholesky(M + jnp.diag(h * jnp.asarray(s.damping, d.qd.dtype)))
+    diag = jnp.asarray(s.damping, d.qd.dtype) if s.eulerdamp else None
+    if damping is not None:
+        diag = damping if diag is None else diag + damping
+    if diag is not None:
+        L = linalg.cholesky(M + jnp.diag(h * diag))
     qacc = linalg.cho_solve(L, f)
     qd = d.qd + qacc * h
     return d.q + qd * h, qd

@@ -290,14 +290,14 @@ def _parts_plant(m, cfg: Config):
         u, buf, rate_limited, saturated = plant_core.actuate(pl, u_cmd, buf, u_prev, i, dt)
         obs = _obs(t, pc, e, xi, rho, F, u, x, Jc, env, dtype)
 
-        def applied(Jj, Fj, qd):  # JᵀF − τ_f(q̇) at the start of a physics step
-            return linalg.matvec(Jj.T, Fj) - plant_core.friction(pl, qd)
-
-        x_new = eng.finish_applied(d, u, applied(J, F, x[1]), M, L)
-        env_new = surface_step(env, F, t, t_contact, params.wall, h)
-
         def finish(dj, Fj, Jj, Mj, Lj, xc):
-            return eng.finish_applied(dj, u, applied(Jj, Fj, xc[1]), Mj, Lj)
+            # JᵀF − τ_f(q̇) at the start of a physics step, the friction's slope implicit
+            qd = xc[1]
+            qfrc = linalg.matvec(Jj.T, Fj) - plant_core.friction(pl, qd)
+            return eng.finish_applied(dj, u, qfrc, Mj, Lj, plant_core.friction_slope(pl, qd))
+
+        x_new = finish(d, F, J, M, L, x)
+        env_new = surface_step(env, F, t, t_contact, params.wall, h)
 
         x_new, env_new = _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish)
         x_next, ok = _freeze(x_new, x, summ.diverged)

@@ -152,15 +152,23 @@ def stages(m, d, patch=None):
     return mjx.fwd_velocity(m, d)
 
 
-def finish(m, d, u, qfrc_applied, L):
+def finish(m, d, u, qfrc_applied, L, M=None, damping=None):
     """Actuate, apply ``qfrc_applied`` (nv,) (e.g. JᵀF of a force F at the site), solve
     M q̈ = f with M = LLᵀ, and integrate one semi-implicit Euler step (MJX's
-    ``fwd_actuation``, ``euler``)."""
+    ``fwd_actuation``, ``euler``). ``damping`` (nv,) [N·m·s/rad], with the dense M: a
+    further diagonal integrated implicitly, (M + h·diag) q̈ = f, as ``chain.step``."""
     d = d.replace(ctrl=u, qfrc_applied=qfrc_applied)
     d = mjx.fwd_actuation(m, d)
     f = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + d.qfrc_applied  # no xfrc
     d = d.replace(qfrc_smooth=f, qacc_smooth=linalg.cho_solve(L, f))
     d = d.replace(qacc=d.qacc_smooth)
+    if damping is not None:
+        off = mujoco.mjtDisableBit.mjDSBL_EULERDAMP
+        if not m.opt.disableflags & off:  # the model's own damping, implicit in euler
+            damping = damping + m.dof_damping
+        Lh = linalg.cholesky(M + jnp.diag(m.opt.timestep * damping))
+        d = d.replace(qacc=linalg.cho_solve(Lh, f))
+        m = m.replace(opt=m.opt.replace(disableflags=m.opt.disableflags | off))
     return mjx.euler(m, d)
 
 

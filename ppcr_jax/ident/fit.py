@@ -55,10 +55,11 @@ UNIDENTIFIED_REL = 0.2  # standard error above 20 % of the scale: not identifiab
 COM_SCALE_M = 0.05  # the scale a centre-of-mass coordinate's standard error is read on
 VISCOUS_SCALE = 0.02  # [N·m·s/rad] the smallest scale a viscous coefficient is read on
 # A joint whose equation-error RMS exceeds this fraction of its commanded torque's RMS is
-# not described by the model's terms (e.g. a joint that chatters): its friction is named
-# as unreliable. Measured on 20 s logs of the Panda and the LWR4+ with friction and a
-# payload: 0.000-0.017 on every joint but the LWR4+'s 7th (0.318, where the simulated
-# joint chatters and its viscous estimate is off by +630 %).
+# not described by the model's terms (a torque the model has no term for: a cable, a
+# joint that chatters): its friction is named as unreliable. Measured on 20 s logs of the
+# Panda and the LWR4+ with friction, delay 1 and a 0.5 / 1.7 / 3 kg payload: at most
+# 0.0035 on any joint; 0.318 on the LWR4+'s 7th when the plant's friction was explicit and
+# that joint chattered (its viscous estimate then off by +630 %).
 MISFIT_REL = 0.1
 
 

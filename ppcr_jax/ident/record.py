@@ -2,7 +2,8 @@
 trajectory, recorded as a torque-controlled arm records itself.
 
 The plant is ``oracle.plant``'s (payload merged into the site's body, link scales,
-armature; friction τ_f = viscous·q̇ + coulomb·tanh(q̇/w) applied as a joint force; the
+armature; friction τ_f = viscous·q̇ + coulomb·tanh(q̇/w) applied as a joint force, its slope
+implicit (``oracle.plant.Friction``); the
 command delayed by ``delay`` periods and limited by ``oracle.plant.Actuator``; q measured
 with ``q_noise`` white noise and quantised by ``q_step``). The controller knows only the
 nominal model: computed-torque feed-forward on the reference (``mj_inverse`` of the
@@ -58,6 +59,7 @@ def record(robot, plant, duration: float = 20.0, dt: float = 1e-3, seed: int = 0
     kp = PD_OMEGA**2 * mj
     kd = 2 * PD_ZETA * PD_OMEGA * mj
     act = oplant.Actuator(P, dt)
+    friction = oplant.Friction(pm, P)
     rng = np.random.default_rng(seed)
     nv = nominal.nv
     q_log, dq_log, tau_log = (np.zeros((n_steps, nv)) for _ in range(3))
@@ -71,6 +73,6 @@ def record(robot, plant, duration: float = 20.0, dt: float = 1e-3, seed: int = 0
         tau = dn.qfrc_inverse + kp * (q_ref[i] - q_m) + kd * (dq_ref[i] - dq_m)
         q_log[i], dq_log[i], tau_log[i] = q_m, dq_m, tau
         dp.ctrl[:] = act(tau)
-        dp.qfrc_applied[:] = -oplant.friction(P, dp.qvel)
+        dp.qfrc_applied[:] = friction(dp.qvel)
         mujoco.mj_step(pm, dp)
     return Log(t, q_log, dq_log, tau_log, dt, f"recorded {rb.name}")

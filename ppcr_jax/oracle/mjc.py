@@ -383,6 +383,7 @@ def rollout(
         seed = int(P.plant.seed)
         sensor = _plant.Sensor(P.plant, noise_table(seed, n_steps, mj_model.nv), period)
         actuator = _plant.Actuator(P.plant, period)
+        friction = _plant.Friction(plant_model, P.plant)
         plant_log = {
             k: np.zeros(n_steps, bool) for k in ("saturated", "rate_limited", "over_speed")
         }
@@ -498,11 +499,11 @@ def rollout(
             plant_log["over_speed"][i] = bool(np.any(np.abs(qd) > P.plant.speed_limit))
             out["u"][i] = u
 
-        def tau_f(v):
-            return _plant.friction(P.plant, v) if perturbed else 0.0
+        def tau_f(v):  # the friction's part of qfrc_applied (``_plant.Friction``)
+            return friction(v) if perturbed else 0.0
 
         d.ctrl[:] = u
-        d.qfrc_applied[:] = J_true.T @ F - tau_f(d.qvel)
+        d.qfrc_applied[:] = J_true.T @ F + tau_f(d.qvel)
         mujoco.mj_step(m, d)
         for j in range(1, substeps):
             tj = t + j * h
@@ -510,7 +511,7 @@ def rollout(
             pj, Jj = orc.site()
             Fj = _external_force(tj, pj, P, env[0])
             env = _surface(env, Fj, tj, t_contact, P.wall, h)
-            d.qfrc_applied[:] = Jj.T @ Fj - tau_f(d.qvel)
+            d.qfrc_applied[:] = Jj.T @ Fj + tau_f(d.qvel)
             mujoco.mj_step(m, d)
         # (NaN compares False, so the max test also catches a non-finite q̇.)
         ok = not diverged and np.abs(d.qvel).max() < MAX_JOINT_SPEED and np.isfinite(d.qpos).all()

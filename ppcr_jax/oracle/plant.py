@@ -8,7 +8,10 @@
   only. ``mj_setConst`` then recomputes the derived constants (subtree masses, ...), so
   every MuJoCo C function sees the perturbed bodies. This is a different route from both
   JAX engines (``engine.plant``: traced link inertias, patched ``cinert`` rows).
-* Measurement, delay, rate limit, saturation and friction in plain numpy; the noise draws
+* Friction: its torque in numpy, its slope integrated implicitly by MuJoCo C's own
+  implicit damping (``Friction``: ``dof_damping`` set to the slope before each
+  ``mj_step``, ``eulerdamp`` on); the engines solve (M + h·D_f) q̈ = f themselves.
+* Measurement, delay, rate limit and saturation in plain numpy; the noise draws
   are ``core.plant.noise_table`` (the one thing shared: both sides must see the same
   random numbers).
 """
@@ -21,7 +24,7 @@ import math
 import mujoco
 import numpy as np
 
-__all__ = ["Actuator", "Sensor", "friction", "models"]
+__all__ = ["Actuator", "Friction", "Sensor", "friction", "friction_slope", "models"]
 
 
 def _quat_of(R: np.ndarray) -> np.ndarray:
@@ -95,6 +98,37 @@ def models(mj_model: mujoco.MjModel, P, sid: int):
 def friction(P, qd) -> np.ndarray:
     """τ_f = viscous·q̇ + coulomb·tanh(q̇/w) (nv,) [N·m]."""
     return P.viscous * qd + P.coulomb * np.tanh(qd / float(P.friction_width))
+
+
+def friction_slope(P, qd) -> np.ndarray:
+    """D_f = viscous + (coulomb/w)·(1 − tanh²(q̇/w)) (nv,) [N·m·s/rad]."""
+    w = float(P.friction_width)
+    return P.viscous + P.coulomb / w * (1.0 - np.tanh(qd / w) ** 2)
+
+
+class Friction:
+    """The plant's friction for one ``mj_step`` of ``model`` (the plant's copy; changed in
+    place): ``qfrc = Friction(model, P)(q̇)`` sets ``dof_damping`` to the slope D_f (plus
+    the model's own damping where its ``eulerdamp`` was on) and returns the applied joint
+    torque that makes the step's explicit force −τ_f(q̇) (nv,) [N·m]: MuJoCo's Euler
+    integrator puts −D q̇ in ``qfrc_passive`` and h·D into the matrix it solves, so
+    (M + h·D_f) q̈ = u − τ_f(q̇) − b + applied. With ``eulerdamp`` off in the robot file
+    its own damping stays explicit (added back here), as in the engines."""
+
+    def __init__(self, model: mujoco.MjModel, P):
+        off = int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
+        self.model, self.P = model, P
+        self.base = model.dof_damping.copy()
+        self.base_implicit = not int(model.opt.disableflags) & off
+        model.opt.disableflags = int(model.opt.disableflags) & ~off
+
+    def __call__(self, qd) -> np.ndarray:
+        D = friction_slope(self.P, qd)
+        if self.base_implicit:
+            self.model.dof_damping[:] = self.base + D
+            return D * qd - friction(self.P, qd)
+        self.model.dof_damping[:] = D
+        return (D - self.base) * qd - friction(self.P, qd)
 
 
 class Sensor:
