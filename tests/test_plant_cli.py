@@ -32,6 +32,11 @@ BAD = {
         ["--quantile", "--worst"],
     ),
     "quantile without plant": (TUNE + ["--quantile", "0.9"], ["--quantile", "--plant"]),
+    "search without plant": (TUNE + ["--search", "3"], ["--search", "--plant"]),
+    "search of one level": (
+        TUNE + ["--plant", "payload=0:1", "--search", "1"],
+        ["--search", ">= 2"],
+    ),
     "delay beyond D": (TUNE + ["--plant", "delay=0:40"], ["delay", "16"]),
     "unknown key": (TUNE + ["--plant", "payload_mas=1"], ["payload_mas"]),
     "negative mass": (TUNE + ["--plant", "payload=-0.5"], ["payload", "-0.5"]),

@@ -149,3 +149,51 @@ def test_closest_feasible_none_when_no_band_holds_the_quantile():
     # K spread over a factor 8: no ±8 % band holds 95 % of the plants
     c = _candidate(np.full(40, 30.0), 1200 * np.exp2(np.linspace(-1.5, 1.5, 40)))
     assert closest_feasible([c], 14.0, 1200.0, 0.95) is None
+
+
+# The search's test: a pair that the paper's gains (round 0 with zero tuner iterations)
+# miss by far (K(40 N) ≈ 670 N/m on these plants) and two corners of the 2-level grid meet
+# on all six plants (k_s = 54: measured K 2,329–2,668 N/m, thresholds ≥ 19.3 N).
+SEARCH_PAIR = (20.0, 2550.0)
+SEARCH_FORCES = np.arange(10.0, 61.0, 5.0)  # [N] a coarse grid: the search's batch stays small
+# The chosen gains come back through the nominal record's θ (logit/log and back): round-off.
+GAINS_RTOL = 1e-9
+
+
+def test_search_finds_gains_the_rounds_missed():
+    """``tune_robust(search=L)``: the gains × plants grid is evaluated when the rounds miss,
+    its best candidate is taken, and an independent ``robustness`` call of those gains
+    alone (not the batch) finds every plant meeting the pair."""
+    from ppcr_jax import analysis
+    from ppcr_jax.analysis.robustness import Targets, robustness
+    from ppcr_jax.tuning.evaluate import gains_params
+
+    F_t, K_t = SEARCH_PAIR
+    problem = make_problem(F_t, K_t, tune="k,ks,rho_inf")
+    spec = plantspec.parse("payload=0:0.3,payload_com=0.05,coulomb=0:0.05,seed=5")
+    res = tune_robust(
+        setup(), problem, spec, quantile=None, samples=6, validate=0, rounds=1,
+        max_iter=0, search=2, forces=SEARCH_FORCES,
+    )  # fmt: skip
+    assert res.rounds[0]["fraction_meeting"] < 1.0  # the rounds missed ...
+    assert res.search["candidates"] == 2**3
+    assert res.source.startswith("search candidate")  # ... the search did not
+    assert res.feasible and res.binding_constraint is None
+    best = res.search["best_gains"]
+    for name in ("k", "ks", "rho_inf"):
+        assert res.gains[name] == pytest.approx(best[name], rel=GAINS_RTOL)
+    su = analysis.setup(problem.robot, problem.scenario, problem.dt)
+    params = gains_params(su.params, res.gains, np.asarray(problem.robot.kv_pattern, float))
+    alone = robustness(
+        su, params, res.tuning.plants, forces=SEARCH_FORCES, f_ref=problem.f_ref_N,
+        axis=problem.axis, targets=Targets(F_t, K_t),
+    )  # fmt: skip
+    assert alone.meets().all(), alone.failing()
+
+
+def test_search_levels_are_checked_before_any_rollout(problem):
+    spec = plantspec.parse("payload=0:0.3")
+    with pytest.raises(ValueError, match=r"--search must be an int >= 2"):
+        tune_robust(None, problem, spec, search=1)
+    with pytest.raises(ValueError, match=r"--search 7 over 3 tuned gains is 343 candidates"):
+        tune_robust(None, problem, spec, search=7)

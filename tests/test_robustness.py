@@ -25,7 +25,7 @@ import pytest
 from ppcr_cli import run_ppcr
 
 from ppcr_jax import analysis, robots
-from ppcr_jax.analysis.robustness import Targets, robustness
+from ppcr_jax.analysis.robustness import Targets, robustness, robustness_many
 from ppcr_jax.analysis.robustness_report import write_report
 from ppcr_jax.analysis.stiffness import stiffness_curve
 from ppcr_jax.core import plantspec, types
@@ -169,6 +169,27 @@ def test_K_ref_matches_the_oracle(perturbed, oracle_runs):
 
 
 # ---------------------------------------------------------------------------- 2. ideal
+
+
+# Gains × plants in one batch vs each gain set alone: the same rollouts in batches of a
+# different size (XLA may vectorise them differently): round-off, ~1e-15 relative.
+MANY_REL = 1e-9
+
+
+def test_gains_times_plants_batch_equals_each_gain_set_alone(su, perturbed):
+    """``robustness_many`` (the tuners' batch of gains × plants) gives each gain set the
+    thresholds and K(F_ref) that ``robustness`` gives it alone."""
+    stiffer = su.params._replace(kv=su.params.kv * 1.5)
+    kw = dict(forces=FORCES, axis="x", f_ref=F_REF, tol=BISECTION_TOL_N, max_delay=0)
+    many = robustness_many(su, [su.params, stiffer], perturbed.plants, **kw)
+    alone = robustness(su, stiffer, perturbed.plants, **kw)
+    for got, ref in ((many[0], perturbed), (many[1], alone)):
+        assert got.n == ref.n == N_PLANTS
+        np.testing.assert_allclose(got.threshold_N, ref.threshold_N, rtol=MANY_REL, atol=0)
+        np.testing.assert_allclose(got.K_ref_N_per_m, ref.K_ref_N_per_m, rtol=MANY_REL)
+        assert got.gains == ref.gains and got.kv == ref.kv
+    # ... and the two gain sets differ, so the rows were not mixed up
+    assert np.abs(many[1].K_ref_N_per_m / many[0].K_ref_N_per_m - 1).min() > 1e3 * MANY_REL
 
 
 def test_empty_spec_is_the_ideal_loop(su):

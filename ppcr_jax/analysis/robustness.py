@@ -31,6 +31,7 @@ __all__ = [
     "RobustnessResult",
     "Targets",
     "robustness",
+    "robustness_many",
 ]
 
 # The quantiles every report states (5 %, median, 95 %).
@@ -225,6 +226,50 @@ def robustness(
     Returns:
       ``RobustnessResult``.
     """
+    return robustness_many(
+        su,
+        [params],
+        plants,
+        forces=forces,
+        axis=axis,
+        f_ref=f_ref,
+        duration=duration,
+        tol=tol,
+        max_delay=max_delay,
+        targets=targets,
+        engine=engine,
+        progress=progress,
+    )[0]
+
+
+def robustness_many(
+    su: Setup,
+    params_seq,
+    plants: plant_core.Plant,
+    *,
+    forces=None,
+    axis: str | None = None,
+    f_ref: float = 40.0,
+    duration: float | None = None,
+    tol: float = 0.1,
+    max_delay: int = 0,
+    targets: Targets | None = None,
+    engine: str = "auto",
+    progress=None,
+) -> list[RobustnessResult]:
+    """``robustness`` of G gain sets on the same N plants, as one batch of G × N × forces:
+    the tuners' batch of gains × plants (one compiled program for the grid, one for each
+    bisection width, whatever the gains).
+
+    Args:
+      params_seq: a sequence of G unbatched ``Params`` that differ only in their leaves
+        (gains, K_v, ...); their ``plant`` is ignored. The rest as ``robustness``.
+    Returns:
+      a list of G ``RobustnessResult``, one per gain set, each over all N plants.
+    """
+    params_seq = list(params_seq)
+    if not params_seq:
+        raise ValueError("params_seq must hold at least one Params")
     rb = su.robot
     axis = axis or rb.stiffness.axis
     if axis not in AXES:
@@ -241,8 +286,10 @@ def robustness(
     j_ref = int(np.flatnonzero(grid == float(f_ref))[0])
     P = jax.tree_util.tree_map(np.asarray, plants)
     N = int(np.shape(P.payload_mass)[0])
+    G = len(params_seq)
+    R = G * N  # rows: (gain set g, plant n) at row g·N + n
     plant_core.validate(P, int(su.m.nv), max_delay, su.dt)
-    t_off = float(np.max(np.asarray(params.impact.t_off)))
+    t_off = max(float(np.max(np.asarray(p.impact.t_off))) for p in params_seq)
     duration = float(duration or min(su.duration, t_off + HORIZON_AFTER_PULSE_S))
     if not duration > t_off:
         raise ValueError(f"duration must be > the pulse's end t_off = {t_off:g} s, got {duration}")
@@ -254,43 +301,44 @@ def robustness(
         max_delay=int(max_delay),
         engine=engine,
     )
-    dtype = jnp.asarray(params.kv).dtype
-    base = replace(params._replace(plant=None), **{"impact.direction": np.asarray(AXES[axis])})
+    dtype = jnp.asarray(params_seq[0].kv).dtype
+    direction = np.asarray(AXES[axis])
+    bases = [replace(p._replace(plant=None), **{"impact.direction": direction}) for p in params_seq]
+    base = jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v) for v in x]), *bases)
     counter = {"rollouts": 0}
     batches = {}
 
-    def run(F):  # (N, b) forces -> summaries with leaves (N, b)
+    def run(F):  # (R, b) forces -> summaries with leaves (R, b)
         b = F.shape[1]
         if b not in batches:
-            rows = np.repeat(np.arange(N), b)
-            bt = jax.tree_util.tree_map(
-                lambda x: jnp.broadcast_to(jnp.asarray(x), (N * b,) + jnp.shape(x)), base
-            )
-            plant = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows], dtype), P)
+            rows = np.repeat(np.arange(R), b)
+            bt = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows // N]), base)
+            plant = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows % N], dtype), P)
             batches[b] = bt._replace(plant=plant)
         p = replace(batches[b], **{"impact.amplitude": jnp.asarray(np.ravel(F), dtype)})
         out = rollout_batch(su.m, p, cfg)
-        counter["rollouts"] += N * b
+        counter["rollouts"] += R * b
         return jax.tree_util.tree_map(
-            lambda x: np.asarray(x).reshape((N, b) + np.shape(x)[1:]), (out.summary, out.plant)
+            lambda x: np.asarray(x).reshape((R, b) + np.shape(x)[1:]), (out.summary, out.plant)
         )
 
     def mode_xi(s):
         return s.max_abs_xi if su.mode_axes == "axis" else s.max_abs_xi_all
 
     say = progress or (lambda msg: None)
-    say(f"{N} plants x {n_f} forces = {N * n_f} rollouts of {duration:g} s")
-    s, ps = run(np.broadcast_to(grid, (N, n_f)))
+    who = f"{G} gain sets x {N} plants" if G > 1 else f"{N} plants"
+    say(f"{who} x {n_f} forces = {R * n_f} rollouts of {duration:g} s")
+    s, ps = run(np.broadcast_to(grid, (R, n_f)))
     xi = mode_xi(s)
     diverged = s.diverged.any(axis=1)
     no_nominal = (ps.max_abs_xi_before >= 1.0).any(axis=1)
-    lo = np.zeros(N)
-    hi = np.full(N, np.inf)
-    for i in range(N):
+    lo = np.zeros(R)
+    hi = np.full(R, np.inf)
+    for i in range(R):
         lo[i], hi[i] = metrics.threshold_from_grid(grid, xi[i])
     lo[no_nominal] = 0.0
     hi[no_nominal] = 0.0
-    # Batched bisection of every open bracket at once (one compiled batch of N × b).
+    # Batched bisection of every open bracket at once (one compiled batch of R × b).
     b = min(BISECT_PER_PLANT, n_f)
     k = np.arange(1, b + 1) / (b + 1)
     rounds = 0
@@ -315,25 +363,31 @@ def robustness(
                 lo[i] = F[i, -1]
     e_ref = s.max_abs_e[:, j_ref]
     K_ref = np.where(e_ref > 0, f_ref / np.where(e_ref > 0, e_ref, 1.0), np.inf)
-    g = params.gains
-    return RobustnessResult(
-        robot=rb.name,
-        scenario=su.scenario.name,
-        axis=axis,
-        f_ref=float(f_ref),
-        forces=grid,
-        gains={f: np.asarray(getattr(g, f)).tolist() for f in g._fields},
-        kv=np.asarray(params.kv).tolist(),
-        plants=P,
-        threshold_N=lo,
-        threshold_open=~np.isfinite(hi),
-        K_ref_N_per_m=K_ref,
-        reaction_at_ref=s.max_abs_xi[:, j_ref] >= 1.0,
-        tracking_m=ps.max_abs_e_settled[:, 0],
-        saturation_time_s=ps.saturation_time.max(axis=1),
-        over_speed=ps.over_speed.any(axis=1),
-        diverged=diverged,
-        no_nominal_mode=no_nominal,
-        n_rollouts=counter["rollouts"],
-        targets=targets,
-    )
+    out = []
+    for g, params in enumerate(params_seq):
+        sl = slice(g * N, (g + 1) * N)
+        gn = params.gains
+        out.append(
+            RobustnessResult(
+                robot=rb.name,
+                scenario=su.scenario.name,
+                axis=axis,
+                f_ref=float(f_ref),
+                forces=grid,
+                gains={f: np.asarray(getattr(gn, f)).tolist() for f in gn._fields},
+                kv=np.asarray(params.kv).tolist(),
+                plants=P,
+                threshold_N=lo[sl],
+                threshold_open=~np.isfinite(hi[sl]),
+                K_ref_N_per_m=K_ref[sl],
+                reaction_at_ref=s.max_abs_xi[sl, j_ref] >= 1.0,
+                tracking_m=ps.max_abs_e_settled[sl, 0],
+                saturation_time_s=ps.saturation_time[sl].max(axis=1),
+                over_speed=ps.over_speed[sl].any(axis=1),
+                diverged=diverged[sl],
+                no_nominal_mode=no_nominal[sl],
+                n_rollouts=counter["rollouts"] // G,
+                targets=targets,
+            )
+        )
+    return out

@@ -174,6 +174,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         help="fresh plants the tuner never saw, for the final check (256; 0: none)",
     )
     rg.add_argument("--seed", type=int, default=0, help="the tuning plants' seed (0)")
+    rg.add_argument(
+        "--search",
+        type=int,
+        default=0,
+        metavar="L",
+        help="when the rounds miss the quantile, also evaluate a grid of L levels per tuned "
+        "gain over its feasible box on the tuning plants (L^p candidates x plants in one "
+        "batch) for the pair and the closest feasible one (0: none)",
+    )
     p.add_argument(
         "--save",
         metavar="FILE",
@@ -452,6 +461,8 @@ def _check_robust_args(args):
     from .common import load_plant_spec
 
     given = [f for f in ("quantile",) if getattr(args, f) is not None]
+    if args.search:
+        given.append("search")
     if args.worst:
         given.append("worst")
     if args.plant is None:
@@ -468,6 +479,8 @@ def _check_robust_args(args):
         raise ValueError(f"--validate must be >= 0, got {args.validate}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    if args.search and args.search < 2:
+        raise ValueError(f"--search must be >= 2 levels per gain (0: none), got {args.search}")
     if not args.worst and args.quantile is None:
         args.quantile = 0.95
     return load_plant_spec(args.plant)
@@ -490,6 +503,7 @@ def _tune_robust(args, problem, m, spec, kw) -> int:
         seed=args.seed,
         method=args.method,
         progress=say,
+        search=args.search,
         **kw,
     )
     out = rres.to_dict()
@@ -548,12 +562,20 @@ def _tune_robust(args, problem, m, spec, kw) -> int:
         v = c.get("fraction_validation")
         print(
             f"closest feasible pair: {c['threshold_N']:.2f} N, {c['stiffness_N_per_m']:.0f} N/m "
-            f"(relative distance {c['distance_rel']:.3f}; round {c['round']}'s gains; "
+            f"(relative distance {c['distance_rel']:.3f}; {c['source']}'s gains; "
             f"{100 * c['fraction_tuning']:.1f} % of the tuning plants"
             + ("" if v is None else f", {100 * v:.1f} % of the fresh plants")
             + "): the gains above are for it"
         )
     elif not rres.feasible:
-        print("closest feasible pair: none of the rounds' gains reaches any pair")
+        where = "the rounds' and the search's" if rres.search else "the rounds'"
+        print(f"closest feasible pair: none of {where} gains reaches any pair")
+    if rres.search:
+        sr = rres.search
+        print(
+            f"search: {sr['candidates']} candidates ({sr['levels']} levels per gain); the best "
+            f"meets the pair on {100 * sr['best_fraction_meeting']:.1f} % of the tuning plants"
+        )
+    print(f"gains from: {rres.source}")
     print(f"{rres.seconds:.1f} s")
     return 0 if rres.feasible else 1

@@ -21,8 +21,12 @@ bisection of its bracket [F_t, 0.9·F_ref]: F*_q jumps where plants lose their n
 K by the ratio, at most ×2 a round, over the plants in reaction mode at F_ref). The gains are then
 validated on ``validate`` fresh plants (another seed) that the tuner never saw.
 
-When the quantile is not reached (the pair is infeasible on this spec), ``closest_feasible``
-reads every round's per-plant (threshold, K) — each round's gains are one candidate — and
+When the quantile is not reached and ``search`` is given, a grid over the tuned gains'
+whole feasible box is evaluated on the tuning plants as one gains × plants batch
+(``robust_search``); its best candidate replaces the rounds' gains if more plants meet
+the pair. When the quantile is still not reached (the pair is infeasible on this spec),
+``closest_feasible`` reads every candidate's per-plant (threshold, K) — each round's gains
+and each search candidate are one candidate — and
 returns the pair nearest to the targets (relative distance, the threshold only lowered)
 that ≥ q of the tuning plants meet with a margin (``PAIR_MARGIN_*``); those gains are then
 validated on the fresh plants against that pair, and the binding constraint of the
@@ -42,6 +46,7 @@ import numpy as np
 from .. import analysis, robots
 from ..analysis.robustness import Targets, robustness
 from ..core.theorem1 import inner_loop_ratio
+from . import robust_search
 from .evaluate import gains_params
 from .frontend import tune
 from .problem import Problem, retarget
@@ -153,8 +158,10 @@ class RobustResult:
     pair meets the quantile (tuning and validation); binding_constraint: why not (None
     when feasible). requested: the targets asked for; closest: when infeasible, the
     closest feasible pair (``closest_feasible``) — then ``gains``, ``nominal``,
-    ``targets`` and ``validation`` are those of that pair (None: no round's gains reach
-    any pair).
+    ``targets`` and ``validation`` are those of that pair (None: no candidate's gains
+    reach any pair). source: where the gains come from ("round i", or "search candidate
+    j" of ``search``, the grid evaluated when the rounds missed: levels, candidates, each
+    candidate's fraction meeting the requested pair).
     """
 
     gains: dict
@@ -174,6 +181,8 @@ class RobustResult:
     problem: object = None
     requested: dict | None = None
     closest: dict | None = None
+    source: str = ""
+    search: dict | None = None
 
     def to_dict(self) -> dict:
         return {
@@ -185,6 +194,8 @@ class RobustResult:
             "targets": self.targets,
             "requested_targets": self.requested or self.targets,
             "closest_feasible": self.closest,
+            "gains_from": self.source,
+            "search": self.search,
             "quantile": self.quantile,
             "worst_case": self.quantile is None,
             "feasible": self.feasible,
@@ -237,6 +248,7 @@ def tune_robust(
     forces=None,
     progress=None,
     shape_kv: bool = True,
+    search: int = 0,
     **tune_kwargs,
 ) -> RobustResult:
     """Tune ``problem``'s targets to hold on the ``quantile`` of plants drawn from
@@ -253,6 +265,11 @@ def tune_robust(
       progress: callable(str) for status lines; tune_kwargs: to the nominal tuner.
       shape_kv: let the K_v pattern move per joint where the spec's model error asks for
         it (``_shaped``); the result's ``kv_pattern`` is the pattern the gains' kv scales.
+      search: when the rounds miss the quantile, also evaluate a grid of ``search``
+        levels per tuned gain over their whole feasible box on the tuning plants, in one
+        gains × plants batch (``robust_search``; 0: no search). Its best candidate
+        replaces the rounds' gains if more plants meet the pair, and every candidate
+        enters ``closest_feasible``.
     """
     if quantile is not None and not 0.0 < quantile <= 1.0:
         raise ValueError(f"--quantile must be in (0, 1], got {quantile}")
@@ -263,6 +280,8 @@ def tune_robust(
             f"the plant spec's delay reaches {spec.max_delay} periods but the problem's "
             f"limits are for {problem.max_delay}; make_problem(max_delay={spec.max_delay})"
         )
+    if search:
+        robust_search.check_levels(search, len(problem.tune))
     say = progress or (lambda msg: None)
     t0 = time.perf_counter()
     if shape_kv:
@@ -330,14 +349,43 @@ def tune_robust(
             break  # the goals stopped moving: the loop has converged to what it can reach
         F_goal, K_goal = F_new, K_new
     frac, res, rob = best
-    binding = closest = None
+    source = f"round {next(i for i, (r_, _) in enumerate(trials) if r_ is res)}"
+    binding = closest = searched = None
     requested = {"threshold_N": F_t, "stiffness_N_per_m": K_t, "f_ref_N": problem.f_ref_N}
     chosen = dict(requested)
+    cand_robs = [r for _, r in trials]
+    cand_gains = [r_.gains for r_, _ in trials]
+    cand_source = [f"round {i}" for i in range(len(trials))]
+    if frac < need and search:
+        gs, robs, fr = robust_search.search(su, problem, plants, spec, targets, forces, search, say)
+        j = int(np.argmax(fr))
+        searched = {
+            "levels": search,
+            "candidates": len(gs),
+            "best_fraction_meeting": float(fr[j]),
+            "best_gains": gs[j],
+            "fraction_meeting": fr.tolist(),
+        }
+        say(f"search: the best of {len(gs)} candidates meets the pair on {100 * fr[j]:.1f} %")
+        if fr[j] > frac:
+            frac, rob, source = float(fr[j]), robs[j], f"search candidate {j}"
+            res = robust_search.nominal_at(m, problem, gs[j], F_t, K_t)
+        cand_robs += robs
+        cand_gains += gs
+        cand_source += [f"search candidate {i}" for i in range(len(gs))]
     if frac < need:
         binding = _binding(history, res, F_cap, rob, targets, quantile)
-        closest = closest_feasible([r for _, r in trials], F_t, K_t, quantile)
+        closest = closest_feasible(cand_robs, F_t, K_t, quantile)
         if closest is not None:
-            res, rob = trials[closest["round"]]
+            i = closest["round"]
+            closest["source"] = source = cand_source[i]
+            if i < len(trials):
+                res, rob = trials[i]
+            else:
+                rob = cand_robs[i]
+                res = robust_search.nominal_at(
+                    m, problem, cand_gains[i], closest["threshold_N"], closest["stiffness_N_per_m"]
+                )
             targets = Targets(closest["threshold_N"], closest["stiffness_N_per_m"])
             rob.targets = targets
             chosen.update(
@@ -345,7 +393,7 @@ def tune_robust(
             )
             say(
                 f"closest feasible pair: {targets.threshold_N:.2f} N, "
-                f"{targets.stiffness_N_per_m:.0f} N/m (round {closest['round']}'s gains, "
+                f"{targets.stiffness_N_per_m:.0f} N/m ({source}'s gains, "
                 f"{100 * closest['fraction_tuning']:.1f} % of the tuning plants)"
             )
     val = None
@@ -378,6 +426,8 @@ def tune_robust(
         seconds=time.perf_counter() - t0,
         kv_pattern=list(problem.robot.kv_pattern),
         problem=problem,
+        source=source,
+        search=searched,
     )
 
 
@@ -458,8 +508,8 @@ def closest_feasible(candidates, F_t: float, K_t: float, quantile: float | None)
     plants meet, or None.
 
     Args:
-      candidates: ``RobustnessResult`` per gain set (one per tuning round), each over the
-        same tuning plants.
+      candidates: ``RobustnessResult`` per gain set (the tuning rounds', then the search
+        candidates'), each over the same tuning plants.
       F_t, K_t: the requested threshold [N] and stiffness [N/m]; quantile: the fraction of
         plants that must meet the pair (None: all).
 
@@ -471,7 +521,8 @@ def closest_feasible(candidates, F_t: float, K_t: float, quantile: float | None)
     a higher threshold than asked is no cost, F = min(F_t, F_max). Pairs with
     F < ``PAIR_MIN_THRESHOLD_N`` are not offered.
 
-    Returns: {"threshold_N", "stiffness_N_per_m", "round" (index into ``candidates``),
+    Returns: {"threshold_N", "stiffness_N_per_m", "round" (index into ``candidates``;
+    ``tune_robust`` adds "source"),
     "distance_rel", "fraction_tuning"} or None.
     """
     tol_F = Targets().threshold_tol_N - PAIR_MARGIN_THRESHOLD_N

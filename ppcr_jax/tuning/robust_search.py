@@ -1,0 +1,87 @@
+"""Robust grid search: candidate gains × sampled plants in one batch.
+
+``tune_robust``'s rounds move one nominal tune towards the plants; when they do not reach
+the quantile, the gains they visited are few and close together. ``search`` evaluates a
+grid over the whole feasible log-box of the tuned gains (``levels`` points per gain,
+``levels^p`` candidates, fractions [``GRID_EDGE``, 1 − ``GRID_EDGE``] of each box as the
+nominal grid tuner, so every candidate satisfies Theorem 1, the discretisation and the
+(delay-aware) inner-loop limits by construction) on the same tuning plants, as one
+``analysis.robustness_many`` batch of candidates × plants × forces. The candidates then
+compete with the rounds' gains: for the requested pair directly, and in
+``closest_feasible``.
+
+Units: N, m, s, N/m.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..analysis.robustness import robustness_many
+from .evaluate import gains_params
+from .grad import tune_grad
+from .grid import GRID_EDGE
+from .problem import Problem, retarget
+from .reparam import _as_dict, _gains5_rows, _u_to_theta, to_theta
+
+__all__ = ["MAX_CANDIDATES", "candidates", "check_levels", "nominal_at", "search"]
+
+# levels^p rollouts × plants × forces grow fast: 3 levels of 4 gains is 81 candidates
+# (81 × 32 plants × 13 forces ≈ 34k rollouts of the Panda's 1.35 s test, minutes on 2
+# cores); more than this many candidates is refused.
+MAX_CANDIDATES = 256
+
+
+def check_levels(levels, n_tuned: int) -> None:
+    """ValueError unless ``levels`` (an int >= 2) gives at most ``MAX_CANDIDATES``."""
+    if isinstance(levels, bool) or not isinstance(levels, int) or levels < 2:
+        raise ValueError(f"--search must be an int >= 2 (levels per tuned gain), got {levels!r}")
+    if levels**n_tuned > MAX_CANDIDATES:
+        raise ValueError(
+            f"--search {levels} over {n_tuned} tuned gains is {levels**n_tuned} candidates; at "
+            f"most {MAX_CANDIDATES} (fewer levels, or fewer gains in --tune)"
+        )
+
+
+def candidates(problem: Problem, levels: int) -> list[dict]:
+    """The grid's gain sets ({k, ks, rho_inf, kv, l}), ``levels`` per tuned gain."""
+    p = len(problem.tune)
+    check_levels(levels, p)
+    axis = np.linspace(GRID_EDGE, 1.0 - GRID_EDGE, levels)
+    U = np.stack(np.meshgrid(*[axis] * p, indexing="ij"), axis=-1).reshape(-1, p)
+    th = jnp.asarray(_u_to_theta(problem, U), jnp.float64)
+    g5 = np.asarray(_gains5_rows(th, problem.spec, problem.tune, problem.theorem1))
+    return [_as_dict(g) for g in g5]
+
+
+def search(su, problem: Problem, plants, spec, targets, forces, levels: int, progress=None):
+    """Evaluate ``candidates(problem, levels)`` on the N ``plants`` in one gains × plants
+    batch. Returns (gains list (G,), ``RobustnessResult`` list (G,), fraction (G,) of the
+    plants meeting ``targets``)."""
+    gains = candidates(problem, levels)
+    kvp = np.asarray(problem.robot.kv_pattern, float)
+    params = [gains_params(su.params, g, kvp) for g in gains]
+    say = progress or (lambda msg: None)
+    say(f"search: {len(gains)} candidate gain sets on the tuning plants, one batch")
+    robs = robustness_many(
+        su,
+        params,
+        plants,
+        forces=forces,
+        axis=problem.axis,
+        f_ref=problem.f_ref_N,
+        max_delay=spec.max_delay,
+        targets=targets,
+        progress=say,
+    )
+    frac = np.array([float(np.mean(r.meets())) for r in robs])
+    return gains, robs, frac
+
+
+def nominal_at(m, problem: Problem, gains: dict, threshold_N: float, stiffness_N_per_m: float):
+    """The nominal ``TuneResult`` of fixed ``gains`` aimed at (threshold, K): the gradient
+    tuner with zero iterations, started at them — what they reach on the nominal plant and
+    every constraint's margin, as the gains file records for a tuned set."""
+    prob = retarget(problem, stiffness_N_per_m, threshold_N)
+    return tune_grad(m, prob, theta0=to_theta(prob, gains), max_iter=0)
