@@ -8,7 +8,8 @@
 #      infeasible the gains file holds the closest feasible pair, which that call re-checks;
 #   3. the ISO/TS 15066 clamped-hand collision at 0.25 m/s over the same 256 fresh plants
 #      with the Panda's robust gains (ppcr robustness --region).
-# Usage: bash benchmarks/robust_tuning.sh [OUT_DIR] [STEP...]   (steps: 1a 1b 1c 2p 2pv 2l 2lv 3h)
+# Usage: bash benchmarks/robust_tuning.sh [OUT_DIR] [STEP...]   (steps: 1a 1b 1c 2p 2pv 2l 2lv 3h;
+#   2ps 2psv 2ls 2lsv: 2p/2l with --search 3, the gains x plants grid when the rounds miss)
 # Outputs: OUT_DIR/<step>/ (robustness.md/.json + PNGs), OUT_DIR/<step>.json, times.txt.
 set -u
 OUT=${1:-benchmarks/results/robust}
@@ -38,6 +39,16 @@ for s in $STEPS; do
           --samples 32 --validate 0 --json --save "$OUT/lwr_robust_gains.json" ;;
     2lv) timed lwr_robust_validation ppcr robustness --gains "$OUT/lwr_robust_gains.json" \
           --plant "$LWR_SPEC" --samples $N --seed 7 --json --out "$OUT/lwr_robust" ;;
+    2ps) timed panda_search_tune ppcr tune --robot panda --scenario pulse --threshold 14 \
+          --stiffness 1200 --tune k,ks,rho_inf,kv --method grad --plant "$PANDA_SPEC" \
+          --samples 32 --validate 0 --search 3 --json --save "$OUT/panda_search_gains.json" ;;
+    2psv) timed panda_search_validation ppcr robustness --gains "$OUT/panda_search_gains.json" \
+          --plant "$PANDA_SPEC" --samples $N --seed 7 --json --out "$OUT/panda_search" ;;
+    2ls) timed lwr_search_tune ppcr tune --robot lwr4plus --scenario push --threshold 25 \
+          --stiffness 850 --tune k,ks,rho_inf,kv --method grid --plant "$LWR_SPEC" \
+          --samples 32 --validate 0 --search 3 --json --save "$OUT/lwr_search_gains.json" ;;
+    2lsv) timed lwr_search_validation ppcr robustness --gains "$OUT/lwr_search_gains.json" \
+          --plant "$LWR_SPEC" --samples $N --seed 7 --json --out "$OUT/lwr_search" ;;
     3h) timed panda_robust_hand ppcr robustness --gains "$OUT/panda_robust_gains.json" \
           --plant "$PANDA_SPEC" --samples $N --seed 7 --region hand --contact clamped \
           --speed 0.25 --json --out "$OUT/panda_robust_hand" ;;

@@ -197,3 +197,17 @@ def test_search_levels_are_checked_before_any_rollout(problem):
         tune_robust(None, problem, spec, search=1)
     with pytest.raises(ValueError, match=r"--search 7 over 3 tuned gains is 343 candidates"):
         tune_robust(None, problem, spec, search=7)
+
+
+def test_narrowest_band_is_the_tightest_window_of_the_quantiles_plants():
+    from types import SimpleNamespace
+
+    from ppcr_jax.tuning.robust_search import narrowest_band
+
+    K = np.array([1000.0, 1100.0, 1150.0, 1200.0, 2000.0, 900.0])
+    react = np.array([True, True, True, True, True, False])  # the last: no reaction at F_ref
+    c = SimpleNamespace(K_ref_N_per_m=K, diverged=np.zeros(6, bool), reaction_at_ref=react, n=6)
+    # 4 of 6 plants (q = 0.6 → ⌈3.6⌉ = 4): windows of 4 among 1000, 1100, 1150, 1200, 2000
+    assert narrowest_band(c, 0.6) == pytest.approx(1200.0 / 1000.0)
+    assert narrowest_band(c, 0.8) == pytest.approx(2000.0 / 1000.0)  # 5 of 6
+    assert narrowest_band(c, None) == np.inf  # all 6: one never reacted

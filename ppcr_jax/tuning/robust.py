@@ -359,12 +359,19 @@ def tune_robust(
     if frac < need and search:
         gs, robs, fr = robust_search.search(su, problem, plants, spec, targets, forces, search, say)
         j = int(np.argmax(fr))
+        bands = [robust_search.narrowest_band(r, quantile) for r in robs]
+        rounds_band = min(robust_search.narrowest_band(r, quantile) for _, r in trials)
         searched = {
             "levels": search,
             "candidates": len(gs),
             "best_fraction_meeting": float(fr[j]),
             "best_gains": gs[j],
             "fraction_meeting": fr.tolist(),
+            # K_hi/K_lo of the narrowest window holding the quantile's plants (a ±10 %
+            # band spans 1.22): per candidate, and the least over them and the rounds
+            "narrowest_K_band": bands,
+            "narrowest_K_band_min": min(min(bands), rounds_band),
+            "narrowest_K_band_rounds": rounds_band,
         }
         say(f"search: the best of {len(gs)} candidates meets the pair on {100 * fr[j]:.1f} %")
         if fr[j] > frac:

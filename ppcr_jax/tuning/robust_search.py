@@ -25,7 +25,14 @@ from .grid import GRID_EDGE
 from .problem import Problem, retarget
 from .reparam import _as_dict, _gains5_rows, _u_to_theta, to_theta
 
-__all__ = ["MAX_CANDIDATES", "candidates", "check_levels", "nominal_at", "search"]
+__all__ = [
+    "MAX_CANDIDATES",
+    "candidates",
+    "check_levels",
+    "narrowest_band",
+    "nominal_at",
+    "search",
+]
 
 # levels^p rollouts × plants × forces grow fast: 3 levels of 4 gains is 81 candidates
 # (81 × 32 plants × 13 forces ≈ 34k rollouts of the Panda's 1.35 s test, minutes on 2
@@ -77,6 +84,20 @@ def search(su, problem: Problem, plants, spec, targets, forces, levels: int, pro
     )
     frac = np.array([float(np.mean(r.meets())) for r in robs])
     return gains, robs, frac
+
+
+def narrowest_band(rob, quantile: float | None) -> float:
+    """The ratio K_hi/K_lo of the narrowest window of K(F_ref) that holds the ⌈q·N⌉
+    plants a quantile needs (all N for the worst case), over the plants that did not
+    diverge and left the funnel at F_ref (K is a reaction-mode figure); inf when fewer
+    plants qualify. A ±10 % band spans 1.1/0.9 = 1.22: a candidate whose narrowest window
+    is wider meets no K target on that quantile, whatever the threshold."""
+    ok = ~rob.diverged & rob.reaction_at_ref
+    K = np.sort(np.asarray(rob.K_ref_N_per_m, float)[ok])
+    n_need = rob.n if quantile is None else int(np.ceil(quantile * rob.n - 1e-9))
+    if n_need < 1 or K.size < n_need:
+        return float("inf")
+    return float(np.min(K[n_need - 1 :] / K[: K.size - n_need + 1]))
 
 
 def nominal_at(m, problem: Problem, gains: dict, threshold_N: float, stiffness_N_per_m: float):
