@@ -195,17 +195,19 @@ def test_excitation_is_the_best_conditioned_candidate():
     np.testing.assert_allclose(info["conditions"], conds, rtol=1e-9)
 
 
-def _write_bag(folder, log, names, topic="/joint_states"):
-    """The log as sensor_msgs/JointState on ``topic`` of a rosbag2 (sqlite3) folder,
-    written with rosbags (the joints in reverse order, to exercise the name matching)."""
-    from rosbags.rosbag2 import Writer
+def _write_bag(folder, log, names, topic="/joint_states", storage="sqlite3"):
+    """The log as sensor_msgs/JointState on ``topic`` of a rosbag2 folder (``storage``
+    "sqlite3" or "mcap"), written with rosbags (the joints in reverse order, to exercise
+    the name matching)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     JS = ts.types["sensor_msgs/msg/JointState"]
     Header, Time = ts.types["std_msgs/msg/Header"], ts.types["builtin_interfaces/msg/Time"]
     rev = slice(None, None, -1)
-    with Writer(folder, version=8) as w:
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(folder, version=8, storage_plugin=plugin) as w:
         c = w.add_connection(topic, JS.__msgtype__, typestore=ts)
         for i, t in enumerate(log.t):
             ns = int(round(t * 1e9))
@@ -219,17 +221,22 @@ def _write_bag(folder, log, names, topic="/joint_states"):
             w.write(c, ns, ts.serialize_cdr(msg, JS.__msgtype__))
 
 
-def test_identify_from_a_ros2_bag(tmp_path, capsys, panda_fit):
+@pytest.mark.parametrize("storage", ["sqlite3", "mcap"])
+def test_identify_from_a_ros2_bag(tmp_path, capsys, panda_fit, storage):
     P, _ = panda_fit
     log = record.record("panda", P, duration=8.0)
     m = robots.get("panda").load()
     names = np.array([m.joint(j).name for j in range(m.njnt)])
     bag = tmp_path / "bag"
-    _write_bag(bag, log, names)
-    assert cli.main(["identify", str(bag), "--robot", "panda", "--json"]) == 0
+    _write_bag(bag, log, names, storage=storage)
+    # an MCAP bag by its file, as a user names one; a sqlite3 bag by its folder
+    src = next(bag.glob("*.mcap")) if storage == "mcap" else bag
+    assert cli.main(["identify", str(src), "--robot", "panda", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["delay"] == 1 and abs(res["payload_mass"] / 1.7 - 1) <= MASS_REL
     assert np.linalg.norm(np.array(res["payload_com"]) - PAYLOAD["payload_com"]) <= COM_TOL_M
+    if storage == "mcap":
+        return
     # names that do not match the robot: one line naming them
     bad = tmp_path / "bad"
     _write_bag(bad, log, np.array([f"j{k}" for k in range(7)]))
