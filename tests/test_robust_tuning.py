@@ -206,8 +206,29 @@ def test_narrowest_band_is_the_tightest_window_of_the_quantiles_plants():
 
     K = np.array([1000.0, 1100.0, 1150.0, 1200.0, 2000.0, 900.0])
     react = np.array([True, True, True, True, True, False])  # the last: no reaction at F_ref
-    c = SimpleNamespace(K_ref_N_per_m=K, diverged=np.zeros(6, bool), reaction_at_ref=react, n=6)
+    thr = np.array([10.0, 10.0, 10.0, 10.0, 10.0, 10.0])
+    c = SimpleNamespace(
+        K_ref_N_per_m=K, threshold_N=thr, diverged=np.zeros(6, bool), reaction_at_ref=react, n=6
+    )
     # 4 of 6 plants (q = 0.6 → ⌈3.6⌉ = 4): windows of 4 among 1000, 1100, 1150, 1200, 2000
     assert narrowest_band(c, 0.6) == pytest.approx(1200.0 / 1000.0)
     assert narrowest_band(c, 0.8) == pytest.approx(2000.0 / 1000.0)  # 5 of 6
     assert narrowest_band(c, None) == np.inf  # all 6: one never reacted
+    # plants below a threshold floor do not count: without the 1000 N/m one, 4 of 6 span
+    # 1100-2000
+    c.threshold_N[0] = 1.0
+    assert narrowest_band(c, 0.6, min_threshold=2.0) == pytest.approx(2000.0 / 1100.0)
+
+
+def test_a_local_grid_is_centred_on_its_candidate(problem):
+    """``candidates(center=g, step=h)``: 3 levels of 3 gains = 27 sets, the middle one g
+    itself (to the θ round trip), every one inside the boxes (Theorem 1 and the limits)."""
+    from ppcr_jax.tuning.robust_search import candidates, spacing
+
+    glob = candidates(problem, 3)
+    centre = glob[5]
+    local = candidates(problem, 3, center=centre, step=0.5 * spacing(3))
+    assert len(local) == 27
+    for name in problem.tune:
+        assert local[13][name] == pytest.approx(centre[name], rel=GAINS_RTOL)
+    assert len({round(gl["k"], 12) for gl in local}) > 1  # the grid moves around it

@@ -357,29 +357,69 @@ def tune_robust(
     cand_gains = [r_.gains for r_, _ in trials]
     cand_source = [f"round {i}" for i in range(len(trials))]
     if frac < need and search:
-        gs, robs, fr = robust_search.search(su, problem, plants, spec, targets, forces, search, say)
-        j = int(np.argmax(fr))
-        bands = [robust_search.narrowest_band(r, quantile) for r in robs]
-        rounds_band = min(robust_search.narrowest_band(r, quantile) for _, r in trials)
-        searched = {
-            "levels": search,
-            "candidates": len(gs),
-            "best_fraction_meeting": float(fr[j]),
-            "best_gains": gs[j],
-            "fraction_meeting": fr.tolist(),
-            # K_hi/K_lo of the narrowest window holding the quantile's plants (a ±10 %
-            # band spans 1.22): per candidate, and the least over them and the rounds
-            "narrowest_K_band": bands,
-            "narrowest_K_band_min": min(min(bands), rounds_band),
-            "narrowest_K_band_rounds": rounds_band,
-        }
-        say(f"search: the best of {len(gs)} candidates meets the pair on {100 * fr[j]:.1f} %")
-        if fr[j] > frac:
-            frac, rob, source = float(fr[j]), robs[j], f"search candidate {j}"
-            res = robust_search.nominal_at(m, problem, gs[j], F_t, K_t)
-        cand_robs += robs
-        cand_gains += gs
-        cand_source += [f"search candidate {i}" for i in range(len(gs))]
+        searched = {"levels": search, "stages": []}
+        center, step = None, robust_search.spacing(search)
+        for stage in range(1 + robust_search.REFINES):
+            gs, robs, fr = robust_search.search(
+                su, problem, plants, spec, targets, forces, search, say, center,
+                None if center is None else step,
+            )  # fmt: skip
+            bands = [robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N) for r in robs]
+            j = int(np.argmax(fr))
+            searched["stages"].append(
+                {
+                    "center": center,
+                    "step": None if center is None else step,
+                    "candidates": len(gs),
+                    "best_fraction_meeting": float(fr[j]),
+                    "narrowest_K_band_min": min(bands),
+                }
+            )
+            say(
+                f"search stage {stage}: the best of {len(gs)} candidates meets the pair on "
+                f"{100 * fr[j]:.1f} %; narrowest K window x{min(bands):.3f}"
+            )
+            if fr[j] > frac:
+                frac, rob, source = (
+                    float(fr[j]),
+                    robs[j],
+                    f"search candidate {len(cand_robs) - len(trials) + j}",
+                )
+                res = robust_search.nominal_at(m, problem, gs[j], F_t, K_t)
+            cand_robs += robs
+            cand_gains += gs
+            cand_source += [
+                f"search candidate {len(cand_source) - len(trials) + i}" for i in range(len(gs))
+            ]
+            searched.setdefault("fraction_meeting", []).extend(fr.tolist())
+            searched.setdefault("narrowest_K_band", []).extend(bands)
+            if frac >= need or closest_feasible(cand_robs, F_t, K_t, quantile) is not None:
+                break
+            # refine around the candidate whose K window is narrowest, at half the step
+            all_bands = [
+                robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N) for r in cand_robs
+            ]
+            center = cand_gains[int(np.argmin(all_bands))]
+            step = 0.5 * step
+        fr_all = np.asarray(searched["fraction_meeting"])
+        j = int(np.argmax(fr_all))
+        searched.update(
+            candidates=int(fr_all.size),
+            best_fraction_meeting=float(fr_all[j]),
+            best_gains=cand_gains[len(trials) + j],
+            narrowest_K_band_min=float(
+                min(
+                    robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N)
+                    for r in cand_robs
+                )
+            ),
+            narrowest_K_band_rounds=float(
+                min(
+                    robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N)
+                    for _, r in trials
+                )
+            ),
+        )
     if frac < need:
         binding = _binding(history, res, F_cap, rob, targets, quantile)
         closest = closest_feasible(cand_robs, F_t, K_t, quantile)

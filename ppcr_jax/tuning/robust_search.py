@@ -23,17 +23,23 @@ from .evaluate import gains_params
 from .grad import tune_grad
 from .grid import GRID_EDGE
 from .problem import Problem, retarget
-from .reparam import _as_dict, _gains5_rows, _u_to_theta, to_theta
+from .reparam import _as_dict, _gains5_rows, _theta_to_u, _u_to_theta, to_theta
 
 __all__ = [
     "MAX_CANDIDATES",
+    "REFINES",
     "candidates",
     "check_levels",
     "narrowest_band",
     "nominal_at",
     "search",
+    "spacing",
 ]
 
+# Local refinements after the global grid, when no candidate offers a pair: each a grid
+# of the same levels around the candidate with the narrowest K window, at half the
+# previous step (the Panda's 3-level grid came within ×1.19 of the ±8 % window's ×1.17).
+REFINES = 2
 # levels^p rollouts × plants × forces grow fast: 3 levels of 4 gains is 81 candidates
 # (81 × 32 plants × 13 forces ≈ 34k rollouts of the Panda's 1.35 s test, minutes on 2
 # cores); more than this many candidates is refused.
@@ -51,26 +57,42 @@ def check_levels(levels, n_tuned: int) -> None:
         )
 
 
-def candidates(problem: Problem, levels: int) -> list[dict]:
-    """The grid's gain sets ({k, ks, rho_inf, kv, l}), ``levels`` per tuned gain."""
+def spacing(levels: int) -> float:
+    """The global grid's step in box fractions."""
+    return (1.0 - 2.0 * GRID_EDGE) / (levels - 1)
+
+
+def candidates(problem: Problem, levels: int, center=None, step=None) -> list[dict]:
+    """The grid's gain sets ({k, ks, rho_inf, kv, l}), ``levels`` per tuned gain: over
+    each box's fractions [``GRID_EDGE``, 1 − ``GRID_EDGE``], or, with ``center`` (a gains
+    dict) and ``step`` (box fractions), a local grid center ± step (clipped to those)."""
     p = len(problem.tune)
     check_levels(levels, p)
-    axis = np.linspace(GRID_EDGE, 1.0 - GRID_EDGE, levels)
-    U = np.stack(np.meshgrid(*[axis] * p, indexing="ij"), axis=-1).reshape(-1, p)
+    if center is None:
+        axes = [np.linspace(GRID_EDGE, 1.0 - GRID_EDGE, levels)] * p
+    else:
+        u0 = _theta_to_u(problem, to_theta(problem, center))
+        off = step * np.linspace(-1.0, 1.0, levels)
+        axes = [np.clip(u + off, GRID_EDGE, 1.0 - GRID_EDGE) for u in u0]
+    U = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, p)
     th = jnp.asarray(_u_to_theta(problem, U), jnp.float64)
     g5 = np.asarray(_gains5_rows(th, problem.spec, problem.tune, problem.theorem1))
     return [_as_dict(g) for g in g5]
 
 
-def search(su, problem: Problem, plants, spec, targets, forces, levels: int, progress=None):
-    """Evaluate ``candidates(problem, levels)`` on the N ``plants`` in one gains × plants
-    batch. Returns (gains list (G,), ``RobustnessResult`` list (G,), fraction (G,) of the
-    plants meeting ``targets``)."""
-    gains = candidates(problem, levels)
+def search(
+    su, problem: Problem, plants, spec, targets, forces, levels: int, progress=None,
+    center=None, step=None,
+):  # fmt: skip
+    """Evaluate ``candidates(problem, levels, center, step)`` on the N ``plants`` in one
+    gains × plants batch. Returns (gains list (G,), ``RobustnessResult`` list (G,),
+    fraction (G,) of the plants meeting ``targets``)."""
+    gains = candidates(problem, levels, center, step)
     kvp = np.asarray(problem.robot.kv_pattern, float)
     params = [gains_params(su.params, g, kvp) for g in gains]
     say = progress or (lambda msg: None)
-    say(f"search: {len(gains)} candidate gain sets on the tuning plants, one batch")
+    where = "the whole box" if center is None else f"+-{step:.3g} of the box around a candidate"
+    say(f"search: {len(gains)} candidate gain sets ({where}) on the tuning plants, one batch")
     robs = robustness_many(
         su,
         params,
@@ -86,13 +108,15 @@ def search(su, problem: Problem, plants, spec, targets, forces, levels: int, pro
     return gains, robs, frac
 
 
-def narrowest_band(rob, quantile: float | None) -> float:
+def narrowest_band(rob, quantile: float | None, min_threshold: float = 0.0) -> float:
     """The ratio K_hi/K_lo of the narrowest window of K(F_ref) that holds the ⌈q·N⌉
     plants a quantile needs (all N for the worst case), over the plants that did not
-    diverge and left the funnel at F_ref (K is a reaction-mode figure); inf when fewer
-    plants qualify. A ±10 % band spans 1.1/0.9 = 1.22: a candidate whose narrowest window
-    is wider meets no K target on that quantile, whatever the threshold."""
+    diverge, left the funnel at F_ref (K is a reaction-mode figure) and have a threshold
+    ≥ ``min_threshold`` [N]; inf when fewer plants qualify. A ±10 % band spans
+    1.1/0.9 = 1.22: a candidate whose narrowest window is wider meets no K target on that
+    quantile, whatever the threshold."""
     ok = ~rob.diverged & rob.reaction_at_ref
+    ok &= np.asarray(rob.threshold_N, float) >= min_threshold
     K = np.sort(np.asarray(rob.K_ref_N_per_m, float)[ok])
     n_need = rob.n if quantile is None else int(np.ceil(quantile * rob.n - 1e-9))
     if n_need < 1 or K.size < n_need:
