@@ -44,10 +44,9 @@ import mujoco
 import numpy as np
 
 from .. import analysis, robots
-from ..analysis.robustness import Targets, robustness
+from ..analysis.robustness import Targets
 from ..core.theorem1 import inner_loop_ratio
 from . import robust_search
-from .evaluate import gains_params
 from .frontend import tune
 from .problem import Problem, retarget
 
@@ -213,18 +212,7 @@ class RobustResult:
 
 
 def _evaluate(su, problem, gains, plants, spec, targets, forces, progress):
-    params = gains_params(su.params, gains, np.asarray(problem.robot.kv_pattern, float))
-    return robustness(
-        su,
-        params,
-        plants,
-        forces=forces,
-        axis=problem.axis,
-        f_ref=problem.f_ref_N,
-        max_delay=spec.max_delay,
-        targets=targets,
-        progress=progress,
-    )
+    return robust_search.evaluate(su, problem, [gains], plants, spec, targets, forces, progress)[0]
 
 
 def _quantile_threshold(res, quantile):

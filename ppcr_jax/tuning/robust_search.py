@@ -30,6 +30,7 @@ __all__ = [
     "REFINES",
     "candidates",
     "check_levels",
+    "evaluate",
     "narrowest_band",
     "nominal_at",
     "search",
@@ -88,24 +89,30 @@ def search(
     gains × plants batch. Returns (gains list (G,), ``RobustnessResult`` list (G,),
     fraction (G,) of the plants meeting ``targets``)."""
     gains = candidates(problem, levels, center, step)
-    kvp = np.asarray(problem.robot.kv_pattern, float)
-    params = [gains_params(su.params, g, kvp) for g in gains]
     say = progress or (lambda msg: None)
     where = "the whole box" if center is None else f"+-{step:.3g} of the box around a candidate"
     say(f"search: {len(gains)} candidate gain sets ({where}) on the tuning plants, one batch")
-    robs = robustness_many(
+    robs = evaluate(su, problem, gains, plants, spec, targets, forces, say)
+    frac = np.array([float(np.mean(r.meets())) for r in robs])
+    return gains, robs, frac
+
+
+def evaluate(su, problem: Problem, gains_seq, plants, spec, targets, forces, progress=None):
+    """``robustness_many`` of the gain sets ``gains_seq`` ({k, ks, rho_inf, kv, l} each;
+    kv a scale on the problem's K_v pattern) on ``plants``, along the problem's axis with
+    its F_ref and the spec's largest delay. Returns a ``RobustnessResult`` per gain set."""
+    kvp = np.asarray(problem.robot.kv_pattern, float)
+    return robustness_many(
         su,
-        params,
+        [gains_params(su.params, g, kvp) for g in gains_seq],
         plants,
         forces=forces,
         axis=problem.axis,
         f_ref=problem.f_ref_N,
         max_delay=spec.max_delay,
         targets=targets,
-        progress=say,
+        progress=progress,
     )
-    frac = np.array([float(np.mean(r.meets())) for r in robs])
-    return gains, robs, frac
 
 
 def narrowest_band(rob, quantile: float | None, min_threshold: float = 0.0) -> float:
