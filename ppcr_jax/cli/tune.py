@@ -576,8 +576,9 @@ def _tune_robust(args, problem, m, spec, kw) -> int:
             f"search: {sr['candidates']} candidates ({sr['levels']} levels per gain); the best "
             f"meets the pair on {100 * sr['best_fraction_meeting']:.1f} % of the tuning plants; "
             f"the narrowest K({problem.f_ref_N:g} N) window holding the quantile's plants "
-            f"spans x{sr['narrowest_K_band_min']:.3f} over every candidate and round (a "
-            "+-10 % band: x1.222)"
+            f"spans x{sr['narrowest_K_band_min']:.3f} over every candidate and round "
+            f"(x{sr['narrowest_K_band_min_any_threshold']:.3f} counting plants without a "
+            "nominal mode; a +-10 % band: x1.222)"
         )
     print(f"gains from: {rres.source}")
     print(f"{rres.seconds:.1f} s")

@@ -383,11 +383,19 @@ def tune_robust(
             searched.setdefault("narrowest_K_band", []).extend(bands)
             if frac >= need or closest_feasible(cand_robs, F_t, K_t, quantile) is not None:
                 break
-            # refine around the candidate whose K window is narrowest, at half the step
-            all_bands = [
-                robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N) for r in cand_robs
+            # refine around the candidate whose K window is narrowest, at half the step: the
+            # window over plants with a threshold (≥ 2 N), then over all reacting plants
+            # (when no candidate keeps the quantile's plants in the nominal mode), then the
+            # fraction meeting the pair
+            key = [
+                (
+                    robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N),
+                    robust_search.narrowest_band(r, quantile),
+                    -float(np.mean(r.meets())),
+                )
+                for r in cand_robs
             ]
-            center = cand_gains[int(np.argmin(all_bands))]
+            center = cand_gains[min(range(len(key)), key=key.__getitem__)]
             step = 0.5 * step
         fr_all = np.asarray(searched["fraction_meeting"])
         j = int(np.argmax(fr_all))
@@ -400,6 +408,10 @@ def tune_robust(
                     robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N)
                     for r in cand_robs
                 )
+            ),
+            # the same without the 2 N threshold floor (plants with no nominal mode count)
+            narrowest_K_band_min_any_threshold=float(
+                min(robust_search.narrowest_band(r, quantile) for r in cand_robs)
             ),
             narrowest_K_band_rounds=float(
                 min(
