@@ -19,6 +19,8 @@ mkdir -p "$OUT"
 PANDA_SPEC="payload=0:1.5,payload_com=0.1,link_mass=0.1,coulomb=0:0.5,viscous=0:0.1,delay=0:2,q_counts=2**19,q_noise=1e-5,qd_noise=1e-3,seed=1"
 LWR_SPEC="payload=0:2,seed=2"
 N=256
+# Tuning plants of the robust tunes (2p 2l 2ps 2ls): S=64 bash ... for a finer 95 % quantile.
+S=${S:-32}
 . "$(dirname "$0")/timed.sh"
 for s in $STEPS; do
   case $s in
@@ -31,22 +33,22 @@ for s in $STEPS; do
           --plant "$PANDA_SPEC" --samples $N --seed 0 --json --out "$OUT/panda_nominal" ;;
     2p) timed panda_robust_tune ppcr tune --robot panda --scenario pulse --threshold 14 \
           --stiffness 1200 --tune k,ks,rho_inf,kv --method grad --plant "$PANDA_SPEC" \
-          --samples 32 --validate 0 --json --save "$OUT/panda_robust_gains.json" ;;
+          --samples $S --validate 0 --json --save "$OUT/panda_robust_gains.json" ;;
     2pv) timed panda_robust_validation ppcr robustness --gains "$OUT/panda_robust_gains.json" \
           --plant "$PANDA_SPEC" --samples $N --seed 7 --json --out "$OUT/panda_robust" ;;
     2l) timed lwr_robust_tune ppcr tune --robot lwr4plus --scenario push --threshold 25 \
           --stiffness 850 --tune k,ks,rho_inf,kv --method grid --plant "$LWR_SPEC" \
-          --samples 32 --validate 0 --json --save "$OUT/lwr_robust_gains.json" ;;
+          --samples $S --validate 0 --json --save "$OUT/lwr_robust_gains.json" ;;
     2lv) timed lwr_robust_validation ppcr robustness --gains "$OUT/lwr_robust_gains.json" \
           --plant "$LWR_SPEC" --samples $N --seed 7 --json --out "$OUT/lwr_robust" ;;
     2ps) timed panda_search_tune ppcr tune --robot panda --scenario pulse --threshold 14 \
           --stiffness 1200 --tune k,ks,rho_inf,kv --method grad --plant "$PANDA_SPEC" \
-          --samples 32 --validate 0 --search 3 --json --save "$OUT/panda_search_gains.json" ;;
+          --samples $S --validate 0 --search 3 --json --save "$OUT/panda_search_gains.json" ;;
     2psv) timed panda_search_validation ppcr robustness --gains "$OUT/panda_search_gains.json" \
           --plant "$PANDA_SPEC" --samples $N --seed 7 --json --out "$OUT/panda_search" ;;
     2ls) timed lwr_search_tune ppcr tune --robot lwr4plus --scenario push --threshold 25 \
           --stiffness 850 --tune k,ks,rho_inf,kv --method grid --plant "$LWR_SPEC" \
-          --samples 32 --validate 0 --search 3 --json --save "$OUT/lwr_search_gains.json" ;;
+          --samples $S --validate 0 --search 3 --json --save "$OUT/lwr_search_gains.json" ;;
     2lsv) timed lwr_search_validation ppcr robustness --gains "$OUT/lwr_search_gains.json" \
           --plant "$LWR_SPEC" --samples $N --seed 7 --json --out "$OUT/lwr_search" ;;
     3h) timed panda_robust_hand ppcr robustness --gains "$OUT/panda_robust_gains.json" \

@@ -16,8 +16,8 @@ rollout of ``engine.rollout_batch`` (controller "proposed", feedforward "full",
   (the better of the two is that point's peer and ``ratio_vs_peer`` divides by it;
   ``peer_env_steps_per_s`` is the robot's best). ``run.points`` also has both rates per
   process-CPU second and their ratio, which depend less on other load on the machine;
-* the sharded figures: batch 4096, each of ``--dtypes``, the first of ``--engines``, arm3
-  with the batch sharded over 2 host CPU
+* the sharded figures: batch 4096, each of ``--dtypes``, the first of ``--engines``, every
+  robot of ``--robots`` with the batch sharded over 2 host CPU
   devices (``XLA_FLAGS=--xla_force_host_platform_device_count=2`` set before JAX starts;
   ``NamedSharding`` over a 1-D mesh of ``jax.devices()``, ``PartitionSpec("batch")`` on
   every parameter leaf's leading axis, the model replicated);
@@ -762,35 +762,41 @@ def main(argv=None):
         "native_reps": args.native_reps,
     }
     if not args.no_sharded:
-        # arm3 at SHARDED_BATCH over both cores, in each precision, on the first engine.
-        result["sharded_env_steps_per_s"] = {"arm3": {}}
+        # Every robot at SHARDED_BATCH over both cores, in each precision, on the first
+        # engine (the native peer's "all cores" counterpart).
+        result["sharded_env_steps_per_s"] = {}
         run["sharded_all"] = {}
-        for base in dict.fromkeys(d.split("/")[0] for d in args.dtypes):
-            key = f"{base}/{args.engines[0]}"
-            ref = points.get("arm3", {}).get(key, {}).get(str(SHARDED_BATCH))
-            n = ref["steps"] if ref else _steps_for(SHARDED_BATCH, None, args)
-            # Two devices should not be 10x slower than one.
-            t = max(ref["call_s"]) if ref and ref.get("call_s") else args.point_timeout / 10
-            log(f"[arm3 {key} {SHARDED_BATCH} sharded] {n} steps, {SHARDED_DEVICES} devices ...")
-            sh = _run_point(
-                args,
-                "arm3",
-                key,
-                SHARDED_BATCH,
-                n,
-                sharded=True,
-                point_timeout=max(120.0, 10.0 * t),
-            )
-            entry = {
-                str(SHARDED_BATCH): sh.get("env_steps_per_s"),
-                "devices": sh.get("devices", SHARDED_DEVICES),
-            }
-            if sh.get("error"):
-                entry["error"] = sh["error"]
-            result["sharded_env_steps_per_s"]["arm3"][key] = entry
-            _add_native_ratios(sh, natives.get("arm3"))
-            run["sharded_all"][key] = sh
-            run.setdefault("sharded", sh)  # the first precision's, as before
+        for robot in args.robots:
+            result["sharded_env_steps_per_s"][robot] = {}
+            for base in dict.fromkeys(d.split("/")[0] for d in args.dtypes):
+                key = f"{base}/{args.engines[0]}"
+                ref = points.get(robot, {}).get(key, {}).get(str(SHARDED_BATCH))
+                n = ref["steps"] if ref else _steps_for(SHARDED_BATCH, None, args)
+                # Two devices should not be 10x slower than one.
+                t = max(ref["call_s"]) if ref and ref.get("call_s") else args.point_timeout / 10
+                log(
+                    f"[{robot} {key} {SHARDED_BATCH} sharded] {n} steps, "
+                    f"{SHARDED_DEVICES} devices ..."
+                )
+                sh = _run_point(
+                    args,
+                    robot,
+                    key,
+                    SHARDED_BATCH,
+                    n,
+                    sharded=True,
+                    point_timeout=max(120.0, 10.0 * t),
+                )
+                entry = {
+                    str(SHARDED_BATCH): sh.get("env_steps_per_s"),
+                    "devices": sh.get("devices", SHARDED_DEVICES),
+                }
+                if sh.get("error"):
+                    entry["error"] = sh["error"]
+                result["sharded_env_steps_per_s"][robot][key] = entry
+                _add_native_ratios(sh, natives.get(robot))
+                run["sharded_all"][f"{robot}/{key}"] = sh
+                run.setdefault("sharded", sh)  # the first point's, as before
     if args.float32_x64_off and "arm3" in args.robots:
         b = max(args.batches)
         r = points["arm3"].get(f"float32/{args.engines[0]}", {}).get(str(b))

@@ -10,6 +10,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from ppcr_jax import robots
 from ppcr_jax.core import plant as plant_core
 from ppcr_jax.core import plantspec, theorem1
 from ppcr_jax.oracle import plant as oracle_plant
@@ -56,6 +57,46 @@ def test_delay_limits_keep_the_factor_two_margin():
         r = theorem1.inner_loop_limit_delayed(d)
         assert inner == pytest.approx(r / 2) and disc == pytest.approx(r / 2)
     assert delay_limits(0) == (theorem1.DISCRETISATION_LIMIT, theorem1.INNER_LOOP_LIMIT)
+
+
+# λ_max(M⁻¹K_v) by a general (non-symmetric) eigen-solver against the symmetric
+# K^½M⁻¹K^½ form ``theorem1`` uses: equal to round-off on a 3 × 3 SPD problem.
+EIG_REL = 1e-9
+
+
+def test_loop_limits_for_a_delay_match_an_independent_eigenvalue():
+    """``analysis.loop_limits`` on arm3's own gains (r ≈ 0.8: inside the delay-free limit 1,
+    beyond the 2-period limit 0.309): ratios from M(q0) by MuJoCo C and numpy's general
+    ``eigvals`` of M⁻¹K_v, limits from the delayed loop's roots (``numpy.roots``)."""
+    from ppcr_jax import analysis
+
+    rb = robots.get("arm3")
+    su = analysis.setup(rb, "pulse", dt=1e-3)
+    mjm = rb.load()
+    d = mujoco.MjData(mjm)
+    d.qpos[:] = np.asarray(su.params.q0)
+    mujoco.mj_forward(mjm, d)
+    M = np.zeros((mjm.nv, mjm.nv))
+    mujoco.mj_fullM(mjm, d, M)
+    kv = np.asarray(su.params.kv, float)
+    r_inner = 1e-3 * float(np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(kv))).real))
+    g = su.params.gains
+    r_disc = float(g.k) * np.pi**2 * 1e-3 / (4.0 * float(g.rho_inf))
+
+    def root_limit(delay):  # largest r with every root of z^{d+1} − z^d + r inside |z| < 1
+        rs = np.linspace(1e-3, 2.5, 2500)
+        ok = [np.max(np.abs(np.roots([1.0, -1.0] + [0.0] * (delay - 1) + [r]))) < 1 for r in rs]
+        return float(rs[np.flatnonzero(ok)[-1]]) if delay else 2.0
+
+    for delay, within in ((0, True), (2, False)):
+        lim = analysis.loop_limits(rb, su.params, 1e-3, max_delay=delay)
+        assert lim["max_delay"] == delay and lim["within"] is within, lim
+        assert lim["inner_loop_ratio"] == pytest.approx(r_inner, rel=EIG_REL)
+        assert lim["discretisation_ratio"] == pytest.approx(r_disc, rel=EIG_REL)
+        # Half of the loop's stability limit (the factor-2 margin), to the root grid's step.
+        assert lim["inner_loop_limit"] == pytest.approx(root_limit(delay) / 2, abs=1e-3)
+        assert lim["discretisation_limit"] == lim["inner_loop_limit"]
+    assert 0.309 < r_inner < 1.0, r_inner  # the case this test is about
 
 
 def test_problem_for_a_delay_tightens_kv_box():

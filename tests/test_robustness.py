@@ -310,7 +310,7 @@ def test_cli_json(user_env):
         "--forces",
         "5:21:5",
         "--plant",
-        "payload=0:0.1",
+        "payload=0:0.1,delay=0:2",
         "--samples",
         "2",
         "--json",
@@ -321,8 +321,14 @@ def test_cli_json(user_env):
     data = json.loads(out.stdout)
     assert data["stats"]["n_plants"] == 2
     assert data["forces_N"] == [5.0, 10.0, 15.0, 20.0, F_REF]
-    assert data["plant_spec"] == {"payload": [0.0, 0.1]}
+    assert data["plant_spec"] == {"payload": [0.0, 0.1], "delay": [0, 2]}
     assert len(data["per_plant"]["threshold_N"]) == 2
+    # arm3's own K_v (inner ratio ~0.8) is beyond the 2-period limit 0.309: reported in
+    # the JSON (the ratios themselves are checked in test_robust_tuning) and warned about.
+    lim = data["loop_limits"]
+    assert lim["max_delay"] == 2 and lim["within"] is False, lim
+    assert lim["inner_loop_ratio"] > lim["inner_loop_limit"], lim
+    assert "beyond a sampled-loop limit" in out.stderr and "delay of 2" in out.stderr
 
 
 BAD_INPUT = {

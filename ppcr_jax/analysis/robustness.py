@@ -24,7 +24,7 @@ from ..core import plant as plant_core
 from ..core.types import AXES, MODE_AXES, Config, Params, replace
 from ..engine import rollout_batch
 from . import metrics
-from .stiffness import Setup
+from .stiffness import Setup, loop_limits
 
 __all__ = [
     "QUANTILES",
@@ -101,6 +101,9 @@ class RobustnessResult:
     spec: dict | None = None
     spec_text: str = ""
     collision: object = None  # analysis.collision_robustness.CollisionRobustness, or None
+    # The gains' sampled-loop ratios against the limits for the plants' largest delay
+    # (``stiffness.loop_limits``); None when not computed.
+    loop_limits: dict | None = None
 
     @property
     def n(self) -> int:
@@ -186,6 +189,7 @@ class RobustnessResult:
                 "delay_periods": np.asarray(self.plants.delay).tolist(),
             },
             "collision": None if self.collision is None else self.collision.to_dict(self.plants),
+            "loop_limits": self.loop_limits,
         }
 
 
@@ -364,8 +368,12 @@ def robustness_many(
     e_ref = s.max_abs_e[:, j_ref]
     K_ref = np.where(e_ref > 0, f_ref / np.where(e_ref > 0, e_ref, 1.0), np.inf)
     out = []
+    limits = {}
     for g, params in enumerate(params_seq):
         sl = slice(g * N, (g + 1) * N)
+        key = (np.asarray(params.kv).tobytes(), float(params.gains.k), float(params.gains.rho_inf))
+        if key not in limits:
+            limits[key] = loop_limits(rb, params, su.dt, max_delay)
         gn = params.gains
         out.append(
             RobustnessResult(
@@ -388,6 +396,7 @@ def robustness_many(
                 no_nominal_mode=no_nominal[sl],
                 n_rollouts=counter["rollouts"] // G,
                 targets=targets,
+                loop_limits=limits[key],
             )
         )
     return out

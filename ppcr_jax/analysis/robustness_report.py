@@ -137,6 +137,18 @@ def markdown(res: RobustnessResult, figs=()) -> str:
         f"- over a joint speed limit: {100 * s['fraction_over_speed']:.1f} %; diverged: "
         f"{100 * s['fraction_diverged']:.1f} %",
     ]
+    lim = res.loop_limits
+    if lim is not None:
+        verdict = (
+            "within both" if lim["within"] else "**beyond a limit**: the loop may ring or diverge"
+        )
+        lines.append(
+            f"- sampled-loop limits for a delay of {lim['max_delay']} period(s): inner loop "
+            f"dt·λ_max(M⁻¹K_v) = {lim['inner_loop_ratio']:.3g} (limit "
+            f"{lim['inner_loop_limit']:.3g}), outer loop kπ²dt/(4ρ∞) = "
+            f"{lim['discretisation_ratio']:.3g} (limit {lim['discretisation_limit']:.3g}): "
+            f"{verdict}"
+        )
     fail = res.failing()
     if fail:
         lines += ["", f"## Plants that miss the targets ({len(fail)})", ""]

@@ -35,6 +35,7 @@ __all__ = [
     "StiffnessResult",
     "check_gains",
     "curve_from_summary",
+    "loop_limits",
     "refine_threshold",
     "setup",
     "stiffness_curve",
@@ -117,6 +118,12 @@ def check_gains(robot, params: Params, dt: float, controller: str = "proposed") 
         raise ValueError(f"kv must be > 0, got kv = {np.asarray(params.kv)}")
     if controller == "proposed":
         theorem1.check_discretisation(params.gains.k, params.gains.rho_inf, dt)
+    for kv_i, M in _rows_kv_m(rb, params, kv):
+        theorem1.check_inner_loop(kv_i, M, dt)
+
+
+def _rows_kv_m(rb, params: Params, kv):
+    """(K_v (nv,), M(q0) (nv, nv)) per row of ``params`` (M from MuJoCo C, one per q0)."""
     q0 = np.atleast_2d(np.asarray(params.q0, dtype=float))
     Ms = {}
     for i in range(max(kv.shape[0], q0.shape[0])):
@@ -124,7 +131,34 @@ def check_gains(robot, params: Params, dt: float, controller: str = "proposed") 
         key = q.tobytes()
         if key not in Ms:
             Ms[key] = rb.inertia(q)
-        theorem1.check_inner_loop(kv[min(i, kv.shape[0] - 1)], Ms[key], dt)
+        yield kv[min(i, kv.shape[0] - 1)], Ms[key]
+
+
+def loop_limits(robot, params: Params, dt: float, max_delay: int = 0) -> dict:
+    """The sampled-loop ratios of ``params``' gains against the limits for a control delay
+    of up to ``max_delay`` periods (``core.theorem1.sampled_loop_limits``; M(q0) of the
+    controller's model). ``check_gains`` refuses gains beyond the delay-free limits; these
+    are what a delayed plant needs, and a plant-aware command reports them (the gains may
+    still run there — that is what it measures). Rows of a batched ``params``: the worst.
+
+    Returns: {"max_delay", "discretisation_ratio", "discretisation_limit",
+    "inner_loop_ratio", "inner_loop_limit", "within"}."""
+    rb = robots.get(robot)
+    kv = np.atleast_2d(np.asarray(params.kv, dtype=float))
+    k = np.ravel(np.asarray(params.gains.k, dtype=float))
+    rho_inf = np.ravel(np.asarray(params.gains.rho_inf, dtype=float))
+    rows = [
+        theorem1.sampled_loop_limits(
+            k[i % k.size], rho_inf[i % rho_inf.size], kv_i, M, dt, max_delay
+        )
+        for i, (kv_i, M) in enumerate(_rows_kv_m(rb, params, kv))
+    ]
+    worst = max(rows, key=lambda r: r["inner_loop_ratio"] / r["inner_loop_limit"])
+    return {
+        **worst,
+        "discretisation_ratio": max(r["discretisation_ratio"] for r in rows),
+        "within": all(r["within"] for r in rows),
+    }
 
 
 @dataclasses.dataclass

@@ -184,6 +184,17 @@ def cmd_stiffness(args) -> int:
         "plant": None if spec is None else spec.describe() + " (the centre of each range)",
         "strategy": _strategy_dict(strategy, sp),
     }
+    if spec is not None:
+        # The simulated (centre) plant's delay: the limits its sampled loop must respect.
+        lim = analysis.loop_limits(rb, params, args.dt, int(np.asarray(params.plant.delay)))
+        out["loop_limits"] = lim
+        if not lim["within"]:
+            sys.stderr.write(
+                f"ppcr: warning: these gains are beyond a sampled-loop limit for the plant's "
+                f"delay of {lim['max_delay']} period(s) (inner loop "
+                f"{lim['inner_loop_ratio']:.3g}, limit {lim['inner_loop_limit']:.3g}; outer "
+                f"{lim['discretisation_ratio']:.3g}, limit {lim['discretisation_limit']:.3g})\n"
+            )
     if args.plot:
         out["figures"] = _figures(args.plot, su, params, res, forces, axis, duration, feedforward)
     if args.json:

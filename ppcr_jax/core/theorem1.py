@@ -27,12 +27,14 @@ __all__ = [
     "bound",
     "check_discretisation",
     "check_inner_loop",
+    "delay_limits",
     "discretisation_ratio",
     "inner_loop_limit_delayed",
     "inner_loop_ratio",
     "invariant_set",
     "remark2_rho0_min",
     "remark3_return_time",
+    "sampled_loop_limits",
 ]
 
 # Largest admissible k·π²·dt/(4ρ∞): explicit Euler on the outer loop's slope kπ²/(4ρ) is
@@ -176,6 +178,39 @@ def inner_loop_limit_delayed(delay: int) -> float:
     if d < 0:
         raise ValueError(f"delay must be >= 0 control periods, got delay = {delay}")
     return float(2.0 * np.sin(np.pi / (2.0 * (2 * d + 1))))
+
+
+def delay_limits(max_delay: int = 0) -> tuple[float, float]:
+    """(discretisation limit, inner-loop limit) for a loop whose torque arrives up to
+    ``max_delay`` control periods late: the delay-free limits (``DISCRETISATION_LIMIT``,
+    ``INNER_LOOP_LIMIT``, each half of the explicit step's stability limit 2) scaled by the
+    delayed loop's stability limit 2 sin(π/(2(2d + 1))) over 2
+    (``inner_loop_limit_delayed``): the same factor-2 margin (d = 1: 0.5, d = 2: 0.309)."""
+    r = inner_loop_limit_delayed(max_delay) / inner_loop_limit_delayed(0)
+    return float(DISCRETISATION_LIMIT) * r, float(INNER_LOOP_LIMIT) * r
+
+
+def sampled_loop_limits(k, rho_inf, kv, M, dt, max_delay: int = 0, kind: str = "sine") -> dict:
+    """Both sampled-loop ratios of gains against their limits for a delay of up to
+    ``max_delay`` control periods (``delay_limits``), as a JSON-ready dict.
+
+    Args: k [m/s], rho_inf [m] (scalars); kv (nv,) [N·m·s/rad]; M (..., nv, nv) [kg·m²]
+    (the worst over its leading axes is taken); dt [s]; max_delay [periods].
+    Returns: {"max_delay", "discretisation_ratio", "discretisation_limit",
+    "inner_loop_ratio", "inner_loop_limit", "within"} (ratios [–]; ``within``: both ratios
+    at or below their limits).
+    """
+    disc_lim, inner_lim = delay_limits(max_delay)
+    r_d = float(discretisation_ratio(float(k), float(rho_inf), float(dt), kind))
+    r_i = inner_loop_ratio(kv, M, dt)
+    return {
+        "max_delay": int(max_delay),
+        "discretisation_ratio": r_d,
+        "discretisation_limit": disc_lim,
+        "inner_loop_ratio": r_i,
+        "inner_loop_limit": inner_lim,
+        "within": bool(r_d <= disc_lim and r_i <= inner_lim),
+    }
 
 
 def check_inner_loop(kv, M, dt, limit: float = INNER_LOOP_LIMIT) -> None:

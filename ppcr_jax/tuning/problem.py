@@ -240,20 +240,8 @@ def _path(robot: robots.Robot, params: Params, dt, duration):
     return np.array(jtn), np.array(minv), prof, Ms, lam_min, e0, np.array(q_win)
 
 
-def delay_limits(max_delay: int = 0) -> tuple[float, float]:
-    """(discretisation limit, inner-loop limit) for a loop whose torque arrives up to
-    ``max_delay`` control periods late: the delay-free limits (``DISCRETISATION_LIMIT``,
-    ``INNER_LOOP_LIMIT``, each half of the explicit step's stability limit 2) scaled by the
-    delayed loop's stability limit 2 sin(π/(2(2d + 1))) over 2
-    (``core.theorem1.inner_loop_limit_delayed``): the same factor-2 margin (d = 1: 0.5,
-    d = 2: 0.309)."""
-    r = core_theorem1.inner_loop_limit_delayed(max_delay) / core_theorem1.inner_loop_limit_delayed(
-        0
-    )
-    return (
-        float(core_theorem1.DISCRETISATION_LIMIT) * r,
-        float(core_theorem1.INNER_LOOP_LIMIT) * r,
-    )
+# The delay-aware limits live with Theorem 1 (``core.theorem1.delay_limits``).
+delay_limits = core_theorem1.delay_limits
 
 
 def make_problem(
