@@ -224,6 +224,38 @@ def test_mjcf_registers_like_a_builtin(mjcf_robot):
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
 
 
+# The delayed loop s_{i+1} = s_i − r·s_{i−2} is stable for r below the largest root-free r,
+# 2·sin(π/10) = 0.618 (``theorem1``); its limits keep a factor 2 below that and the derived
+# targets are half of the limits (as without a delay: 0.5 of the limit 1, of the boundary 2),
+# so a quarter of the boundary. Found here by numpy.roots on a grid of this step.
+DELAY_ROOT_STEP = 1e-4
+
+
+def test_mjcf_derived_gains_for_a_two_period_delay(mjcf_file):
+    """``from_mjcf(..., max_delay=2)``: both sampled-loop ratios at a quarter of the 2-period
+    stability boundary (found by ``numpy.roots``, not from ``theorem1``), the inner ratio by
+    a general eigen-solver on MuJoCo C's M(q0); without a delay the defaults are those of
+    ``from_mjcf`` alone."""
+    base = robots.from_mjcf(mjcf_file, MJCF_SITE)
+    assert robots.from_mjcf(mjcf_file, MJCF_SITE, max_delay=0).gains == base.gains
+    rb = robots.from_mjcf(mjcf_file, MJCF_SITE, max_delay=2)
+    rs = np.arange(DELAY_ROOT_STEP, 1.0, DELAY_ROOT_STEP)
+    stable = [np.max(np.abs(np.roots([1.0, -1.0, 0.0, r]))) < 1.0 for r in rs]
+    target = 0.25 * float(rs[np.flatnonzero(stable)[-1]])
+    M = full_m(rb.load(), rb.q0)
+    kv = np.asarray(rb.kv_vector(rb.kv), float)
+    r_inner = DT * float(np.max(np.linalg.eigvals(np.linalg.solve(M, np.diag(kv))).real))
+    g = rb.gains
+    r_disc = g["k"] * np.pi**2 * DT / (4.0 * g["rho_inf"])
+    for r in (r_inner, r_disc):
+        assert r == pytest.approx(target, abs=DELAY_ROOT_STEP), (r, target)
+    # The same K_v pattern, scaled down; ρ∞ up by the same factor as K_v is down.
+    np.testing.assert_allclose(rb.kv_pattern, base.kv_pattern, rtol=DESIGN_REL_TOL)
+    assert rb.kv < base.kv and g["rho_inf"] > base.gains["rho_inf"]
+    with pytest.raises(ValueError, match="max_delay must be an int >= 0"):
+        robots.from_mjcf(mjcf_file, MJCF_SITE, max_delay=-1)
+
+
 def test_mjcf_stiffness_cli_two_regimes(stiffness_json, mjcf_robot, mjcf_file):
     out = stiffness_json
     assert out["robot"] == MJCF_NAME

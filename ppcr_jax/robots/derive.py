@@ -58,19 +58,30 @@ def derive(
     dt: float = 1e-3,
     design_threshold: float = DESIGN_THRESHOLD_N,
     axis: str = "x",
+    max_delay: int = 0,
 ) -> tuple[dict, tuple[str, ...]]:
     """Derived ``Robot`` fields (gains, kv_pattern, kv, impedance_kp, damping) and the
-    lines that explain them. ``ValueError`` for a non-positive design threshold or dt."""
+    lines that explain them. ``ValueError`` for a non-positive design threshold or dt.
+
+    ``max_delay``: the control delay [periods] the arm's loop has (0: none). Both
+    sampled-loop targets are half of the limits for that delay
+    (``core.theorem1.delay_limits``: ×0.5 for 1 period, ×0.309 for 2), so K_v is smaller
+    and ρ∞ larger than without a delay; 0 gives the delay-free defaults exactly."""
     if not design_threshold > 0:
         raise ValueError(f"design_threshold must be > 0 N, got {design_threshold}")
     if not dt > 0:
         raise ValueError(f"dt must be > 0 s, got {dt}")
     if axis not in AXES:
         raise ValueError(f"axis must be one of x, y, z, got {axis!r}")
+    if isinstance(max_delay, bool) or not isinstance(max_delay, int | np.integer) or max_delay < 0:
+        raise ValueError(f"max_delay must be an int >= 0 (control periods), got {max_delay!r}")
+    disc_limit, inner_limit = theorem1.delay_limits(int(max_delay))
+    inner_target = INNER_LOOP_TARGET * inner_limit / theorem1.INNER_LOOP_LIMIT
+    disc_target = DISCRETISATION_TARGET * disc_limit / theorem1.DISCRETISATION_LIMIT
     M, J = _m_and_j(model, site, q0)
     diag = np.diag(M)
     pattern = diag / np.max(diag)
-    kv = INNER_LOOP_TARGET / theorem1.inner_loop_ratio(pattern, M, dt)
+    kv = inner_target / theorem1.inner_loop_ratio(pattern, M, dt)
     n = np.asarray(AXES[axis])
     mobility = float(n @ J @ np.diag(1.0 / (kv * pattern)) @ J.T @ n)  # [m/(N·s)]
     if not mobility > 0:
@@ -80,7 +91,7 @@ def derive(
         )
     h_m = law.h_max("sine")
     k = design_threshold * mobility / (THEOREM1_MARGIN * h_m)
-    rho_inf = float(theorem1.discretisation_ratio(k, 1.0, dt)) / DISCRETISATION_TARGET
+    rho_inf = float(theorem1.discretisation_ratio(k, 1.0, dt)) / disc_target
     gains = {
         "k": k,
         "k_s": K_S_PAPER,
@@ -92,17 +103,18 @@ def derive(
     kp = ((K_S_PAPER + slope) / mobility, K_S_PAPER / mobility)
     damping = PINV_DAMPING_M if model.nv >= 6 else 0.0
     fmt = ", ".join(f"{v:.4g}" for v in kv * pattern)
+    delay_note = f" for a delay of {int(max_delay)} period(s)" if max_delay else ""
     notes = (
         "derived defaults (the paper gives no gains for this arm):",
         "  task: hold p_e(q0) (e(0) = 0, Remark 2 holds for any rho0)",
         f"  K_v = diag({fmt}) N m s/rad: pattern diag(M(q0)) / max, scale {kv:.4g} so that "
-        f"dt*lambda_max(M^-1 K_v) = {INNER_LOOP_TARGET:g} (inner-loop limit "
-        f"{theorem1.INNER_LOOP_LIMIT:g})",
+        f"dt*lambda_max(M^-1 K_v) = {inner_target:.3g} (inner-loop limit "
+        f"{inner_limit:.3g}{delay_note})",
         f"  k = {k:.4g} m/s: Theorem 1 at the design threshold F_d = {design_threshold:g} N on "
         f"{axis}, Delta(F_d) = F_d * n'J K_v^-1 J'n = {design_threshold * mobility:.4g} m/s = "
         f"{THEOREM1_MARGIN:g} * (pi/4) * k",
-        f"  rho_inf = {rho_inf:.4g} m: k*pi^2*dt/(4*rho_inf) = {DISCRETISATION_TARGET:g} "
-        f"(discretisation limit {theorem1.DISCRETISATION_LIMIT:g}); rho0 = "
+        f"  rho_inf = {rho_inf:.4g} m: k*pi^2*dt/(4*rho_inf) = {disc_target:.3g} "
+        f"(discretisation limit {disc_limit:.3g}{delay_note}); rho0 = "
         f"{RHO0_OVER_RHO_INF:g}*rho_inf = {gains['rho0']:.4g} m",
         f"  k_s = {K_S_PAPER:g} 1/s, l = {L_PAPER:g} 1/s: the paper's",
         f"  quasi-static stiffness on {axis}: {kp[0]:,.0f} N/m nominal, {kp[1]:,.0f} N/m "

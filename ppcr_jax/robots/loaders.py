@@ -148,6 +148,7 @@ def _finish(
     design_threshold,
     axis,
     limits=None,
+    max_delay=0,
 ) -> Robot:
     """The ``Robot`` of a loaded file (``kind`` "URDF" | "MJCF"): contract, q0, derived
     defaults, ``limits`` (a ``Robot.limits`` dict or None); name and description default
@@ -158,7 +159,7 @@ def _finish(
     check_contract(model, name)
     q, q_notes = _q0(model, q0, q0_deg)
     check_q0(model, q, name)
-    fields, d_notes = derive(model, site, q, dt, design_threshold, axis)
+    fields, d_notes = derive(model, site, q, dt, design_threshold, axis, max_delay)
     return Robot(
         name=name,
         description=description,
@@ -185,6 +186,7 @@ def from_urdf(
     dt: float = 1e-3,
     design_threshold: float = DESIGN_THRESHOLD_N,
     axis: str = "x",
+    max_delay: int = 0,
     description: str | None = None,
     limits: dict | None = None,
 ) -> Robot:
@@ -196,7 +198,8 @@ def from_urdf(
         besides those off the root → ee chain. q0 [rad] / q0_deg [deg]: start
         configuration of the remaining joints (default: the zero pose, joints whose range
         excludes 0 at mid-range). dt: control period [s]. design_threshold [N], axis: the
-        derived gains' design point (``derive``). description: one line.
+        derived gains' design point (``derive``). max_delay: the control delay [periods]
+        the derived K_v and ρ∞ must tolerate (``derive``; 0: none). description: one line.
       limits: a ``Robot.limits`` dict whose given fields override the file's
         (``<limit effort>`` → tau_max [N·m], ``<limit velocity>`` → speed_limit [rad/s],
         per kept joint in the model's joint order; a joint without one holds inf).
@@ -274,6 +277,7 @@ def from_urdf(
         dt=dt,
         design_threshold=design_threshold,
         axis=axis,
+        max_delay=max_delay,
         limits=merge(file_limits, limits),
     )
 
@@ -317,6 +321,7 @@ def from_mjcf(
     dt: float = 1e-3,
     design_threshold: float = DESIGN_THRESHOLD_N,
     axis: str = "x",
+    max_delay: int = 0,
     description: str | None = None,
     limits: dict | None = None,
 ) -> Robot:
@@ -385,5 +390,6 @@ def from_mjcf(
         dt=dt,
         design_threshold=design_threshold,
         axis=axis,
+        max_delay=max_delay,
         limits=merge(file_limits, limits),
     )
