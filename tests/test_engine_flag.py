@@ -44,13 +44,14 @@ def test_sweep_records_and_prints_the_engine(tmp_path, capsys):
     assert json.loads(dataset.open(out).attrs["config"])["spec"]["engine"] == "mjx"
 
 
-@pytest.mark.parametrize("command", ["stiffness", "sweep", "tune", "robustness"])
+@pytest.mark.parametrize("command", ["stiffness", "sweep", "tune", "robustness", "reproduce"])
 def test_bad_engine_is_one_line_naming_the_flag(tmp_path, capsys, command):
     argv = {
         "stiffness": ["stiffness", "--forces", "5,10"],
         "sweep": ["sweep", str(tmp_path / "s.zarr"), "--force", "5,10"],
         "tune": ["tune", "--threshold", "20", "--stiffness", "650"],
         "robustness": ["robustness", "--plant", "payload=0:1"],
+        "reproduce": ["reproduce", "--quick", "--out", str(tmp_path / "r")],
     }[command]
     rc = cli.main([*argv, "--engine", "warp"])
     err = capsys.readouterr().err.strip().splitlines()

@@ -118,6 +118,8 @@ def test_outputs_exist(run):
     for key in ("lwr.push", "lwr.curve", "lwr.moving", "lwr.quasi_static", "lwr.q_push_deg"):
         assert key in mt, key
     assert mt["lwr.feedforwards"] == ["gravity"] and mt["lwr.quick"] is True
+    # The default engine ("auto") is the chain engine on both built-in arms, and says so.
+    assert (mt["engine"], mt["lwr.engine"]) == ("chain", "chain")
     assert mt["lwr.diverged"] and not any(mt["lwr.diverged"].values())
     assert "## Section 4.2" in report
     for text in ("10,073", "204", "LWR4+ nominal stiffness", "peak contact force"):

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import pathlib
 
+from .common import add_engine_arg, check_engine
+
 
 def add_parser(sub) -> None:
     r = sub.add_parser(
@@ -16,11 +18,14 @@ def add_parser(sub) -> None:
         help="coarse grids; LWR4+ with the gravity-only feed-forward alone (about 1-3 min)",
     )
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_engine_arg(r)
     r.set_defaults(func=cmd_reproduce)
 
 
 def cmd_reproduce(args) -> int:
     from .. import runtime
+
+    engine = check_engine(args.engine)
 
     runtime.configure("float64")
     from .. import paper
@@ -28,7 +33,7 @@ def cmd_reproduce(args) -> int:
     out = pathlib.Path(args.out)
     if out.exists() and not out.is_dir():
         raise ValueError(f"--out {out} exists and is not a folder")
-    mt = paper.run(out, quick=args.quick, progress=not args.no_progress)
+    mt = paper.run(out, quick=args.quick, progress=not args.no_progress, engine=engine)
     print((out / "report.md").read_text())
     print(f"wrote {out}/ (figures, metrics.json, report.md) in {mt['seconds']:.0f} s")
     return 0

@@ -53,7 +53,9 @@ class _Progress:
         self.bar.close()
 
 
-def run(out="ppcr-reproduction", quick: bool = False, progress: bool = True) -> dict:
+def run(
+    out="ppcr-reproduction", quick: bool = False, progress: bool = True, engine: str = "auto"
+) -> dict:
     """Run the paper's sections 4.1 and 4.2 (simulated LWR4+) and write the figures,
     ``metrics.json`` and ``report.md`` to ``out``.
 
@@ -61,6 +63,8 @@ def run(out="ppcr-reproduction", quick: bool = False, progress: bool = True) -> 
       out: output folder (created). quick: small grids and the LWR4+ with the
         gravity-only feed-forward alone (≈ 1-3 min, cold caches).
       progress: show a progress bar on stderr.
+      engine: ``Config.engine`` of every rollout: "auto" (the chain engine on both arms),
+        "chain" or "mjx"; the metrics name the one that ran (``engine``, ``lwr.engine``).
     Returns:
       the metrics dict (also in ``out/metrics.json``); the LWR4+ keys start ``lwr.``;
       ``seconds`` is the run's wall time [s].
@@ -71,9 +75,11 @@ def run(out="ppcr-reproduction", quick: bool = False, progress: bool = True) -> 
     ffs = LWR_FEEDFORWARDS_QUICK if quick else section42.FEEDFORWARDS
     bar = _Progress(section41.n_stages(quick) + len(ffs) + 2, progress)
     try:
-        mt = section41.reproduce_section(out, quick=quick, progress=bar.step)
+        mt = section41.reproduce_section(out, quick=quick, progress=bar.step, engine=engine)
         mt.update(
-            section42.reproduce_section(out, quick=quick, progress=bar.step, feedforwards=ffs)
+            section42.reproduce_section(
+                out, quick=quick, progress=bar.step, feedforwards=ffs, engine=engine
+            )
         )
     finally:
         bar.close()

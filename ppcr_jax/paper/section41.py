@@ -36,7 +36,7 @@ from ..analysis import metrics, stiffness_curve
 from ..core import strategy, theorem1
 from ..core.signals import quintic
 from ..core.types import Config, replace
-from ..engine import make_model, rollout_batch
+from ..engine import backends, make_model, rollout_batch
 from ..scenarios import partial_gravity, wall
 from . import figures, numbers
 from .section42 import take
@@ -113,13 +113,17 @@ def _peak(o):
 
 
 def reproduce_section(
-    out, quick: bool = False, progress: Callable[[str], None] | None = None
+    out,
+    quick: bool = False,
+    progress: Callable[[str], None] | None = None,
+    engine: str = "auto",
 ) -> dict:
     """Section 4.1: write Figs. 2-9 and the tracking plot to ``out``, return the metrics.
 
     Args:
       out: output folder (created). quick: the 5 N force grid, no threshold bisection and
         one ρ∞ group. progress: optional callback with a stage name (``n_stages`` calls).
+        engine: ``Config.engine`` of every rollout ("auto", "chain", "mjx").
     Returns:
       a JSON-able metrics dict (keys ``fig6.*``, ``tracking.*``, ``partial_gravity.*``,
       ``wall.*``, ``rho_inf_sweep``, ``rho_inf_1e-9``, ``diverged``, ``quick``, ``version``).
@@ -140,7 +144,7 @@ def reproduce_section(
     n = int(round(float(p.task.duration) / DT))
 
     forces = FORCES_QUICK if quick else FORCES_FULL
-    st = stiffness_curve(m, p, forces, "x")
+    st = stiffness_curve(m, p, forces, "x", engine=engine)
     step("Fig. 6 (stiffness curve)")
 
     # One batched call for every proposed-law trajectory on the 1 ms grid.
@@ -153,7 +157,7 @@ def reproduce_section(
         "wall": scenarios.params("wall", ROBOT, jnp.float64),
     }
     names = list(cases)
-    prop = rollout_batch(m, _stack(cases.values()), Config(n_steps=n, record="full"))
+    prop = rollout_batch(m, _stack(cases.values()), Config(n_steps=n, record="full", engine=engine))
     obs = {k: take(prop.obs, i) for i, k in enumerate(names)}
     diverged = {k: bool(prop.summary.diverged[i]) for i, k in enumerate(names)}
     step("proposed law: pulses, tracking, 0.6 G, wall")
@@ -171,7 +175,9 @@ def reproduce_section(
         replace(c, **{"impedance.kp_high": kp, "impedance.delay": dl})
         for c, kp, dl in base.values()
     ]
-    sw = rollout_batch(m, _stack(rows), Config(n_steps=n, record="full", controller="switched"))
+    sw = rollout_batch(
+        m, _stack(rows), Config(n_steps=n, record="full", controller="switched", engine=engine)
+    )
     for i, k in enumerate(base):
         obs[k] = take(sw.obs, i)
     step("impedance and switched baselines")
@@ -179,7 +185,9 @@ def reproduce_section(
     # Remark 5: the wall with each post-impact strategy (its default leaves).
     wall_st = cases["wall"]._replace(strategy=strategy.default(jnp.float64))
     for name in ("stop", "retract"):
-        r = rollout_batch(m, _stack([wall_st]), Config(n_steps=n, record="full", strategy=name))
+        r = rollout_batch(
+            m, _stack([wall_st]), Config(n_steps=n, record="full", strategy=name, engine=engine)
+        )
         obs[f"wall_{name}"] = take(r.obs, 0)
         diverged[f"wall_{name}"] = bool(r.summary.diverged[0])
     step("wall with the post-impact strategies")
@@ -191,7 +199,7 @@ def reproduce_section(
         for r in rhos:
             theorem1.check_discretisation(g.k, r, dt)
         batch = _stack([replace(cases["wall"], **{"gains.rho_inf": r}) for r in rhos])
-        cfg = Config(n_steps=int(round(float(p.task.duration) / dt)), record="full")
+        cfg = Config(n_steps=int(round(float(p.task.duration) / dt)), record="full", engine=engine)
         res = rollout_batch(m_dt, batch, cfg)
         for i, r in enumerate(rhos):
             o = take(res.obs, i)
@@ -256,6 +264,7 @@ def reproduce_section(
         "diverged": diverged,
         "quick": quick,
         "version": __version__,
+        "engine": backends.resolve(m, engine),
     }
     mt["tracking.ratio"] = (
         mt["tracking.impedance_660_max_error_m"] / mt["tracking.proposed_max_error_m"]

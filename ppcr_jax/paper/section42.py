@@ -46,8 +46,8 @@ from .. import robots, scenarios
 from ..analysis import curve_from_summary, metrics, refine_threshold
 from ..core import law, theorem1
 from ..core.types import Config, replace
+from ..engine import backends, rollout, rollout_batch
 from ..engine import make_model as _make_model
-from ..engine import rollout, rollout_batch
 from ..robots.lwr4plus import Q_PUSH, Q_PUSH_PAPER_DEG
 from ..scenarios import moving_contact
 from . import figures
@@ -181,7 +181,9 @@ class Scenarios:
         return replace(self.params, **{"impact.amplitude": amp})
 
 
-def config(feedforward: str, controller: str = "proposed", record: str = "full") -> Config:
+def config(
+    feedforward: str, controller: str = "proposed", record: str = "full", engine: str = "auto"
+) -> Config:
     """The one ``Config`` shape used here (3 s at 1 ms on the flange)."""
     return Config(
         n_steps=int(round(HORIZON_S / DT)),
@@ -189,6 +191,7 @@ def config(feedforward: str, controller: str = "proposed", record: str = "full")
         feedforward=feedforward,
         record=record,
         site=ROBOT.site,
+        engine=engine,
     )
 
 
@@ -197,18 +200,18 @@ def make_model(dtype=jnp.float64):
     return _make_model(ROBOT.load(), dtype, dt=DT)
 
 
-def run_scenarios(m, scen: Scenarios, feedforward: str):
+def run_scenarios(m, scen: Scenarios, feedforward: str, engine: str = "auto"):
     """One vmapped call: every rollout of ``scen`` under ``feedforward``. Returns
     ``Rollout`` with numpy leaves (leading axis = ``scen.names``)."""
-    r = rollout_batch(m, scen.params, config(feedforward))
+    r = rollout_batch(m, scen.params, config(feedforward, engine=engine))
     return jax.tree_util.tree_map(np.asarray, r)
 
 
-def run_impedance(m, dtype=jnp.float64):
+def run_impedance(m, dtype=jnp.float64, engine: str = "auto"):
     """The moving contact under the constant impedance K_p = ``moving_contact.IMPEDANCE_KP``
     (numpy leaves)."""
     p = moving_contact.build(ROBOT, dtype)
-    r = rollout(m, p, config("full", controller="impedance"))
+    r = rollout(m, p, config("full", controller="impedance", engine=engine))
     return jax.tree_util.tree_map(np.asarray, r)
 
 
@@ -324,6 +327,7 @@ def reproduce_section(
     quick: bool = False,
     progress: Callable[[str], None] | None = None,
     feedforwards: tuple[str, ...] = FEEDFORWARDS,
+    engine: str = "auto",
 ) -> dict:
     """The paper's section 4.2 on the simulated LWR4+: figures and metrics.
 
@@ -337,6 +341,7 @@ def reproduce_section(
       feedforwards: the variants to run, a subset of ("gravity", "full") containing
         "gravity" (the paper's experiment). Each is one compiled program; "full" is the
         most expensive to compile (≈ 1-2 min on a busy 2-core CPU).
+      engine: ``Config.engine`` of every rollout ("auto", "chain", "mjx").
     Returns:
       a JSON-able metrics dict (keys ``lwr.*``); ``paper.report`` turns it into report rows.
     """
@@ -357,14 +362,14 @@ def reproduce_section(
     nF = len(scen.forces)
     res, curves = {}, {}
     for ff in ffs:
-        r = run_scenarios(m, scen, ff)
+        r = run_scenarios(m, scen, ff, engine)
         res[ff] = r
         c, st = _curve(scen, r)
         if not quick:
 
             def evaluate(f, ff=ff):
                 # The same compiled program (same shapes), new amplitudes.
-                rr = rollout_batch(m, scen.with_forces(f), config(ff))
+                rr = rollout_batch(m, scen.with_forces(f), config(ff, engine=engine))
                 s = take(rr.summary, slice(0, nF))
                 return np.asarray(s.max_abs_xi_all), np.asarray(s.diverged)
 
@@ -373,7 +378,7 @@ def reproduce_section(
         c["threshold_refined_bracket_N"] = list(st.threshold_bracket)
         curves[ff] = c
         step(f"LWR4+ proposed law, {ff} feed-forward")
-    imp = run_impedance(m)
+    imp = run_impedance(m, engine=engine)
     step("LWR4+ impedance baseline")
 
     pushes, obs_push = {}, {}
@@ -442,5 +447,6 @@ def reproduce_section(
         "lwr.diverged": diverged,
         "lwr.quick": quick,
         "lwr.feedforwards": list(ffs),
+        "lwr.engine": backends.resolve(m, engine),
         "lwr.seconds": time.time() - t_start,
     }
