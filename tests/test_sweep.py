@@ -566,6 +566,25 @@ PLANT_TOL_M = 1e-6
 PLANT_SPEC = "payload=0:0.4,payload_com=0.05,coulomb=0:0.1,delay=0:2,q_noise=1e-5,seed=3"
 
 
+def test_loop_limits_of_the_grid_for_the_plants_delay():
+    """``SweepSpec.loop_limits``: the grid's largest k and kv and smallest ρ∞ against the
+    limits for the plant's largest delay — the same ratios as ``analysis.loop_limits`` of
+    those gains as ``Params`` (another path to them), beyond the 2-period limit, inside the
+    delay-free one (which construction enforces)."""
+    from ppcr_jax.core import plantspec
+
+    axes = {"force": [25.0], "k": [0.2, 0.3], "rho_inf": [0.005, 0.01], "kv": [10.0, 15.0]}
+    spec = spec_of(axes, plant=plantspec.parse("delay=0:2").to_dict())
+    lim = spec.loop_limits
+    su = analysis.setup("arm3", "pulse", 1e-3)
+    rb = robots.get("arm3")
+    worst = types.replace(su.params, **{"gains.k": 0.3, "gains.rho_inf": 0.005})
+    worst = worst._replace(kv=np.asarray(rb.kv_vector(15.0)))
+    ref = analysis.loop_limits(rb, worst, 1e-3, max_delay=2)
+    assert lim == ref and lim["max_delay"] == 2
+    assert lim["within"] is not analysis.loop_limits(rb, worst, 1e-3)["within"]
+
+
 def test_plant_axis_equals_mujoco_c_per_sample(tmp_path):
     """A force × plant sweep: each point's max|e| on the pulse axis equals MuJoCo C's
     closed loop with sample k of the spec (``sweep.plants``), and the samples differ."""

@@ -9,6 +9,7 @@ then any other JAX use.
 from __future__ import annotations
 
 import json
+import sys
 
 import numpy as np
 
@@ -215,6 +216,16 @@ def cmd_sweep(args) -> int:
         strategy_params=strategy_params or None,
         engine=check_engine(args.engine),
     )
+    limits = spec.loop_limits if spec.max_delay else None
+    if limits is not None and not limits["within"]:
+        sys.stderr.write(
+            f"ppcr: warning: the grid's gains reach beyond a sampled-loop limit for the plant's "
+            f"delay of {limits['max_delay']} period(s) (inner loop "
+            f"{limits['inner_loop_ratio']:.3g}, limit {limits['inner_loop_limit']:.3g}; outer "
+            f"{limits['discretisation_ratio']:.3g}, limit "
+            f"{limits['discretisation_limit']:.3g}): the delayed plants may ring or diverge "
+            "there (flagged per rollout)\n"
+        )
     res = runner.run(
         spec,
         args.out,
@@ -233,6 +244,8 @@ def cmd_sweep(args) -> int:
     from ..engine import backends
 
     summary["engine"] = backends.resolve(robots.get(spec.robot).load(), spec.engine)
+    if limits is not None:
+        summary["loop_limits"] = limits
     if args.plot is not None and jax.process_index() == 0:
         out_dir = args.plot or f"{str(args.out).rstrip('/')}_plots"
         summary["figures"] = [str(p) for p in dataset.plot(dataset.open(args.out), out_dir)]

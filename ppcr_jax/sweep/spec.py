@@ -330,6 +330,26 @@ class SweepSpec:
         q0 = np.asarray(scenarios.params(self.scenario, rb).q0)  # where this scenario starts
         theorem1.check_inner_loop(rb.kv_vector(kv_max), rb.inertia(q0), self.dt)
 
+    @property
+    def loop_limits(self) -> dict:
+        """The grid's most demanding gains (largest k and kv, smallest ρ∞) against the
+        sampled-loop limits for the plant's largest delay (``theorem1.sampled_loop_limits``;
+        M(q0) of the robot's model). The delay-free limits are enforced at construction;
+        with a delayed plant the grid may still hold points beyond these (that is what a
+        sweep over a plant measures), and the CLI says so."""
+        from .. import robots, scenarios
+        from ..core import theorem1
+
+        rb = robots.get(self.robot)
+        g = rb.params().gains
+        k = float(np.max(self.axes["k"])) if "k" in self.axes else float(g.k)
+        rho = float(np.min(self.axes["rho_inf"])) if "rho_inf" in self.axes else float(g.rho_inf)
+        kv_max = float(np.max(self.axes["kv"])) if "kv" in self.axes else rb.kv
+        q0 = np.asarray(scenarios.params(self.scenario, rb).q0)
+        return theorem1.sampled_loop_limits(
+            k, rho, rb.kv_vector(kv_max), rb.inertia(q0), self.dt, self.max_delay
+        )
+
     # -- derived
     @property
     def controllers(self) -> tuple[str, ...]:
