@@ -176,14 +176,40 @@ def test_K_ref_matches_the_oracle(perturbed, oracle_runs):
 MANY_REL = 1e-9
 
 
-def test_gains_times_plants_batch_equals_each_gain_set_alone(su, perturbed):
+def test_gains_times_plants_batch_equals_each_gain_set_alone(su, perturbed, monkeypatch):
     """``robustness_many`` (the tuners' batch of gains × plants) gives each gain set the
-    thresholds and K(F_ref) that ``robustness`` gives it alone."""
+    thresholds and K(F_ref) that ``robustness`` gives it alone — also when its bisection
+    rounds run only the open brackets (padded to a bucket size), as it does for a robust
+    search's thousands of rows."""
+    from ppcr_jax.analysis import robustness as rob_mod
+
     stiffer = su.params._replace(kv=su.params.kv * 1.5)
     kw = dict(forces=FORCES, axis="x", f_ref=F_REF, tol=BISECTION_TOL_N, max_delay=0)
     many = robustness_many(su, [su.params, stiffer], perturbed.plants, **kw)
     alone = robustness(su, stiffer, perturbed.plants, **kw)
-    for got, ref in ((many[0], perturbed), (many[1], alone)):
+    # Open brackets only: two more gain sets whose threshold lies above the grid (k and ρ∞
+    # × 10, the same discretisation ratio: no bracket to bisect), so 8 of the 16 rows are
+    # open — one bucket of 8 rows.
+    monkeypatch.setattr(rob_mod, "BUCKET_MIN_ROWS", 1)
+    monkeypatch.setattr(rob_mod, "BUCKET_HALVINGS", 1)
+    g = su.params.gains
+    high = types.replace(
+        su.params,
+        **{"gains.k": 10.0 * float(g.k), "gains.rho_inf": 10.0 * float(g.rho_inf),
+           "gains.rho0": 10.0 * float(g.rho0)},
+    )  # fmt: skip
+    open_only = robustness_many(su, [su.params, stiffer, high, high], perturbed.plants, **kw)
+    assert open_only[2].threshold_open.all() and open_only[3].threshold_open.all()
+    n_f = many[0].forces.size
+    per_row = (2 * many[0].n_rollouts - 2 * N_PLANTS * n_f) // (2 * N_PLANTS)  # bisection
+    assert per_row > 0
+    # rollouts per gain set: the grid on all 16 rows, the bisection on the 8 open ones only
+    assert 4 * open_only[0].n_rollouts == 4 * N_PLANTS * n_f + 2 * N_PLANTS * per_row
+    for got, ref in (
+        (many[0], perturbed),
+        (many[1], alone),
+        *zip(open_only[:2], many, strict=True),
+    ):
         assert got.n == ref.n == N_PLANTS
         np.testing.assert_allclose(got.threshold_N, ref.threshold_N, rtol=MANY_REL, atol=0)
         np.testing.assert_allclose(got.K_ref_N_per_m, ref.K_ref_N_per_m, rtol=MANY_REL)

@@ -42,6 +42,14 @@ HORIZON_AFTER_PULSE_S = 0.3
 # Forces per plant in each bisection round (a second compiled batch, N × this): a 5 N grid
 # step closes to 0.1 N in three rounds.
 BISECT_PER_PLANT = 4
+# From this many (gain set, plant) rows on, a bisection round runs only the rows whose
+# bracket is still open, padded up to R/2^k rows (k ≤ ``BUCKET_HALVINGS``) so that a few
+# compiled batch sizes serve every round: a robust search's 81 × 32 rows often have a
+# sixth of them open (the LWR4+'s: 423 of 2,592), and a 7-DOF batch of all of them costs
+# ~40 s a round on 2 cores against one ~10 s compile per size. Below it (the tests' and
+# a single robustness call's few plants) every round runs all rows: one program.
+BUCKET_MIN_ROWS = 512
+BUCKET_HALVINGS = 3
 # Default tolerances of the targets: threshold ≥ target − 1 N, K within ±10 %.
 THRESHOLD_TOL_N = 1.0
 STIFFNESS_TOL_REL = 0.10
@@ -193,6 +201,17 @@ class RobustnessResult:
         }
 
 
+def _bucket(n: int, R: int) -> int:
+    """The smallest of R, ⌈R/2⌉, ⌈R/4⌉, … (``BUCKET_HALVINGS`` halvings) that holds n."""
+    size = R
+    for _ in range(BUCKET_HALVINGS):
+        half = -(-size // 2)
+        if half < n:
+            break
+        size = half
+    return size
+
+
 def _take(tree, idx):
     return jax.tree_util.tree_map(lambda x: x[idx], tree)
 
@@ -312,18 +331,28 @@ def robustness_many(
     counter = {"rollouts": 0}
     batches = {}
 
-    def run(F):  # (R, b) forces -> summaries with leaves (R, b)
-        b = F.shape[1]
-        if b not in batches:
-            rows = np.repeat(np.arange(R), b)
-            bt = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows // N]), base)
-            plant = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows % N], dtype), P)
-            batches[b] = bt._replace(plant=plant)
-        p = replace(batches[b], **{"impact.amplitude": jnp.asarray(np.ravel(F), dtype)})
+    def gather(rows):  # row indices (n,) -> the batch's Params (plant per row)
+        bt = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows // N]), base)
+        plant = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows % N], dtype), P)
+        return bt._replace(plant=plant)
+
+    def run(F, rows=None):  # (n, b) forces of ``rows`` (default: all R) -> leaves (n, b)
+        n, b = F.shape
+        if rows is None:
+            if b not in batches:
+                batches[b] = gather(np.repeat(np.arange(R), b))
+            pb, size = batches[b], R
+        else:
+            size = _bucket(n, R)
+            pad = np.concatenate([rows, np.full(size - n, rows[0])])
+            F = np.concatenate([F, np.broadcast_to(F[:1], (size - n, b))])
+            pb = gather(np.repeat(pad, b))
+        p = replace(pb, **{"impact.amplitude": jnp.asarray(np.ravel(F), dtype)})
         out = rollout_batch(su.m, p, cfg)
-        counter["rollouts"] += R * b
+        counter["rollouts"] += size * b
         return jax.tree_util.tree_map(
-            lambda x: np.asarray(x).reshape((R, b) + np.shape(x)[1:]), (out.summary, out.plant)
+            lambda x: np.asarray(x).reshape((size, b) + np.shape(x)[1:])[:n],
+            (out.summary, out.plant),
         )
 
     def mode_xi(s):
@@ -352,19 +381,28 @@ def robustness_many(
             break
         rounds += 1
         say(f"bisection round {rounds}: {int(active.sum())} brackets wider than {tol:g} N")
-        width = np.where(active, hi - lo, 0.0)
-        F = np.where(active[:, None], lo[:, None] + width[:, None] * k, grid[:b])
-        sb, _ = run(F)
+        if R >= BUCKET_MIN_ROWS:  # only the open brackets (padded to a bucket size)
+            act = np.flatnonzero(active)
+            F = lo[act, None] + (hi - lo)[act, None] * k
+            sb, _ = run(F, act)
+        else:  # every row (one program); the closed ones rerun the grid's first forces
+            act = np.arange(R)
+            width = np.where(active, hi - lo, 0.0)
+            F = np.where(active[:, None], lo[:, None] + width[:, None] * k, grid[:b])
+            sb, _ = run(F)
         react = mode_xi(sb) >= 1.0
-        diverged |= active & sb.diverged.any(axis=1)
-        for i in np.flatnonzero(active):
-            r = react[i]
+        div = sb.diverged.any(axis=1)
+        for j_, i in enumerate(act):
+            if not active[i]:
+                continue
+            diverged[i] |= div[j_]
+            r = react[j_]
             if r.any():
                 j = int(np.argmax(r))
-                hi[i] = F[i, j]
-                lo[i] = F[i, j - 1] if j > 0 else lo[i]
+                hi[i] = F[j_, j]
+                lo[i] = F[j_, j - 1] if j > 0 else lo[i]
             else:
-                lo[i] = F[i, -1]
+                lo[i] = F[j_, -1]
     e_ref = s.max_abs_e[:, j_ref]
     K_ref = np.where(e_ref > 0, f_ref / np.where(e_ref > 0, e_ref, 1.0), np.inf)
     out = []
