@@ -130,7 +130,7 @@ def test_stiffness_with_a_plant_runs_its_centre(user_env, tmp_path):
         "--duration",
         "1.3",
         "--plant",
-        "payload=0:0.2",
+        "payload=0:0.2,delay=0:2",
         "--json",
         env=user_env(),
         cwd=tmp_path,
@@ -139,3 +139,9 @@ def test_stiffness_with_a_plant_runs_its_centre(user_env, tmp_path):
     data = json.loads(out.stdout)
     assert data["plant"].startswith("payload 0–0.2 kg")
     assert [r["F_N"] for r in data["rows"]] == [5.0, 40.0]
+    # The centre plant's delay is 1 period: arm3's own K_v (inner ratio ~0.83) is inside
+    # the delay-free limit 1 and beyond the 1-period limit 0.5 — reported and warned about.
+    lim = data["loop_limits"]
+    assert lim["max_delay"] == 1 and lim["inner_loop_limit"] == pytest.approx(0.5), lim
+    assert lim["within"] is False and lim["inner_loop_ratio"] > 0.5, lim
+    assert "beyond a sampled-loop limit for the plant's delay of 1" in out.stderr
