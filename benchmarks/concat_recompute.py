@@ -19,8 +19,12 @@ jitted call of the kinematics + RNE b(q, q̇):
 * ``scanned``: the link recursions as ``lax.scan`` over the links (serial chains): the
   kinematics forward, the RNE forward and backward, each link's terms stored by the loop,
   the model's constants as scanned arrays instead of folded floats (issue 22's proposal);
-* ``stacked3`` / ``scanned3``: one kinematics and three RNE passes (the plant's b(q, q̇)
-  and the polarisation pair of C(q, q̇)v), what a control period evaluates.
+* ``cumsum``: the RNE without a recursion — world-frame spatial vectors about the
+  origin, V_i and the q̈ = 0 accelerations A_i as cumulative sums over the link axis
+  (``lax.cumsum``), per-link forces elementwise, subtree forces as a reverse cumulative
+  sum, every quantity an [links, batch] array (the kinematics stacked into such arrays);
+* ``stacked3`` / ``scanned3`` / ``cumsum3``: one kinematics and three RNE passes (the
+  plant's b(q, q̇) and the polarisation pair of C(q, q̇)v), what a control period evaluates.
 
 Prints ns per env (best of 20 calls), compile seconds and XLA's cost analysis per env
 (flops, bytes accessed). Usage: ``python benchmarks/concat_recompute.py [--robot lwr4plus]
@@ -122,9 +126,12 @@ def main(argv=None) -> int:
     }
     if scan_tau is not None:
         cases["scanned"] = lambda q, qd: scan_tau(q, qd, 1)
+    cum_tau = _cumsum(s, dtype, B, jnp, trig, chain)
+    cases["cumsum"] = lambda q, qd: cum_tau(q, qd, 1)
     cases["stacked3"] = stacked3
     if scan_tau is not None:
         cases["scanned3"] = lambda q, qd: scan_tau(q, qd, 3)
+    cases["cumsum3"] = lambda q, qd: cum_tau(q, qd, 3)
     print(f"{args.robot} {args.dtype} batch {B} (load {os.getloadavg()[0]:.1f}): kinematics + RNE")
     print(f"{'case':9s} {'ns/env':>8s} {'compile s':>9s} {'flops/env':>9s} {'bytes/env':>9s}")
     ref = None
@@ -146,9 +153,84 @@ def main(argv=None) -> int:
         )
         if name in ("stacked", "stacked3"):
             ref = r
-        if name in ("divided", "scanned", "scanned3"):
+        if name in ("divided", "scanned", "scanned3", "cumsum", "cumsum3"):
             print(f"  {name} vs stacked: max |diff| {float(jnp.max(jnp.abs(r - ref))):.2e}")
     return 0
+
+
+def _cumsum(s, dtype, B, jnp, trig, chain):
+    """(q, q̇, passes) -> as ``_scanned``, with the RNE as cumulative sums over the links."""
+    import jax
+
+    n = len(s.links)
+    mass = jnp.asarray([ln.mass for ln in s.links], dtype)[:, None]
+    g = [float(v) for v in s.gravity]
+
+    def cx(a, b):
+        return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+    def add(a, b):
+        return tuple(x + y for x, y in zip(a, b, strict=True))
+
+    def dot(a, b):
+        return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+    def cums(x, reverse=False):
+        return jax.lax.cumsum(x, axis=0, reverse=reverse)
+
+    def arrays(q, qd):
+        sn, cs = trig.sincos(q)
+        d = chain.kinematics(s, q, qd, sn, cs)
+
+        def st(xs):  # per-link scalars -> (n, B)
+            return jnp.stack([jnp.asarray(x, dtype) * jnp.ones((B,), dtype) for x in xs])
+
+        a = tuple(st([d.a[i][k] for i in range(n)]) for k in range(3))
+        o = tuple(st([d.o[i][k] for i in range(n)]) for k in range(3))
+        c = tuple(st([d.c[i][k] for i in range(n)]) for k in range(3))
+        Ic = tuple(tuple(st([d.I[i][r][k] for i in range(n)]) for k in range(3)) for r in range(3))
+        return a, o, c, Ic
+
+    def rne(a, o, c, Ic, w, grav):
+        Sv = cx(o, a)  # the hinge's motion about the origin: [a; o × a]
+        sw, sv = tuple(x * w for x in a), tuple(x * w for x in Sv)
+        Vw, Vv = tuple(map(cums, sw)), tuple(map(cums, sv))
+        Aw = tuple(map(cums, cx(Vw, sw)))
+        Av = tuple(
+            cums(x) - (gk if grav else 0.0)
+            for x, gk in zip(add(cx(Vw, sv), cx(Vv, sw)), g, strict=True)
+        )
+        h = tuple(mass * x for x in c)
+        cc = dot(c, c)
+
+        def inert(ww, vv):  # [I_O ω + h × v; m v − h × ω], I_O = I_c + m(|c|²1 − ccᵀ)
+            cw = dot(c, ww)
+            Iw = tuple(
+                Ic[r][0] * ww[0] + Ic[r][1] * ww[1] + Ic[r][2] * ww[2]
+                + mass * (cc * ww[r] - c[r] * cw)
+                for r in range(3)
+            )  # fmt: skip
+            return add(Iw, cx(h, vv)), tuple(
+                mass * x - y for x, y in zip(vv, cx(h, ww), strict=True)
+            )
+
+        fn, ff = inert(Aw, Av)
+        gn, gf = inert(Vw, Vv)
+        Fn = add(fn, add(cx(Vw, gn), cx(Vv, gf)))
+        Ff = add(ff, cx(Vw, gf))
+        Cn = tuple(cums(x, True) for x in Fn)
+        Cf = tuple(cums(x, True) for x in Ff)
+        return dot(a, Cn) + dot(Sv, Cf)
+
+    def tau(q, qd, passes):
+        a, o, c, Ic = arrays(q, qd)
+        out = rne(a, o, c, Ic, qd, True)
+        if passes == 3:
+            v = 0.3 * qd
+            out = out + 0.25 * (rne(a, o, c, Ic, qd + v, False) - rne(a, o, c, Ic, qd - v, False))
+        return out
+
+    return tau
 
 
 def _scanned(s, dtype, B, jnp, trig):
