@@ -158,6 +158,16 @@ def main(argv=None) -> int:
     return 0
 
 
+def _passes(rne, qd, passes):
+    """b(q, q̇) = rne(q̇, gravity), plus C(q, q̇)(0.3 q̇) by polarisation when passes == 3
+    (the same combination as ``stacked3``)."""
+    out = rne(qd, True)
+    if passes == 3:
+        v = 0.3 * qd
+        out = out + 0.25 * (rne(qd + v, False) - rne(qd - v, False))
+    return out
+
+
 def _cumsum(s, dtype, B, jnp, trig, chain):
     """(q, q̇, passes) -> as ``_scanned``, with the RNE as cumulative sums over the links."""
     import jax
@@ -224,11 +234,7 @@ def _cumsum(s, dtype, B, jnp, trig, chain):
 
     def tau(q, qd, passes):
         a, o, c, Ic = arrays(q, qd)
-        out = rne(a, o, c, Ic, qd, True)
-        if passes == 3:
-            v = 0.3 * qd
-            out = out + 0.25 * (rne(a, o, c, Ic, qd + v, False) - rne(a, o, c, Ic, qd - v, False))
-        return out
+        return _passes(lambda w, grav: rne(a, o, c, Ic, w, grav), qd, passes)
 
     return tau
 
@@ -343,11 +349,7 @@ def _scanned(s, dtype, B, jnp, trig):
         o = jnp.ones((B,), dtype)
         I3 = ((o, z, z), (z, o, z), (z, z, o))
         _, (a, oo, c, Iw) = jax.lax.scan(kin, (I3, (z, z, z)), (R0, x0, ax, an, com, Ib, cs, sn))
-        out = rne(a, oo, c, Iw, qd, True)
-        if passes == 3:
-            v = 0.3 * qd
-            out = out + 0.25 * (rne(a, oo, c, Iw, qd + v, False) - rne(a, oo, c, Iw, qd - v, False))
-        return out
+        return _passes(lambda w, grav: rne(a, oo, c, Iw, w, grav), qd, passes)
 
     return tau
 
