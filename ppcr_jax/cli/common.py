@@ -10,6 +10,7 @@ __all__ = [
     "add_gain_args",
     "add_plant_arg",
     "add_engine_arg",
+    "warn_loop_limits",
     "add_robot_args",
     "add_strategy_args",
     "apply_gains",
@@ -299,3 +300,20 @@ def engine_name(m, name: str) -> str:
     from ..engine import backends
 
     return backends.resolve(m, check_engine(name))
+
+
+def warn_loop_limits(lim: dict | None, who: str, whose: str) -> None:
+    """One stderr line when ``lim`` (``analysis.loop_limits`` / ``theorem1.
+    sampled_loop_limits``) is beyond a limit: ``who`` ("these gains", "the grid's gains")
+    and ``whose`` ("the spec's", "the plant's") delay. Nothing when within or None."""
+    import sys
+
+    if lim is None or lim["within"]:
+        return
+    sys.stderr.write(
+        f"ppcr: warning: {who} are beyond a sampled-loop limit for {whose} delay of "
+        f"{lim['max_delay']} period(s) (inner loop {lim['inner_loop_ratio']:.3g}, limit "
+        f"{lim['inner_loop_limit']:.3g}; outer {lim['discretisation_ratio']:.3g}, limit "
+        f"{lim['discretisation_limit']:.3g}): the delayed plants may ring or diverge "
+        "(ppcr tune --plant enforces these limits)\n"
+    )

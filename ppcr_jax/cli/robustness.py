@@ -17,6 +17,7 @@ from .common import (
     load_plant_spec,
     plant_defaults,
     resolve_robot,
+    warn_loop_limits,
 )
 
 
@@ -126,14 +127,7 @@ def cmd_robustness(args) -> int:
     res.spec = spec.to_dict()
     res.spec_text = spec.describe()
     lim = res.loop_limits
-    if lim is not None and not lim["within"]:
-        sys.stderr.write(
-            f"ppcr: warning: these gains are beyond a sampled-loop limit for the spec's delay "
-            f"of {lim['max_delay']} period(s) (inner loop {lim['inner_loop_ratio']:.3g}, limit "
-            f"{lim['inner_loop_limit']:.3g}; outer {lim['discretisation_ratio']:.3g}, limit "
-            f"{lim['discretisation_limit']:.3g}): the delayed plants may ring or diverge "
-            "(ppcr tune --plant enforces these limits)\n"
-        )
+    warn_loop_limits(lim, "these gains", "the spec's")
     if region is not None:
         from ..analysis.collision_robustness import collision_robustness
 

@@ -19,6 +19,7 @@ from .common import (
     plant_defaults,
     resolve_robot,
     strategy_from_args,
+    warn_loop_limits,
 )
 
 
@@ -188,13 +189,7 @@ def cmd_stiffness(args) -> int:
         # The simulated (centre) plant's delay: the limits its sampled loop must respect.
         lim = analysis.loop_limits(rb, params, args.dt, int(np.asarray(params.plant.delay)))
         out["loop_limits"] = lim
-        if not lim["within"]:
-            sys.stderr.write(
-                f"ppcr: warning: these gains are beyond a sampled-loop limit for the plant's "
-                f"delay of {lim['max_delay']} period(s) (inner loop "
-                f"{lim['inner_loop_ratio']:.3g}, limit {lim['inner_loop_limit']:.3g}; outer "
-                f"{lim['discretisation_ratio']:.3g}, limit {lim['discretisation_limit']:.3g})\n"
-            )
+        warn_loop_limits(lim, "these gains", "the plant's")
     if args.plot:
         out["figures"] = _figures(args.plot, su, params, res, forces, axis, duration, feedforward)
     if args.json:

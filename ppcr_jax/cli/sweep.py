@@ -9,7 +9,6 @@ then any other JAX use.
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 
@@ -22,6 +21,7 @@ from .common import (
     check_engine,
     load_plant_spec,
     resolve_robot,
+    warn_loop_limits,
 )
 
 
@@ -217,15 +217,7 @@ def cmd_sweep(args) -> int:
         engine=check_engine(args.engine),
     )
     limits = spec.loop_limits if spec.max_delay else None
-    if limits is not None and not limits["within"]:
-        sys.stderr.write(
-            f"ppcr: warning: the grid's gains reach beyond a sampled-loop limit for the plant's "
-            f"delay of {limits['max_delay']} period(s) (inner loop "
-            f"{limits['inner_loop_ratio']:.3g}, limit {limits['inner_loop_limit']:.3g}; outer "
-            f"{limits['discretisation_ratio']:.3g}, limit "
-            f"{limits['discretisation_limit']:.3g}): the delayed plants may ring or diverge "
-            "there (flagged per rollout)\n"
-        )
+    warn_loop_limits(limits, "the grid's gains", "the plant's")
     res = runner.run(
         spec,
         args.out,
