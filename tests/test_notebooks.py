@@ -1,5 +1,5 @@
-"""Every notebook runs top to bottom on a fresh kernel (QUICK mode), within its budget,
-and is committed small (no embedded outputs).
+"""Every notebook runs top to bottom on a fresh kernel (QUICK mode) and is committed small
+(no embedded outputs).
 
 The kernel runs as a user's Jupyter starts it: its environment is the one the tests started
 with minus everything that configures JAX/XLA, matplotlib or this package (conftest's
@@ -17,12 +17,15 @@ from nbclient import NotebookClient
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
-# Issue 7: each notebook takes <= 3 min on the 2-core CI machine in QUICK mode.
+# Issue 7's budget (each notebook <= 3 min cold on the 2-core CI machine in QUICK mode) is
+# a speed target: ``benchmarks/notebook_time.py`` measures it, cold and alone. Here the
+# notebooks share the machine with the other test files, so a wall-clock assertion would
+# time the neighbours (CI once failed a 182 s run of a
+# notebook that took 113 s alone).
 BUDGET_S = 180.0
-# No single cell may take longer than the whole notebook's budget; a cell that does has
-# failed already, so the client gives up then instead of waiting nbclient's old 600 s (a
-# wedged kernel used to cost the full 600 s before the test could fail).
-CELL_TIMEOUT_S = int(BUDGET_S)
+# A hang guard, not a budget: a cell that takes twice the whole notebook's budget has
+# wedged (nbclient's own default would wait 600 s per cell before the test could fail).
+CELL_TIMEOUT_S = int(2 * BUDGET_S)
 # Kernel start (python, ipykernel, zmq handshake) on a loaded 2-core machine: nbclient's
 # default of 60 s, named here.
 STARTUP_TIMEOUT_S = 60
@@ -86,4 +89,4 @@ def test_kernel_has_a_users_environment(tmp_path, user_env):
 def test_notebook_executes(path, tmp_path, user_env):
     nb = nbformat.read(path, as_version=4)
     elapsed = run(nb, tmp_path, user_env(**notebook_inputs()))
-    assert elapsed <= BUDGET_S, f"{path.name} took {elapsed:.0f} s"
+    print(f"{path.name}: {elapsed:.0f} s (budget {BUDGET_S:.0f} s, see benchmarks/notebook_time.py)")

@@ -2,10 +2,11 @@
 a robot on N perturbed plants at once, with each plant's threshold, K(F_ref), tracking
 error, torque saturation and speed flags, and their distribution.
 
-One compiled program runs the whole grid: N plants × n forces as one batch
-(``engine.rollout_batch`` with ``Params.plant`` batched), and the thresholds of all plants
-are refined together by the same batched bisection as ``stiffness_curve`` (each round
-evaluates n forces inside every plant's bracket, in the same program). A plant that leaves
+One compiled program runs the whole test: the grid of N plants × n forces in chunks of
+``BISECT_PER_PLANT`` forces (``engine.rollout_batch`` with ``Params.plant`` batched), and
+the thresholds of all plants are refined together by the same batched bisection as
+``stiffness_curve`` (each round evaluates ``BISECT_PER_PLANT`` forces inside every plant's
+bracket, in the same program). A plant that leaves
 its funnel before any pulse (max |ξ_i| ≥ 1 for t < t_on) has no nominal mode: its
 threshold is 0.
 
@@ -39,8 +40,8 @@ QUANTILES = (0.05, 0.5, 0.95)
 # Rollouts end this long after the pulse unless a duration is given: max|e| and max|ξ| peak
 # by t_off + 0.1 s in every case seen (the tuner's horizon, ``tuning.problem``).
 HORIZON_AFTER_PULSE_S = 0.3
-# Forces per plant in each bisection round (a second compiled batch, N × this): a 5 N grid
-# step closes to 0.1 N in three rounds.
+# Forces per plant in each batch (the grid's chunks and each bisection round, one compiled
+# batch of N × this): a 5 N grid step closes to 0.1 N in three rounds.
 BISECT_PER_PLANT = 4
 # From this many (gain set, plant) rows on, a bisection round runs only the rows whose
 # bracket is still open, padded up to R/2^k rows (k ≤ ``BUCKET_HALVINGS``) so that a few
@@ -361,7 +362,16 @@ def robustness_many(
     say = progress or (lambda msg: None)
     who = f"{G} gain sets x {N} plants" if G > 1 else f"{N} plants"
     say(f"{who} x {n_f} forces = {R * n_f} rollouts of {duration:g} s")
-    s, ps = run(np.broadcast_to(grid, (R, n_f)))
+    # Every batch is b forces wide: the grid runs in chunks of b columns (its last chunk
+    # padded with its last force), so the grid and the bisection rounds share one compiled
+    # program (a 7-DOF float64 compile is ~20 s cold on 2 cores) instead of one per width.
+    b = min(BISECT_PER_PLANT, n_f)
+    n_chunks = -(-n_f // b)
+    padded = np.append(grid, np.full(n_chunks * b - n_f, grid[-1]))
+    chunks = [run(np.broadcast_to(padded[j * b : (j + 1) * b], (R, b))) for j in range(n_chunks)]
+    counter["rollouts"] -= R * (n_chunks * b - n_f)  # the padding is not a rollout of the test
+
+    s, ps = jax.tree_util.tree_map(lambda *x: np.concatenate(x, axis=1)[:, :n_f], *chunks)
     xi = mode_xi(s)
     diverged = s.diverged.any(axis=1)
     no_nominal = (ps.max_abs_xi_before >= 1.0).any(axis=1)
@@ -371,8 +381,7 @@ def robustness_many(
         lo[i], hi[i] = metrics.threshold_from_grid(grid, xi[i])
     lo[no_nominal] = 0.0
     hi[no_nominal] = 0.0
-    # Batched bisection of every open bracket at once (one compiled batch of R × b).
-    b = min(BISECT_PER_PLANT, n_f)
+    # Batched bisection of every open bracket at once (the same batch of R × b).
     k = np.arange(1, b + 1) / (b + 1)
     rounds = 0
     while True:
