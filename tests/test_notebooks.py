@@ -89,4 +89,4 @@ def test_kernel_has_a_users_environment(tmp_path, user_env):
 def test_notebook_executes(path, tmp_path, user_env):
     nb = nbformat.read(path, as_version=4)
     elapsed = run(nb, tmp_path, user_env(**notebook_inputs()))
-    print(f"{path.name}: {elapsed:.0f} s (budget {BUDGET_S:.0f} s, see benchmarks/notebook_time.py)")
+    print(f"{path.name}: {elapsed:.0f} s (budget {BUDGET_S:.0f} s: benchmarks/notebook_time.py)")
