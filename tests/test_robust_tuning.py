@@ -273,3 +273,41 @@ def test_a_local_grid_is_centred_on_its_candidate(problem):
     for name in problem.tune:
         assert local[13][name] == pytest.approx(centre[name], rel=GAINS_RTOL)
     assert len({round(gl["k"], 12) for gl in local}) > 1  # the grid moves around it
+
+
+def _spread_result(thr, K, targets):
+    """A ``RobustnessResult`` with only what ``_spread_message`` reads filled in."""
+    from ppcr_jax.analysis.robustness import RobustnessResult
+
+    n = len(thr)
+    no = np.zeros(n, bool)
+    return RobustnessResult(
+        robot="arm3", scenario="pulse", axis="x", f_ref=40.0, forces=np.array([5.0, 40.0]),
+        gains={}, kv=[], plants=None, threshold_N=np.asarray(thr, float), threshold_open=no,
+        K_ref_N_per_m=np.asarray(K, float), reaction_at_ref=~no, tracking_m=np.zeros(n),
+        saturation_time_s=np.zeros(n), over_speed=no, diverged=no, no_nominal_mode=no,
+        n_rollouts=0, targets=targets,
+    )  # fmt: skip
+
+
+def test_plant_spread_names_each_targets_misses_and_an_offset_band():
+    """Two disjoint 5 % tails (a low threshold on plants 0-1, a K outside ±10 % on plants
+    2-3 of 40) leave 90 % meeting both; the K range is narrow (±2 %) but centred 5 % high:
+    the message says so, with the fractions counted here from the definition."""
+    from ppcr_jax.analysis.robustness import Targets
+    from ppcr_jax.tuning.robust import _spread_message
+
+    targets = Targets(14.0, 1000.0)
+    thr = np.full(40, 20.0)
+    thr[:2] = 5.0  # below 14 − 1 N
+    K = 1050.0 * (1 + 0.02 * np.linspace(-1, 1, 40))
+    K[2:4] = 1200.0  # outside 1000 ± 10 %
+    msg = _spread_message(_spread_result(thr, K, targets), targets, 0.95)
+    assert msg.startswith("plant_spread: 90.0 % of the plants meet both targets")
+    assert "(the quantile needs 95 %): 5.0 % miss the threshold, 5.0 % the stiffness band" in msg
+    med = np.median(K)
+    assert f"centred at {med:.0f} N/m, {100 * (med / 1000 - 1):+.1f} % off K_t = 1000 N/m" in msg
+    # a K range wider than the band is named as such
+    wide = 1000.0 * np.exp(np.linspace(-0.3, 0.3, 40))
+    msg = _spread_message(_spread_result(np.full(40, 20.0), wide, targets), targets, None)
+    assert "(the quantile needs 100 %)" in msg and "wider than the +-10 % band" in msg

@@ -531,15 +531,7 @@ def _binding(history, res, F_cap, rob, targets, quantile) -> str:
     F_q = _quantile_threshold(rob, quantile)
     ok = ~rob.diverged & rob.reaction_at_ref
     if F_q >= targets.threshold_N - targets.threshold_tol_N and ok.any():
-        lo, hi = np.quantile(rob.K_ref_N_per_m[ok], [0.05, 0.95])
-        band = (1 + targets.stiffness_tol) / (1 - targets.stiffness_tol)
-        frac = float(np.mean(rob.meets()))
-        return (
-            f"plant_spread: the plants' thresholds meet the target but only "
-            f"{100 * frac:.1f} % meet both; K({rob.f_ref:g} N) 5-95 % = {lo:.0f}-{hi:.0f} "
-            f"N/m (a ratio of {hi / lo:.2f}; the +-{100 * targets.stiffness_tol:g} % band "
-            f"spans {band:.2f})"
-        )
+        return _spread_message(rob, targets, quantile)
     if last["nominal_goal_threshold_N"] >= F_cap * (1 - 1e-9):
         return (
             f"reaction_mode_at_f_ref: the plants' threshold stays below the target with the "
@@ -548,6 +540,38 @@ def _binding(history, res, F_cap, rob, targets, quantile) -> str:
     if not res.feasible and res.binding_constraint:
         return f"nominal:{res.binding_constraint}"
     return "plant_spread"
+
+
+def _spread_message(rob, targets, quantile) -> str:
+    """``plant_spread`` with its numbers: the plants meeting both targets against the
+    quantile's need, the share missing each target on its own (a plant may miss both, and
+    two 5 % tails on different plants leave 90 %), and where K(F_ref)'s 5-95 % range sits
+    against the ±tol band around K_t (too wide, or narrow enough but off centre)."""
+    ok = ~rob.diverged & rob.reaction_at_ref
+    thr, K = rob.threshold_N, rob.K_ref_N_per_m
+    live = ~rob.diverged
+    miss_thr = live & ~dataclasses.replace(targets, stiffness_N_per_m=None).meets(thr, K)
+    miss_K = live & ~dataclasses.replace(targets, threshold_N=None).meets(thr, K)
+    lo, hi = np.quantile(K[ok], [0.05, 0.95])
+    tol, K_t = targets.stiffness_tol, targets.stiffness_N_per_m
+    band = (1 + tol) / (1 - tol)
+    if K_t is None:
+        where = ""
+    elif hi / lo > band:
+        where = f", wider than the +-{100 * tol:g} % band (ratio {band:.2f})"
+    else:
+        med = float(np.median(K[ok]))
+        where = (
+            f", narrow enough for the +-{100 * tol:g} % band (ratio {band:.2f}) but centred "
+            f"at {med:.0f} N/m, {100 * (med / K_t - 1):+.1f} % off K_t = {K_t:g} N/m"
+        )
+    need = 100.0 if quantile is None else 100 * quantile
+    return (
+        f"plant_spread: {100 * float(np.mean(rob.meets())):.1f} % of the plants meet both "
+        f"targets (the quantile needs {need:g} %): {100 * float(np.mean(miss_thr)):.1f} % miss "
+        f"the threshold, {100 * float(np.mean(miss_K)):.1f} % the stiffness band; "
+        f"K({rob.f_ref:g} N) 5-95 % = {lo:.0f}-{hi:.0f} N/m (a ratio of {hi / lo:.2f}){where}"
+    )
 
 
 def closest_feasible(candidates, F_t: float, K_t: float, quantile: float | None):
