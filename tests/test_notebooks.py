@@ -20,8 +20,7 @@ NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 # Issue 7's budget (each notebook <= 3 min cold on the 2-core CI machine in QUICK mode) is
 # a speed target: ``benchmarks/notebook_time.py`` measures it, cold and alone. Here the
 # notebooks share the machine with the other test files, so a wall-clock assertion would
-# time the neighbours (CI once failed a 182 s run of a
-# notebook that took 113 s alone).
+# time the neighbours (CI once failed a 182 s run of a notebook that took 113 s alone).
 BUDGET_S = 180.0
 # A hang guard, not a budget: a cell that takes twice the whole notebook's budget has
 # wedged (nbclient's own default would wait 600 s per cell before the test could fail).

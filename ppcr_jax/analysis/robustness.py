@@ -6,9 +6,8 @@ One compiled program runs the whole test: the grid of N plants × n forces in ch
 ``BISECT_PER_PLANT`` forces (``engine.rollout_batch`` with ``Params.plant`` batched), and
 the thresholds of all plants are refined together by the same batched bisection as
 ``stiffness_curve`` (each round evaluates ``BISECT_PER_PLANT`` forces inside every plant's
-bracket, in the same program). A plant that leaves
-its funnel before any pulse (max |ξ_i| ≥ 1 for t < t_on) has no nominal mode: its
-threshold is 0.
+bracket, in the same program). A plant that leaves its funnel before any pulse
+(max |ξ_i| ≥ 1 for t < t_on) has no nominal mode: its threshold is 0.
 
 Units: N, m, s, N/m.
 """
