@@ -8,7 +8,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
-from .types import Impact, Params, Task, Wall
+from .quintic import quintic
+from .types import Impact, Params, Wall
 
 __all__ = ["external_force", "impact_force", "pulse", "quintic", "surface_step", "wall_force"]
 
@@ -20,18 +21,6 @@ def pulse(t, amplitude, t_on, t_off, steepness):
     Returns: t's shape (broadcast), |pulse| < |A|.
     """
     return 0.5 * amplitude * (jnp.tanh(steepness * (t - t_on)) - jnp.tanh(steepness * (t - t_off)))
-
-
-def quintic(t, task: Task):
-    """p_d, ṗ_d, p̈_d of the paper's quintic p0 + (pf − p0)(10s³ − 15s⁴ + 6s⁵), s = t/T."""
-    T = jnp.maximum(task.duration, 1e-12)
-    s = jnp.clip(t / T, 0.0, 1.0)
-    inside = (t >= 0) & (t <= T)
-    dp = task.pf - task.p0
-    pos = 10 * s**3 - 15 * s**4 + 6 * s**5
-    vel = jnp.where(inside, (30 * s**2 - 60 * s**3 + 30 * s**4) / T, 0.0)
-    acc = jnp.where(inside, (60 * s - 180 * s**2 + 120 * s**3) / T**2, 0.0)
-    return task.p0 + dp * pos, dp * vel, dp * acc
 
 
 def impact_force(t, imp: Impact):

@@ -57,6 +57,8 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from .quintic import quintic
+
 __all__ = [
     "DEFAULTS",
     "STRATEGIES",
@@ -156,7 +158,7 @@ def _profile(t, t0, T):
 def desired(t, task, sp: Strategy, st: StrategyState, retract: bool):
     """p_d, ṗ_d, p̈_d [m, m/s, m/s²], each (3,), of the time-scaled (and retracted) path.
 
-    Before the trigger (t_stop = ∞) this is ``signals.quintic(t, task)`` selected as is,
+    Before the trigger (t_stop = ∞) this is ``quintic(t, task)`` selected as is,
     so a strategy that never triggers gives the rollout of "none" to the last bit (the
     closed forms would give the same values, but a different program may round
     differently).
@@ -166,8 +168,6 @@ def desired(t, task, sp: Strategy, st: StrategyState, retract: bool):
         ``Task``; sp: ``Strategy``; st: ``StrategyState`` (its instants are constants
         here); retract: static (``Config.strategy == "retract"``).
     """
-    from .signals import quintic  # here: signals imports core.types, which imports this
-
     Ts = sp.t_s
     tau = t - Ts * _integral(_phase(t, st.t_stop, Ts)) + Ts * _integral(_phase(t, st.t_resume, Ts))
     S1, dS1, _ = _profile(t, st.t_stop, Ts)

@@ -7,10 +7,13 @@ the engine keeps with them), ``stages(*x) -> d``, ``site(d) -> (p (3,), J (3, nv
 ``mass(d) -> M``, ``bias(d) -> b(q, q̇)``, ``gravity(d)``, ``coriolis_times(d, v)``,
 ``jdot_times(d, v)``, ``finish(d, u, F, J, M, L) -> x'`` — so that controllers and
 the loop are written once. ``cfg.engine``: "mjx", "chain", or "auto" (chain where
-``chain.supports(m)``, else mjx).
+``chain.supports(m)``, else mjx). ``dynamics_terms`` (→ ``Terms``) reads those quantities at
+one state through ``make``, for the oracle tests.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -20,7 +23,7 @@ from ..core.types import ENGINES, Config
 from . import chain, linalg, model
 from ._mjx import mjx
 
-__all__ = ["Chain", "MJX", "make", "resolve"]
+__all__ = ["Chain", "MJX", "Terms", "dynamics_terms", "make", "resolve"]
 
 
 class MJX:
@@ -132,3 +135,40 @@ def make(m, cfg: Config):
     if resolve(m, cfg.engine) == "chain":
         return Chain(m, cfg.site)
     return MJX(m, cfg.site, cfg.jdot)
+
+
+class Terms(NamedTuple):
+    """Model terms of (26)/(28) at one state, computed the way the controller does.
+
+    p (3,) site position [m]; J (3, nv) translational site Jacobian; M (nv, nv);
+    c_qr (nv,) = C(q, q̇)·v by polarisation ¼[b(q, q̇ + v) − b(q, q̇ − v)] [N·m];
+    G (nv,) = b(q, 0) [N·m] in closed form (``model.gravity``); jdot_v (3,) = J̇(q, q̇)·v
+    (``mjx.jac_dot``, or ``jax.jvp`` of q ↦ J(q)v along q̇ with ``jdot="jvp"``).
+    """
+
+    p: jax.Array
+    J: jax.Array
+    M: jax.Array
+    c_qr: jax.Array
+    G: jax.Array
+    jdot_v: jax.Array
+
+
+def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx", engine: str = "mjx") -> Terms:
+    """The controller's engine quantities at state (q, q̇) for a velocity v (e.g. q̇_r).
+
+    Exposed for oracle tests against MuJoCo C and Pinocchio; the rollout uses the same
+    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,); jdot one of ``JDOTS``;
+    engine one of ``ENGINES``. Returns ``Terms``.
+    """
+    eng = make(m, Config(n_steps=1, site=site, jdot=jdot, engine=engine))
+    d = eng.stages(*eng.state(q, qd))
+    p, J = eng.site(d)
+    return Terms(
+        p=p,
+        J=J,
+        M=eng.mass(d),
+        c_qr=eng.coriolis_times(d, v),
+        G=eng.gravity(d),
+        jdot_v=eng.jdot_times(d, v),
+    )

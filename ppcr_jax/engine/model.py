@@ -10,8 +10,6 @@ controller reads the quantities of that state — site position and Jacobian (``
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -22,9 +20,7 @@ from . import linalg
 from ._mjx import mjx
 
 __all__ = [
-    "Terms",
     "coriolis_times",
-    "dynamics_terms",
     "finish",
     "gravity",
     "jdot_times",
@@ -179,43 +175,3 @@ def site_id(m, name: str) -> int:
     if sid < 0:
         raise ValueError(f"site {name!r} not found in the model")
     return sid
-
-
-class Terms(NamedTuple):
-    """Model terms of (26)/(28) at one state, computed the way the controller does.
-
-    p (3,) site position [m]; J (3, nv) translational site Jacobian; M (nv, nv);
-    c_qr (nv,) = C(q, q̇)·v by polarisation ¼[b(q, q̇ + v) − b(q, q̇ − v)] [N·m];
-    G (nv,) = b(q, 0) [N·m] in closed form (``gravity``); jdot_v (3,) = J̇(q, q̇)·v
-    (``mjx.jac_dot``, or ``jax.jvp`` of q ↦ J(q)v along q̇ with ``jdot="jvp"``).
-    """
-
-    p: jax.Array
-    J: jax.Array
-    M: jax.Array
-    c_qr: jax.Array
-    G: jax.Array
-    jdot_v: jax.Array
-
-
-def dynamics_terms(m, q, qd, v, site: str = "ee", jdot: str = "mjx", engine: str = "mjx") -> Terms:
-    """The controller's engine quantities at state (q, q̇) for a velocity v (e.g. q̇_r).
-
-    Exposed for oracle tests against MuJoCo C and Pinocchio; the rollout uses the same
-    helpers. Args: m ``mjx.Model``; q (nq,), qd (nv,), v (nv,); jdot one of ``JDOTS``;
-    engine one of ``ENGINES`` (``backends``). Returns ``Terms``.
-    """
-    from ..core.types import Config
-    from . import backends
-
-    eng = backends.make(m, Config(n_steps=1, site=site, jdot=jdot, engine=engine))
-    d = eng.stages(*eng.state(q, qd))
-    p, J = eng.site(d)
-    return Terms(
-        p=p,
-        J=J,
-        M=eng.mass(d),
-        c_qr=eng.coriolis_times(d, v),
-        G=eng.gravity(d),
-        jdot_v=eng.jdot_times(d, v),
-    )
