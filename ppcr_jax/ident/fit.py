@@ -40,6 +40,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -185,6 +186,196 @@ def condition(A) -> float:
     return float(sv[0] / sv[-1]) if sv[-1] > 0 else math.inf
 
 
+# The fields of ``Identification`` an estimate fills (None where ``fit`` does not ask).
+_ESTIMATES = (
+    "payload_mass",
+    "payload_mass_se",
+    "payload_com",
+    "payload_com_se",
+    "payload_inertia_com",
+    "viscous",
+    "viscous_se",
+    "coulomb",
+    "coulomb_se",
+)
+
+
+class _Samples(NamedTuple):
+    """The log's differentiated signals and the samples the fit reads."""
+
+    q: np.ndarray  # (T, n) [rad] q low-passed at PRE_CUTOFF_HZ
+    dq: np.ndarray  # (T, n) [rad/s] its semi-implicit Euler difference
+    ddq: np.ndarray  # (T, n) [rad/s²] the difference of dq
+    sub: np.ndarray  # (S,) indices of the log's regressor samples (every REGRESSOR_STEP-th)
+    keep: np.ndarray  # (K,) indices into sub kept for the solve (edges dropped, decimated)
+    period: float  # [s] the regressor's sample period (log.dt · REGRESSOR_STEP)
+
+
+class _Problem(NamedTuple):
+    """The filtered linear problem τ(i − d) − ID₀ = A θ at the kept samples."""
+
+    A: np.ndarray  # (K·n, p) the regressor, parallel-filtered
+    ID0: np.ndarray  # (K, n) [N·m] the nominal model's inverse dynamics, filtered
+    names: list  # (p,) the unknowns' names (``design``)
+
+
+class _Solution(NamedTuple):
+    """The least-squares solution at the best delay."""
+
+    delay: int  # [periods] the delay with the smallest residual
+    theta: np.ndarray  # (p,) the estimate
+    res: np.ndarray  # (K·n,) [N·m] its equation error
+    rss: dict  # delay [periods] -> residual sum of squares [N²·m²]
+    tau: np.ndarray  # (K, n) [N·m] the filtered commanded torque at that delay
+    cov: np.ndarray  # (p, p) σ²(AᵀA)⁻¹
+    se: np.ndarray  # (p,) standard errors
+
+
+def _parse_fit(fit, max_delay) -> tuple:
+    """``fit`` as a tuple of ``FITS`` keys; ``ValueError`` for a bad key or ``max_delay``."""
+    fit = tuple(fit.split(",")) if isinstance(fit, str) else tuple(fit)
+    bad = [f for f in fit if f not in FITS]
+    if bad or not fit:
+        raise ValueError(f"--fit must name some of {', '.join(FITS)}, got {','.join(fit)!r}")
+    if not (isinstance(max_delay, int) and 0 <= max_delay <= 10):
+        raise ValueError(f"--max-delay must be a whole number of periods in 0..10, got {max_delay}")
+    return fit
+
+
+def _samples(log, max_delay: int, decimate: int) -> _Samples:
+    """q̇, q̈ from q and the regressor's sample indices; ``ValueError`` for a short log."""
+    dt = log.dt
+    period = dt * REGRESSOR_STEP
+    # q̇, q̈: semi-implicit Euler differences (q̇_i = (q_i − q_{i−1})/h, q̈_i = (q̇_{i+1} −
+    # q̇_i)/h) of q low-passed at PRE_CUTOFF_HZ, only against the differences' noise
+    qf = _lowpass(log.q, dt, min(PRE_CUTOFF_HZ, 0.4 / dt))
+    dqf = np.zeros_like(qf)
+    dqf[1:] = np.diff(qf, axis=0) / dt
+    ddqf = np.zeros_like(qf)
+    ddqf[:-1] = np.diff(dqf, axis=0) / dt
+    sub = np.arange(0, log.t.size, REGRESSOR_STEP)
+    edge = max(int(round(EDGE_S / period)), max_delay + 2)
+    keep = np.arange(edge, sub.size - edge, max(int(decimate), 1))
+    if keep.size < 50:
+        raise ValueError(f"{log.source}: too short once the filter's edges are dropped")
+    return _Samples(qf, dqf, ddqf, sub, keep, period)
+
+
+def _problem(rb, m, sm: _Samples, fit, w_f: float, cutoff_hz: float) -> _Problem:
+    """``design`` at the regressor samples, then ID₀ and A through the parallel low-pass."""
+    sub, keep, period = sm.sub, sm.keep, sm.period
+    ID0s, As, names = design(rb, m, sm.q[sub], sm.dq[sub], sm.ddq[sub], fit, w_f)
+    # parallel filtering: τ, ID₀ and every regressor column through the same low-pass, so
+    # that filter(Y(q)·θ) = filter(Y(q))·θ holds exactly (filtering q alone and evaluating
+    # the nonlinear Y at it does not commute with the filter on τ: that biased viscous
+    # friction by up to 11 % at 10 Hz on the Panda)
+    S, n, p_cols = sub.size, int(m.nv), As.shape[1]
+    A = _lowpass(As.reshape(S, -1), period, cutoff_hz).reshape(S, n, p_cols)[keep]
+    A = A.reshape(keep.size * n, p_cols)
+    ID0 = _lowpass(ID0s, period, cutoff_hz)[keep]
+    return _Problem(A, ID0, names)
+
+
+def _solve(log, sm: _Samples, pb: _Problem, delays, cutoff_hz: float) -> _Solution:
+    """One least-squares solve per candidate delay; the smallest residual wins."""
+    A, ID0 = pb.A, pb.ID0
+    best = None
+    rss, taus = {}, {}
+    for dl in delays:
+        taus[dl] = _lowpass(log.tau[np.maximum(sm.sub - dl, 0)], sm.period, cutoff_hz)[sm.keep]
+        y = (taus[dl] - ID0).reshape(-1)
+        theta, *_ = np.linalg.lstsq(A, y, rcond=None)
+        res = y - A @ theta
+        rss[dl] = float(res @ res)
+        if best is None or rss[dl] < rss[best[0]]:
+            best = (dl, theta, res)
+    dl, theta, res = best
+    dof = max(A.shape[0] - A.shape[1], 1)
+    sigma2 = rss[dl] / dof
+    AtA = A.T @ A
+    cov = sigma2 * np.linalg.pinv(AtA)
+    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    return _Solution(dl, theta, res, rss, taus[dl], cov, se)
+
+
+def _payload(sol: _Solution, col: dict) -> tuple[dict, list]:
+    """The payload's mass, com (delta-method se) and inertia about the com, and messages
+    for what this log does not identify."""
+    theta, cov, se = sol.theta, sol.cov, sol.se
+    unident = []
+    mass = float(theta[col["m"]])
+    mc = theta[[col["mcx"], col["mcy"], col["mcz"]]]
+    c = mc / mass if mass != 0 else np.full(3, np.nan)
+    # delta method: c = mc/m, ∂c/∂mc = 1/m, ∂c/∂m = −mc/m²
+    ii = [col["m"], col["mcx"], col["mcy"], col["mcz"]]
+    Cm = cov[np.ix_(ii, ii)]
+    c_se = np.zeros(3)
+    for k in range(3):
+        g = np.zeros(4)
+        g[0], g[1 + k] = -mc[k] / mass**2, 1.0 / mass
+        c_se[k] = math.sqrt(max(g @ Cm @ g, 0.0))
+    I6 = theta[col["Ixx"] : col["Iyz"] + 1]
+    Io = np.array([[I6[0], I6[3], I6[4]], [I6[3], I6[1], I6[5]], [I6[4], I6[5], I6[2]]])
+    Ic = Io - mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
+    out = dict(payload_mass=mass, payload_mass_se=float(se[col["m"]]), payload_com=c,
+               payload_com_se=c_se, payload_inertia_com=Ic)  # fmt: skip
+    scale = max(abs(mass), 0.1)
+    if se[col["m"]] > UNIDENTIFIED_REL * scale:
+        unident.append(
+            f"the payload's mass is not identifiable from this log (± {se[col['m']]:.3g} kg)"
+        )
+    axes = [a for k, a in enumerate("xyz") if c_se[k] > UNIDENTIFIED_REL * COM_SCALE_M]
+    if axes:
+        unident.append(
+            f"the payload's centre of mass along {','.join(axes)} is not identifiable from "
+            f"this log (± {max(c_se):.3g} m): the wrist joints move too little"
+        )
+    return out, unident
+
+
+def _friction(sol: _Solution, col: dict, n: int) -> tuple[dict, list]:
+    """The joints' viscous and Coulomb coefficients ± se, and messages for the joints whose
+    coefficients this log does not identify."""
+    theta, se = sol.theta, sol.se
+    unident = []
+    fv = theta[[col[f"fv{j + 1}"] for j in range(n)]]
+    fc = theta[[col[f"fc{j + 1}"] for j in range(n)]]
+    fv_se = se[[col[f"fv{j + 1}"] for j in range(n)]]
+    fc_se = se[[col[f"fc{j + 1}"] for j in range(n)]]
+    out = dict(viscous=fv, viscous_se=fv_se, coulomb=fc, coulomb_se=fc_se)
+    bad_j = [j + 1 for j in range(n) if fc_se[j] > UNIDENTIFIED_REL * max(abs(fc[j]), 0.1)]
+    if bad_j:
+        unident.append(
+            f"Coulomb friction of joint(s) {','.join(map(str, bad_j))} is not identifiable "
+            "from this log (they rarely change direction or barely move)"
+        )
+    bad_v = [
+        j + 1 for j in range(n) if fv_se[j] > UNIDENTIFIED_REL * max(abs(fv[j]), VISCOUS_SCALE)
+    ]
+    if bad_v:
+        unident.append(
+            f"viscous friction of joint(s) {','.join(map(str, bad_v))} is not identifiable "
+            "from this log (± more than 20 %: their speed is small against their torque)"
+        )
+    return out, unident
+
+
+def _misfit(sol: _Solution, n: int) -> tuple[np.ndarray, list]:
+    """The equation error's RMS per joint (n,) [N·m], and a message naming the joints
+    whose error is over ``MISFIT_REL`` of their torque."""
+    rms = np.sqrt(np.mean(sol.res.reshape(-1, n) ** 2, axis=0))
+    tau_rms = np.sqrt(np.mean(sol.tau**2, axis=0))
+    misfit = [j + 1 for j in range(n) if rms[j] > MISFIT_REL * max(tau_rms[j], 1e-12)]
+    unident = []
+    if misfit:
+        unident.append(
+            f"joint(s) {','.join(map(str, misfit))}: the equation error is over "
+            f"{100 * MISFIT_REL:.0f} % of the torque (RMS) — the model does not describe "
+            "them (a joint that chatters or sticks?); their friction estimates are unreliable"
+        )
+    return rms, unident
+
+
 def identify(
     robot,
     log,
@@ -205,132 +396,41 @@ def identify(
     from .logs import check
 
     t0 = time.perf_counter()
-    fit = tuple(fit.split(",")) if isinstance(fit, str) else tuple(fit)
-    bad = [f for f in fit if f not in FITS]
-    if bad or not fit:
-        raise ValueError(f"--fit must name some of {', '.join(FITS)}, got {','.join(fit)!r}")
-    if not (isinstance(max_delay, int) and 0 <= max_delay <= 10):
-        raise ValueError(f"--max-delay must be a whole number of periods in 0..10, got {max_delay}")
+    fit = _parse_fit(fit, max_delay)
     rb = robots.get(robot)
     m = rb.load()
     m.opt.timestep = log.dt
     check(log, int(m.nv))
-    step = REGRESSOR_STEP
-    fs = log.dt * step  # the regressor's sample period [s]
-    if not 0 < cutoff_hz < 0.5 / fs:
-        raise ValueError(f"--cutoff must be in (0, {0.5 / fs:g}) Hz, got {cutoff_hz}")
+    period = log.dt * REGRESSOR_STEP  # the regressor's sample period [s]
+    if not 0 < cutoff_hz < 0.5 / period:
+        raise ValueError(f"--cutoff must be in (0, {0.5 / period:g}) Hz, got {cutoff_hz}")
     w_f = FRICTION_WIDTH if friction_width is None else float(friction_width)
-    dt, n = log.dt, int(m.nv)
-    # q̇, q̈: semi-implicit Euler differences (q̇_i = (q_i − q_{i−1})/h, q̈_i = (q̇_{i+1} −
-    # q̇_i)/h) of q low-passed at PRE_CUTOFF_HZ, only against the differences' noise
-    qf = _lowpass(log.q, dt, min(PRE_CUTOFF_HZ, 0.4 / dt))
-    dqf = np.zeros_like(qf)
-    dqf[1:] = np.diff(qf, axis=0) / dt
-    ddqf = np.zeros_like(qf)
-    ddqf[:-1] = np.diff(dqf, axis=0) / dt
-    sub = np.arange(0, log.t.size, step)
-    edge = max(int(round(EDGE_S / fs)), max_delay + 2)
-    keep = np.arange(edge, sub.size - edge, max(int(decimate), 1))
-    if keep.size < 50:
-        raise ValueError(f"{log.source}: too short once the filter's edges are dropped")
-    ID0s, As, names = design(rb, m, qf[sub], dqf[sub], ddqf[sub], fit, w_f)
+    n = int(m.nv)
+    sm = _samples(log, max_delay, decimate)
+    pb = _problem(rb, m, sm, fit, w_f, cutoff_hz)
     if progress:
-        progress(f"regressor: {sub.size} samples x {n} joints")
-    # parallel filtering: τ, ID₀ and every regressor column through the same low-pass, so
-    # that filter(Y(q)·θ) = filter(Y(q))·θ holds exactly (filtering q alone and evaluating
-    # the nonlinear Y at it does not commute with the filter on τ: that biased viscous
-    # friction by up to 11 % at 10 Hz on the Panda)
-    S, p_cols = sub.size, As.shape[1]
-    A = _lowpass(As.reshape(S, -1), fs, cutoff_hz).reshape(S, n, p_cols)[keep]
-    A = A.reshape(keep.size * n, p_cols)
-    ID0 = _lowpass(ID0s, fs, cutoff_hz)[keep]
-    delays = range(max_delay + 1) if "delay" in fit else (0,)
-    best = None
-    rss, taus = {}, {}
-    for dl in delays:
-        taus[dl] = _lowpass(log.tau[np.maximum(sub - dl, 0)], fs, cutoff_hz)[keep]
-        y = (taus[dl] - ID0).reshape(-1)
-        theta, *_ = np.linalg.lstsq(A, y, rcond=None)
-        res = y - A @ theta
-        rss[dl] = float(res @ res)
-        if best is None or rss[dl] < rss[best[0]]:
-            best = (dl, theta, res)
-    dl, theta, res = best
-    dof = max(A.shape[0] - A.shape[1], 1)
-    sigma2 = rss[dl] / dof
-    AtA = A.T @ A
-    cov = sigma2 * np.linalg.pinv(AtA)
-    se = np.sqrt(np.maximum(np.diag(cov), 0.0))
-    out = dict(payload_mass=None, payload_mass_se=None, payload_com=None, payload_com_se=None,
-               payload_inertia_com=None, viscous=None, viscous_se=None, coulomb=None,
-               coulomb_se=None)  # fmt: skip
+        progress(f"regressor: {sm.sub.size} samples x {n} joints")
+    sol = _solve(log, sm, pb, range(max_delay + 1) if "delay" in fit else (0,), cutoff_hz)
+    out = dict.fromkeys(_ESTIMATES)
     unident = []
-    col = {nm: i for i, nm in enumerate(names)}
+    col = {nm: i for i, nm in enumerate(pb.names)}
     if "payload" in fit:
-        mass = float(theta[col["m"]])
-        mc = theta[[col["mcx"], col["mcy"], col["mcz"]]]
-        c = mc / mass if mass != 0 else np.full(3, np.nan)
-        # delta method: c = mc/m, ∂c/∂mc = 1/m, ∂c/∂m = −mc/m²
-        ii = [col["m"], col["mcx"], col["mcy"], col["mcz"]]
-        Cm = cov[np.ix_(ii, ii)]
-        c_se = np.zeros(3)
-        for k in range(3):
-            g = np.zeros(4)
-            g[0], g[1 + k] = -mc[k] / mass**2, 1.0 / mass
-            c_se[k] = math.sqrt(max(g @ Cm @ g, 0.0))
-        I6 = theta[col["Ixx"] : col["Iyz"] + 1]
-        Io = np.array([[I6[0], I6[3], I6[4]], [I6[3], I6[1], I6[5]], [I6[4], I6[5], I6[2]]])
-        Ic = Io - mass * (float(c @ c) * np.eye(3) - np.outer(c, c))
-        out.update(payload_mass=mass, payload_mass_se=float(se[col["m"]]), payload_com=c,
-                   payload_com_se=c_se, payload_inertia_com=Ic)  # fmt: skip
-        scale = max(abs(mass), 0.1)
-        if se[col["m"]] > UNIDENTIFIED_REL * scale:
-            unident.append(
-                f"the payload's mass is not identifiable from this log (± {se[col['m']]:.3g} kg)"
-            )
-        axes = [a for k, a in enumerate("xyz") if c_se[k] > UNIDENTIFIED_REL * COM_SCALE_M]
-        if axes:
-            unident.append(
-                f"the payload's centre of mass along {','.join(axes)} is not identifiable from "
-                f"this log (± {max(c_se):.3g} m): the wrist joints move too little"
-            )
+        est, msgs = _payload(sol, col)
+        out.update(est)
+        unident += msgs
     if "friction" in fit:
-        fv = theta[[col[f"fv{j + 1}"] for j in range(n)]]
-        fc = theta[[col[f"fc{j + 1}"] for j in range(n)]]
-        fv_se = se[[col[f"fv{j + 1}"] for j in range(n)]]
-        fc_se = se[[col[f"fc{j + 1}"] for j in range(n)]]
-        out.update(viscous=fv, viscous_se=fv_se, coulomb=fc, coulomb_se=fc_se)
-        bad_j = [j + 1 for j in range(n) if fc_se[j] > UNIDENTIFIED_REL * max(abs(fc[j]), 0.1)]
-        if bad_j:
-            unident.append(
-                f"Coulomb friction of joint(s) {','.join(map(str, bad_j))} is not identifiable "
-                "from this log (they rarely change direction or barely move)"
-            )
-        bad_v = [
-            j + 1 for j in range(n) if fv_se[j] > UNIDENTIFIED_REL * max(abs(fv[j]), VISCOUS_SCALE)
-        ]
-        if bad_v:
-            unident.append(
-                f"viscous friction of joint(s) {','.join(map(str, bad_v))} is not identifiable "
-                "from this log (± more than 20 %: their speed is small against their torque)"
-            )
-    rms = np.sqrt(np.mean(res.reshape(keep.size, n) ** 2, axis=0))
-    tau_rms = np.sqrt(np.mean(taus[dl] ** 2, axis=0))
-    misfit = [j + 1 for j in range(n) if rms[j] > MISFIT_REL * max(tau_rms[j], 1e-12)]
-    if misfit:
-        unident.append(
-            f"joint(s) {','.join(map(str, misfit))}: the equation error is over "
-            f"{100 * MISFIT_REL:.0f} % of the torque (RMS) — the model does not describe "
-            "them (a joint that chatters or sticks?); their friction estimates are unreliable"
-        )
+        est, msgs = _friction(sol, col, n)
+        out.update(est)
+        unident += msgs
+    rms, msgs = _misfit(sol, n)
     return Identification(
         robot=rb.name,
         fit=fit,
-        delay=int(dl),
-        delay_rss={int(k): v for k, v in rss.items()},
+        delay=int(sol.delay),
+        delay_rss={int(k): v for k, v in sol.rss.items()},
         residual_rms=rms,
-        unidentified=unident,
-        samples=int(keep.size),
+        unidentified=unident + msgs,
+        samples=int(sm.keep.size),
         seconds=time.perf_counter() - t0,
         **out,
     )
