@@ -2,7 +2,9 @@
 
 The two engines are independent implementations of the same closed loop (each
 oracle-tested against MuJoCo C elsewhere); here the CLI must run the one asked for, say
-so, and give the same science."""
+so, and give the same science. The label is the engine the loop built (``engine.loop.
+engine_ran``), not the resolver's answer: a request silently built into the other engine
+shows in the JSON (``test_the_label_is_the_engine_that_ran``)."""
 
 from __future__ import annotations
 
@@ -57,3 +59,16 @@ def test_bad_engine_is_one_line_naming_the_flag(tmp_path, capsys, command):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1, err
     assert err[0] == "ppcr: error: --engine must be one of auto, mjx, chain, got 'warp'", err
+
+
+def test_the_label_is_the_engine_that_ran(monkeypatch, capsys):
+    """A silent fallback (every request built into the chain engine) is what the JSON says."""
+    from ppcr_jax.engine import backends, loop
+
+    monkeypatch.setattr(backends, "make", lambda m, cfg: backends.Chain(m, cfg.site))
+    loop.clear_cache()  # retrace: the cached programs were built by the real make
+    try:
+        out = _json(capsys, ["stiffness", "--forces", "5,10", "--json", "--engine", "mjx"])
+    finally:
+        loop.clear_cache()  # no program built by the fallback outlives the test
+    assert out["engine"] == "chain"

@@ -17,6 +17,7 @@ __all__ = [
     "check_engine",
     "dumps",
     "engine_name",
+    "engine_ran",
     "load_plant_spec",
     "parse_kv",
     "plant_defaults",
@@ -300,6 +301,15 @@ def engine_name(m, name: str) -> str:
     from ..engine import backends
 
     return backends.resolve(m, check_engine(name))
+
+
+def engine_ran(m, name: str) -> str | None:
+    """The engine that the rollouts of model ``m`` under ``Config.engine == name`` ran on,
+    as the loop built it (``engine.loop.engine_ran``), for the JSON outputs; None where
+    none ran in this process."""
+    from ..engine import loop
+
+    return loop.engine_ran(m, name)
 
 
 def warn_loop_limits(lim: dict | None, who: str, whose: str) -> None:

@@ -14,6 +14,7 @@ from .common import (
     apply_gains,
     dumps,
     engine_name,
+    engine_ran,
     load_plant_spec,
     plant_defaults,
     resolve_robot,
@@ -152,7 +153,7 @@ def cmd_robustness(args) -> int:
         out = write_report(res, args.out)
     else:
         out = res.to_dict()
-    out["engine"] = eng
+    out["engine"] = engine_ran(su.m, eng)
     if args.json:
         print(dumps(out))
     else:

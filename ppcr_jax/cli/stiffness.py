@@ -15,6 +15,7 @@ from .common import (
     apply_gains,
     dumps,
     engine_name,
+    engine_ran,
     load_plant_spec,
     plant_defaults,
     resolve_robot,
@@ -181,7 +182,7 @@ def cmd_stiffness(args) -> int:
         "kv": np.asarray(params.kv).tolist(),
         "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
         "robot_notes": list(rb.notes),
-        "engine": engine_name(su.m, args.engine),
+        "engine": engine_ran(su.m, engine_name(su.m, args.engine)),
         "plant": None if spec is None else spec.describe() + " (the centre of each range)",
         "strategy": _strategy_dict(strategy, sp),
     }
@@ -279,7 +280,7 @@ def _cmd_clamping(args) -> int:
         "kv": np.asarray(params.kv).tolist(),
         "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
         "strategy": _strategy_dict(strategy, sp),
-        "engine": eng,
+        "engine": engine_ran(su.m, eng),
         "rows": rows,
         "figures": figures,
     }

@@ -232,10 +232,6 @@ def cmd_sweep(args) -> int:
     summary = {k: v for k, v in res.items() if k not in ("plan", "computed_chunks")}
     summary["computed_chunks"] = len(res["computed_chunks"])
     summary["process"] = jax.process_index()
-    from .. import robots
-    from ..engine import backends
-
-    summary["engine"] = backends.resolve(robots.get(spec.robot).load(), spec.engine)
     if limits is not None:
         summary["loop_limits"] = limits
     if args.plot is not None and jax.process_index() == 0:

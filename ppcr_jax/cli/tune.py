@@ -13,7 +13,7 @@ from .common import (
     add_strategy_args,
     check_engine,
     dumps,
-    engine_name,
+    engine_ran,
     resolve_robot,
     strategy_from_args,
 )
@@ -247,7 +247,6 @@ def cmd_tune(args) -> int:
         engine=check_engine(args.engine),
     )
     m = setup(problem.robot, problem.dt)
-    args.engine_ran = engine_name(m, args.engine)
     if args.optimizer not in OPTIMIZERS:
         raise ValueError(
             f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {args.optimizer!r}"
@@ -261,7 +260,7 @@ def cmd_tune(args) -> int:
     if args.save:
         _save(args, problem, res.to_dict())
     if args.json:
-        print(dumps({**res.to_dict(), "engine": args.engine_ran}))
+        print(dumps({**res.to_dict(), "engine": engine_ran(m, args.engine)}))
         return 0 if res.feasible else 1
     g = res.gains
     print(
@@ -402,7 +401,7 @@ def _tune_safe(args, problem, m, kw) -> int:
     if args.report:
         regions = args.regions or [args.region] + [r for r in REPORT_REGIONS[1:]]
         out = safety_report(args.report, sres, problem, m, regions)
-    out["engine"] = args.engine_ran
+    out["engine"] = engine_ran(m, args.engine)
     if args.save:
         _save(args, problem, out)
     if args.json:
@@ -509,7 +508,7 @@ def _tune_robust(args, problem, m, spec, kw) -> int:
     out = rres.to_dict()
     out["plant_spec"] = spec.to_dict()
     out["plant_spec_text"] = spec.describe()
-    out["engine"] = args.engine_ran
+    out["engine"] = engine_ran(m, args.engine)
     if args.save:
         nominal = rres.nominal.to_dict()
         # the targets are the robust ones (the nominal tune aimed at the moved goals):

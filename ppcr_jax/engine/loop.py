@@ -24,7 +24,7 @@ from ..core.types import MAX_JOINT_SPEED, SINGULAR_INV_COND, Config, Obs, Params
 from . import backends, chain, controllers, linalg, model
 from . import plant as plant_engine
 
-__all__ = ["clear_cache", "program", "rollout", "rollout_batch", "simulate"]
+__all__ = ["clear_cache", "engine_ran", "program", "rollout", "rollout_batch", "simulate"]
 
 
 def _summary_init(dtype):
@@ -169,10 +169,36 @@ def _typed(carry_new, carry, out, dtype):
     return carry_new, out
 
 
+# The engines the traced rollouts ran on: id(model) -> (model, {Config.engine asked: the
+# names of the engine objects built}), written where the loop builds its engine, so that
+# what the commands report (``engine_ran``) is what ran, not what the resolver says.
+_RAN: dict = {}
+
+
+def _engine(m, cfg: Config):
+    """``backends.make(m, cfg)``, its ``name`` recorded for ``engine_ran``."""
+    eng = backends.make(m, cfg)
+    hit = _RAN.get(id(m))
+    if hit is None or hit[0] is not m:
+        hit = (m, {})
+        _RAN[id(m)] = hit
+    hit[1].setdefault(cfg.engine, set()).add(eng.name)
+    return eng
+
+
+def engine_ran(m, engine: str) -> str | None:
+    """The engine ("chain" or "mjx") that the rollouts of model ``m`` asked for with
+    ``Config.engine == engine`` were traced with since ``clear_cache``; None if none was
+    (names joined by "+" if, against the design, several were)."""
+    hit = _RAN.get(id(m))
+    names = hit[1].get(engine) if hit is not None and hit[0] is m else None
+    return "+".join(sorted(names)) if names else None
+
+
 def _parts(m, cfg: Config):
     """(init, period) of the rollout: ``init(params) -> carry`` and
     ``period(params, carry, i) -> (carry, obs or None)``, both unbatched."""
-    eng = backends.make(m, cfg)
+    eng = _engine(m, cfg)
     control = controllers.REGISTRY[cfg.controller]
     h = m.opt.timestep
     dt = h * cfg.substeps
@@ -240,7 +266,7 @@ def _parts_plant(m, cfg: Config):
     part of the payload) at the measured state; the plant integrates its own inertias,
     friction and the delayed, rate-limited, saturated torque at the true state. The carry
     adds the measurement filter's state, the delay buffer (D, nv) and the last torque."""
-    base = backends.make(m, cfg)
+    base = _engine(m, cfg)
     control = controllers.REGISTRY[cfg.controller]
     h = m.opt.timestep
     dt = h * cfg.substeps
@@ -432,6 +458,7 @@ def _compiled(m, cfg: Config, batched: bool, reduce=None):
 def clear_cache() -> None:
     """Forget every compiled program (and the models they and the chain engine hold)."""
     _COMPILED.clear()
+    _RAN.clear()
     chain.clear_cache()
 
 

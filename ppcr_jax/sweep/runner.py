@@ -156,6 +156,13 @@ def _placement(m, devs):
     return shard, place, m_rep
 
 
+def _engine_ran(m, engine: str) -> str | None:
+    """The engine the loop built for the rollouts of ``m`` under ``Config.engine == engine``."""
+    from ..engine import loop
+
+    return loop.engine_ran(m, engine)
+
+
 class _Job(NamedTuple):
     """A dispatched chunk: index, group, start and valid size in the group, the flat
     inner indices (padded, shape (batch,)) and the batch ``Summary`` (in flight)."""
@@ -311,7 +318,9 @@ def run(
       (valid ones, by this process and call), skipped_chunks, seconds (the whole call),
       first_chunk_s (until the first chunk was written, compile included),
       env_steps_per_s (after the first chunk when more than one was computed, else
-      overall), n_diverged (whole store, process 0; None elsewhere), plan (``Plan``).
+      overall), n_diverged (whole store, process 0; None elsewhere), engine (the engine
+      the rollouts ran on, "chain" or "mjx"; None if this call computed none), plan
+      (``Plan``).
     Raises:
       ValueError: bad input, a grid that cannot fit the budget, ``out`` existing without
         ``resume``, a stored sweep that differs, float64 without x64 enabled.
@@ -347,5 +356,6 @@ def run(
         "first_chunk_s": tally.first_chunk_s(),
         "env_steps_per_s": tally.env_steps_per_s(t_end),
         "n_diverged": writer.n_diverged() if rank == 0 else None,
+        "engine": _engine_ran(chunks.model, spec.engine),
         "plan": pl,
     }
