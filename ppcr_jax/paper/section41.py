@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 import pathlib
 from collections.abc import Callable
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -112,43 +113,33 @@ def _peak(o):
     return float(np.linalg.norm(o.force, axis=1).max())
 
 
-def reproduce_section(
-    out,
-    quick: bool = False,
-    progress: Callable[[str], None] | None = None,
-    engine: str = "auto",
-) -> dict:
-    """Section 4.1: write Figs. 2-9 and the tracking plot to ``out``, return the metrics.
+class _Arm(NamedTuple):
+    """The 3-DOF arm at the 1 ms control period."""
 
-    Args:
-      out: output folder (created). quick: the 5 N force grid, no threshold bisection and
-        one ρ∞ group. progress: optional callback with a stage name (``n_stages`` calls).
-        engine: ``Config.engine`` of every rollout ("auto", "chain", "mjx").
-    Returns:
-      a JSON-able metrics dict (keys ``fig6.*``, ``tracking.*``, ``partial_gravity.*``,
-      ``wall.*``, ``rho_inf_sweep``, ``rho_inf_1e-9``, ``diverged``, ``quick``, ``version``).
-    """
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    step = progress or (lambda s: None)
-    sweep_groups = RHO_SWEEP_QUICK if quick else RHO_SWEEP_FULL
+    mj: mujoco.MjModel  # MuJoCo C model
+    m: object  # the engine's model (``make_model``, float64, dt = DT)
+    p: object  # ``Params`` (the paper's, float64)
+    n: int  # control periods of the task
 
-    figures.fig_transform(out / "fig2_transform.png")
-    figures.fig_invariant_set(out / "fig3_invariant_set.png", delta_over_k=0.5)
-    step("Figs. 2-3 (law)")
 
+class _Runs(NamedTuple):
+    """The 1 ms rollouts by name (``Obs``, numpy) and which of them diverged."""
+
+    cases: dict  # name -> ``Params`` of the proposed law's runs
+    obs: dict  # name -> ``Obs``
+    diverged: dict  # name -> bool
+
+
+def _arm() -> _Arm:
+    """The arm's models and parameters."""
     mj = ROBOT.load()
-    m = make_model(mj, jnp.float64, dt=DT)
     p = ROBOT.params(jnp.float64)
-    g = p.gains
-    n = int(round(float(p.task.duration) / DT))
+    return _Arm(mj, make_model(mj, jnp.float64, dt=DT), p, int(round(float(p.task.duration) / DT)))
 
-    forces = FORCES_QUICK if quick else FORCES_FULL
-    st = stiffness_curve(m, p, forces, "x", engine=engine)
-    step("Fig. 6 (stiffness curve)")
 
-    # One batched call for every proposed-law trajectory on the 1 ms grid.
-    x_w = float(quintic(wall.CONTACT_T, p.task)[0][0])
+def _proposed(arm: _Arm, engine: str) -> _Runs:
+    """One batched call for every proposed-law trajectory on the 1 ms grid."""
+    p = arm.p
     cases = {
         "pulse_10": replace(p, **{"impact.amplitude": 10.0}),
         "pulse_40": replace(p, **{"impact.amplitude": 40.0}),
@@ -156,15 +147,19 @@ def reproduce_section(
         "gravity_0.6": scenarios.params("partial_gravity", ROBOT, jnp.float64),
         "wall": scenarios.params("wall", ROBOT, jnp.float64),
     }
-    names = list(cases)
-    prop = rollout_batch(m, _stack(cases.values()), Config(n_steps=n, record="full", engine=engine))
-    obs = {k: take(prop.obs, i) for i, k in enumerate(names)}
-    diverged = {k: bool(prop.summary.diverged[i]) for i, k in enumerate(names)}
-    step("proposed law: pulses, tracking, 0.6 G, wall")
+    cfg = Config(n_steps=arm.n, record="full", engine=engine)
+    prop = rollout_batch(arm.m, _stack(cases.values()), cfg)
+    obs = {k: take(prop.obs, i) for i, k in enumerate(cases)}
+    diverged = {k: bool(prop.summary.diverged[i]) for i, k in enumerate(cases)}
+    return _Runs(cases, obs, diverged)
 
-    # Impedance baselines: 660 N/m tracking, 28,000 N/m and the switched ones at the wall.
+
+def _baselines(arm: _Arm, runs: _Runs, engine: str) -> None:
+    """Impedance baselines into ``runs.obs``: 660 N/m tracking, 28,000 N/m and the
+    switched ones at the wall (one batched call)."""
     kp_wall = numbers.WALL_IMPEDANCE_KP_N_PER_M
     tr_kp = numbers.TRACKING_IMPEDANCE_KP_N_PER_M
+    cases = runs.cases
     base = {
         "impedance_660": (cases["tracking"], tr_kp, NEVER_S),
         "impedance_high": (cases["wall"], kp_wall, NEVER_S),
@@ -175,57 +170,71 @@ def reproduce_section(
         replace(c, **{"impedance.kp_high": kp, "impedance.delay": dl})
         for c, kp, dl in base.values()
     ]
-    sw = rollout_batch(
-        m, _stack(rows), Config(n_steps=n, record="full", controller="switched", engine=engine)
-    )
+    cfg = Config(n_steps=arm.n, record="full", controller="switched", engine=engine)
+    sw = rollout_batch(arm.m, _stack(rows), cfg)
     for i, k in enumerate(base):
-        obs[k] = take(sw.obs, i)
-    step("impedance and switched baselines")
+        runs.obs[k] = take(sw.obs, i)
 
-    # Remark 5: the wall with each post-impact strategy (its default leaves).
-    wall_st = cases["wall"]._replace(strategy=strategy.default(jnp.float64))
+
+def _strategies(arm: _Arm, runs: _Runs, engine: str) -> None:
+    """Remark 5 into ``runs``: the wall with each post-impact strategy (its default leaves)."""
+    wall_st = runs.cases["wall"]._replace(strategy=strategy.default(jnp.float64))
     for name in ("stop", "retract"):
-        r = rollout_batch(
-            m, _stack([wall_st]), Config(n_steps=n, record="full", strategy=name, engine=engine)
+        cfg = Config(n_steps=arm.n, record="full", strategy=name, engine=engine)
+        r = rollout_batch(arm.m, _stack([wall_st]), cfg)
+        runs.obs[f"wall_{name}"] = take(r.obs, 0)
+        runs.diverged[f"wall_{name}"] = bool(r.summary.diverged[0])
+
+
+def _rho_group(arm: _Arm, wall_case, dt: float, rhos, engine: str) -> list[dict]:
+    """Fig. 9: the wall at control period ``dt`` [s] for each ρ∞ of ``rhos`` (one call)."""
+    g = arm.p.gains
+    m_dt = make_model(arm.mj, jnp.float64, dt=dt)
+    for r in rhos:
+        theorem1.check_discretisation(g.k, r, dt)
+    batch = _stack([replace(wall_case, **{"gains.rho_inf": r}) for r in rhos])
+    cfg = Config(n_steps=int(round(float(arm.p.task.duration) / dt)), record="full", engine=engine)
+    res = rollout_batch(m_dt, batch, cfg)
+    rows = []
+    for i, r in enumerate(rhos):
+        o = take(res.obs, i)
+        f = np.linalg.norm(o.force, axis=1)
+        pk, tpk = metrics.first_peak(f, o.t)
+        rows.append(
+            {
+                "rho_inf": r,
+                "dt_s": dt,
+                "first_peak_N": pk,
+                "first_peak_time_s": tpk,
+                "max_force_N": float(f.max()),
+                "ratio_k_pi2_dt_4rho": float(theorem1.discretisation_ratio(float(g.k), r, dt)),
+                "diverged": bool(res.summary.diverged[i]),
+                "_t": o.t,
+                "_f": f,
+            }
         )
-        obs[f"wall_{name}"] = take(r.obs, 0)
-        diverged[f"wall_{name}"] = bool(r.summary.diverged[0])
-    step("wall with the post-impact strategies")
+    return rows
 
-    # ρ∞ sweep on the wall (Fig. 9).
-    sweep = []
-    for dt, rhos in sweep_groups:
-        m_dt = make_model(mj, jnp.float64, dt=dt)
-        for r in rhos:
-            theorem1.check_discretisation(g.k, r, dt)
-        batch = _stack([replace(cases["wall"], **{"gains.rho_inf": r}) for r in rhos])
-        cfg = Config(n_steps=int(round(float(p.task.duration) / dt)), record="full", engine=engine)
-        res = rollout_batch(m_dt, batch, cfg)
-        for i, r in enumerate(rhos):
-            o = take(res.obs, i)
-            f = np.linalg.norm(o.force, axis=1)
-            pk, tpk = metrics.first_peak(f, o.t)
-            sweep.append(
-                {
-                    "rho_inf": r,
-                    "dt_s": dt,
-                    "first_peak_N": pk,
-                    "first_peak_time_s": tpk,
-                    "max_force_N": float(f.max()),
-                    "ratio_k_pi2_dt_4rho": float(theorem1.discretisation_ratio(float(g.k), r, dt)),
-                    "diverged": bool(res.summary.diverged[i]),
-                    "_t": o.t,
-                    "_f": f,
-                }
-            )
-        step(f"Fig. 9 (rho_inf sweep, dt = {dt:g} s)")
 
-    rho0, rinf, l = float(g.rho0), float(g.rho_inf), float(g.l)
-    t_tr = math.log(TRANSIENT_FACTOR * (rho0 - rinf) / rinf) / l
-    o_g = obs["gravity_0.6"]
-    f_dist = _cartesian_disturbance(
+def _transient_end(gains) -> float:
+    """t_tr = ln(10(ρ0 − ρ∞)/ρ∞)/l [s]: when ρ is within 10% of ρ∞."""
+    rho0, rinf, l = float(gains.rho0), float(gains.rho_inf), float(gains.l)
+    return math.log(TRANSIENT_FACTOR * (rho0 - rinf) / rinf) / l
+
+
+def _gravity_disturbance(mj, o_g) -> np.ndarray:
+    """The 0.6·G run's missing gravity (1 − G_SCALE)·G(q) seen at the end-effector [N], (n, 3)."""
+    return _cartesian_disturbance(
         mj, o_g.q, (1 - partial_gravity.G_SCALE) * _gravity_torques(mj, o_g.q)
     )
+
+
+def _metrics(arm: _Arm, st, forces, runs: _Runs, sweep, f_dist, quick: bool, engine: str) -> dict:
+    """The section's JSON-able metrics from the runs."""
+    g, obs = arm.p.gains, runs.obs
+    t_tr = _transient_end(g)
+    tr_kp = numbers.TRACKING_IMPEDANCE_KP_N_PER_M
+    o_g = obs["gravity_0.6"]
     # metrics key → rollout name of the wall runs
     walls = {k: k for k in ("impedance_high", "switched_0.001", "switched_0.2")}
     walls["proposed"] = "wall"
@@ -249,7 +258,7 @@ def reproduce_section(
         "tracking.pulse_10N_impedance_660_static_error_m": 10.0 / tr_kp,
         "partial_gravity.max_abs_xi": float(np.abs(o_g.xi).max()),
         "partial_gravity.max_cartesian_disturbance_N": float(np.abs(f_dist).max()),
-        "wall.x_w_m": x_w,
+        "wall.x_w_m": float(quintic(wall.CONTACT_T, arm.p.task)[0][0]),
         "wall.peak_force_N": {k: _peak(obs[v]) for k, v in walls.items()},
         "wall.first_peak_N": {
             k: metrics.first_peak(np.linalg.norm(obs[v].force, axis=1), obs[v].t)[0]
@@ -261,15 +270,20 @@ def reproduce_section(
         },
         "rho_inf_sweep": [{k: v for k, v in r.items() if not k.startswith("_")} for r in sweep],
         "rho_inf_1e-9": f"not simulated: needs dt <= {dt_ideal:.1e} s; see report",
-        "diverged": diverged,
+        "diverged": runs.diverged,
         "quick": quick,
         "version": __version__,
-        "engine": backends.resolve(m, engine),
+        "engine": backends.resolve(arm.m, engine),
     }
     mt["tracking.ratio"] = (
         mt["tracking.impedance_660_max_error_m"] / mt["tracking.proposed_max_error_m"]
     )
+    return mt
 
+
+def _figures(out: pathlib.Path, st, obs: dict, sweep, f_dist, t_tr: float) -> None:
+    """Figs. 4-9 and the tracking plot into ``out``."""
+    kp_wall = numbers.WALL_IMPEDANCE_KP_N_PER_M
     pulses = [
         ("F_E = 10 N (nominal mode)", obs["pulse_10"]),
         ("F_E = 40 N (impact reaction mode)", obs["pulse_40"]),
@@ -277,7 +291,9 @@ def reproduce_section(
     figures.fig_errors(pulses, out / "fig4_errors.png")
     figures.fig_efforts(pulses, out / "fig5_efforts.png")
     figures.fig_stiffness(st, out / "fig6_stiffness.png")
-    figures.fig_partial_gravity(obs["tracking"], o_g, f_dist, out / "fig7_partial_gravity.png")
+    figures.fig_partial_gravity(
+        obs["tracking"], obs["gravity_0.6"], f_dist, out / "fig7_partial_gravity.png"
+    )
     figures.fig_wall(
         {
             "proposed law": obs["wall"],
@@ -291,6 +307,52 @@ def reproduce_section(
     )
     figures.fig_rho_sweep(sweep, obs["switched_0.001"], out / "fig9_rho_inf.png")
     figures.fig_tracking(obs["tracking"], obs["impedance_660"], t_tr, out / "tracking.png")
+
+
+def reproduce_section(
+    out,
+    quick: bool = False,
+    progress: Callable[[str], None] | None = None,
+    engine: str = "auto",
+) -> dict:
+    """Section 4.1: write Figs. 2-9 and the tracking plot to ``out``, return the metrics.
+
+    Args:
+      out: output folder (created). quick: the 5 N force grid, no threshold bisection and
+        one ρ∞ group. progress: optional callback with a stage name (``n_stages`` calls).
+        engine: ``Config.engine`` of every rollout ("auto", "chain", "mjx").
+    Returns:
+      a JSON-able metrics dict (keys ``fig6.*``, ``tracking.*``, ``partial_gravity.*``,
+      ``wall.*``, ``rho_inf_sweep``, ``rho_inf_1e-9``, ``diverged``, ``quick``, ``version``).
+    """
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    step = progress or (lambda s: None)
+
+    figures.fig_transform(out / "fig2_transform.png")
+    figures.fig_invariant_set(out / "fig3_invariant_set.png", delta_over_k=0.5)
+    step("Figs. 2-3 (law)")
+
+    arm = _arm()
+    forces = FORCES_QUICK if quick else FORCES_FULL
+    st = stiffness_curve(arm.m, arm.p, forces, "x", engine=engine)
+    step("Fig. 6 (stiffness curve)")
+
+    runs = _proposed(arm, engine)
+    step("proposed law: pulses, tracking, 0.6 G, wall")
+    _baselines(arm, runs, engine)
+    step("impedance and switched baselines")
+    _strategies(arm, runs, engine)
+    step("wall with the post-impact strategies")
+
+    sweep = []
+    for dt, rhos in RHO_SWEEP_QUICK if quick else RHO_SWEEP_FULL:
+        sweep += _rho_group(arm, runs.cases["wall"], dt, rhos, engine)
+        step(f"Fig. 9 (rho_inf sweep, dt = {dt:g} s)")
+
+    f_dist = _gravity_disturbance(arm.mj, runs.obs["gravity_0.6"])
+    mt = _metrics(arm, st, forces, runs, sweep, f_dist, quick, engine)
+    _figures(out, st, runs.obs, sweep, f_dist, mt["tracking.transient_end_s"])
     step("figures")
     return mt
 

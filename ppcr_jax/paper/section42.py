@@ -322,6 +322,128 @@ def _curve(scen: Scenarios, r) -> tuple[dict, object]:
     }, res
 
 
+def _check_feedforwards(feedforwards) -> tuple[str, ...]:
+    """``feedforwards`` as a tuple; ``ValueError`` unless "gravity" ∈ it ⊆ ``FEEDFORWARDS``."""
+    ffs = tuple(feedforwards)
+    if "gravity" not in ffs or not set(ffs) <= set(FEEDFORWARDS):
+        raise ValueError(
+            f"feedforwards must contain 'gravity' and be within {FEEDFORWARDS}, got {ffs}"
+        )
+    return ffs
+
+
+def _run_variant(m, scen: Scenarios, ff: str, quick: bool, engine: str) -> tuple[object, dict]:
+    """One feed-forward variant's batch and its stiffness curve (the full run bisects the
+    threshold with the same compiled program). Returns (``Rollout`` (numpy), curve dict)."""
+    nF = len(scen.forces)
+    r = run_scenarios(m, scen, ff, engine)
+    c, st = _curve(scen, r)
+    if not quick:
+
+        def evaluate(f):
+            # The same compiled program (same shapes), new amplitudes.
+            rr = rollout_batch(m, scen.with_forces(f), config(ff, engine=engine))
+            s = take(rr.summary, slice(0, nF))
+            return np.asarray(s.max_abs_xi_all), np.asarray(s.diverged)
+
+        st = refine_threshold(st, evaluate, batch=nF, tol=THRESHOLD_TOL_N)
+    c["threshold_N"] = st.threshold_N
+    c["threshold_refined_bracket_N"] = list(st.threshold_bracket)
+    return r, c
+
+
+def _pushes(res: dict, scen: Scenarios, ffs) -> tuple[dict, dict]:
+    """The push tests' metrics (``"<ff>.<tag>_<F>N"`` -> ``push_metrics``) and the
+    ``Obs`` of the 10 N and 40 N pushes by (ff, F) for Fig. 10."""
+    pushes, obs_push = {}, {}
+    for ff in ffs:
+        for F in (PUSH_SMALL_N, PUSH_LARGE_N):
+            o = take(res[ff].obs, scen.index(f"push_{F:g}"))
+            obs_push[(ff, F)] = o
+            pushes[f"{ff}.push_{F:g}N"] = push_metrics(o, F, PUSH_T_ON, PUSH_T_ON + PUSH_DURATION)
+            for tag, dur in (
+                ("long", PUSH_LONG_DURATION),
+                ("paperq", PUSH_DURATION),
+                ("paperq_long", PUSH_LONG_DURATION),
+            ):
+                if f"{tag}_{F:g}" not in scen.names:
+                    continue
+                o = take(res[ff].obs, scen.index(f"{tag}_{F:g}"))
+                pushes[f"{ff}.{tag}_{F:g}N"] = push_metrics(o, F, PUSH_T_ON, PUSH_T_ON + dur)
+    return pushes, obs_push
+
+
+def _moving(res: dict, imp, scen: Scenarios, ffs) -> tuple[dict, dict]:
+    """The moving contact's metrics (ff or "impedance" -> ``moving_metrics``) and its
+    ``Obs`` by figure label."""
+    moving, obs_moving = {}, {}
+    for ff in ffs:
+        o = take(res[ff].obs, scen.index("moving"))
+        obs_moving[f"proposed, {ff} ff"] = o
+        moving[ff] = moving_metrics(o)
+    obs_moving["impedance"] = imp.obs
+    moving["impedance"] = moving_metrics(imp.obs)
+    return moving, obs_moving
+
+
+def _diverged(res: dict, imp, scen: Scenarios, ffs) -> dict:
+    """The names of the rollouts that diverged, per variant and for the impedance."""
+    diverged = {
+        ff: [n for n, dv in zip(scen.names, res[ff].summary.diverged, strict=True) if dv]
+        for ff in ffs
+    }
+    diverged["impedance"] = ["moving"] if bool(imp.summary.diverged) else []
+    return diverged
+
+
+def _figures(out: pathlib.Path, obs_push: dict, curves: dict, obs_moving: dict) -> None:
+    """Figs. 10, 13, 14 and the stiffness curve into ``out``."""
+    figures.fig_push(
+        obs_push, out / "lwr_fig10_push.png", PUSH_SMALL_N, PUSH_LARGE_N, PUSH_T_ON, PUSH_DURATION
+    )
+    figures.fig_curve(curves, out / "lwr_stiffness.png", PUSH_DURATION)
+    figures.fig_moving_path(
+        obs_moving["proposed, gravity ff"],
+        obs_moving["impedance"],
+        out / "lwr_fig13_path.png",
+        moving_contact.IMPEDANCE_KP,
+    )
+    figures.fig_moving_force(obs_moving, out / "lwr_fig14_force.png")
+
+
+def _configurations() -> dict:
+    """The push configuration against the paper's stated q (``lwr.q_push*`` keys) [deg]."""
+    q_push, q_paper_deg = np.asarray(Q_PUSH), np.asarray(Q_PUSH_PAPER_DEG)
+    return {
+        "lwr.q_push_deg": np.rad2deg(q_push).tolist(),
+        "lwr.q_push_paper_deg": q_paper_deg.tolist(),
+        "lwr.q_push_distance_deg": float(np.linalg.norm(np.rad2deg(q_push) - q_paper_deg)),
+    }
+
+
+def _quasi_static() -> dict:
+    """``quasi_static_stiffness`` at our IK q and at the paper's stated q."""
+    return {
+        "q_push": quasi_static_stiffness(np.asarray(Q_PUSH)),
+        "q_paper": quasi_static_stiffness(np.deg2rad(np.asarray(Q_PUSH_PAPER_DEG))),
+    }
+
+
+def _moving_geometry() -> dict:
+    """The moving contact's start, speed and wall (``lwr.moving.*`` keys) [m, m/s, s]."""
+    p0, p0_paper = moving_contact.start(), np.asarray(moving_contact.P0_PAPER)
+    point, normal, t_wall = moving_contact.wall_geometry()
+    return {
+        "lwr.moving.p0_m": p0.tolist(),
+        "lwr.moving.p0_paper_m": p0_paper.tolist(),
+        "lwr.moving.p0_offset_m": float(np.linalg.norm(p0 - p0_paper)),
+        "lwr.moving.peak_speed_m_per_s": moving_contact.peak_speed(),
+        "lwr.moving.wall_point_m": point.tolist(),
+        "lwr.moving.wall_normal": normal.tolist(),
+        "lwr.moving.t_pd_at_wall_s": t_wall,
+    }
+
+
 def reproduce_section(
     out_dir,
     quick: bool = False,
@@ -346,11 +468,7 @@ def reproduce_section(
       a JSON-able metrics dict (keys ``lwr.*``); ``paper.report`` turns it into report rows.
     """
     t_start = time.time()
-    ffs = tuple(feedforwards)
-    if "gravity" not in ffs or not set(ffs) <= set(FEEDFORWARDS):
-        raise ValueError(
-            f"feedforwards must contain 'gravity' and be within {FEEDFORWARDS}, got {ffs}"
-        )
+    ffs = _check_feedforwards(feedforwards)
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     step = progress or (lambda s: None)
@@ -359,91 +477,27 @@ def reproduce_section(
     ratio = float(theorem1.discretisation_ratio(float(g.k), float(g.rho_inf), DT))
     m = make_model()
     scen = Scenarios(push_forces(quick))
-    nF = len(scen.forces)
     res, curves = {}, {}
     for ff in ffs:
-        r = run_scenarios(m, scen, ff, engine)
-        res[ff] = r
-        c, st = _curve(scen, r)
-        if not quick:
-
-            def evaluate(f, ff=ff):
-                # The same compiled program (same shapes), new amplitudes.
-                rr = rollout_batch(m, scen.with_forces(f), config(ff, engine=engine))
-                s = take(rr.summary, slice(0, nF))
-                return np.asarray(s.max_abs_xi_all), np.asarray(s.diverged)
-
-            st = refine_threshold(st, evaluate, batch=nF, tol=THRESHOLD_TOL_N)
-        c["threshold_N"] = st.threshold_N
-        c["threshold_refined_bracket_N"] = list(st.threshold_bracket)
-        curves[ff] = c
+        res[ff], curves[ff] = _run_variant(m, scen, ff, quick, engine)
         step(f"LWR4+ proposed law, {ff} feed-forward")
     imp = run_impedance(m, engine=engine)
     step("LWR4+ impedance baseline")
 
-    pushes, obs_push = {}, {}
-    for ff in ffs:
-        for F in (PUSH_SMALL_N, PUSH_LARGE_N):
-            o = take(res[ff].obs, scen.index(f"push_{F:g}"))
-            obs_push[(ff, F)] = o
-            pushes[f"{ff}.push_{F:g}N"] = push_metrics(o, F, PUSH_T_ON, PUSH_T_ON + PUSH_DURATION)
-            for tag, dur in (
-                ("long", PUSH_LONG_DURATION),
-                ("paperq", PUSH_DURATION),
-                ("paperq_long", PUSH_LONG_DURATION),
-            ):
-                if f"{tag}_{F:g}" not in scen.names:
-                    continue
-                o = take(res[ff].obs, scen.index(f"{tag}_{F:g}"))
-                pushes[f"{ff}.{tag}_{F:g}N"] = push_metrics(o, F, PUSH_T_ON, PUSH_T_ON + dur)
-    moving, obs_moving = {}, {}
-    for ff in ffs:
-        o = take(res[ff].obs, scen.index("moving"))
-        obs_moving[f"proposed, {ff} ff"] = o
-        moving[ff] = moving_metrics(o)
-    obs_moving["impedance"] = imp.obs
-    moving["impedance"] = moving_metrics(imp.obs)
-    point, normal, t_wall = moving_contact.wall_geometry()
-    diverged = {
-        ff: [n for n, dv in zip(scen.names, res[ff].summary.diverged, strict=True) if dv]
-        for ff in ffs
-    }
-    diverged["impedance"] = ["moving"] if bool(imp.summary.diverged) else []
-
-    figures.fig_push(
-        obs_push, out / "lwr_fig10_push.png", PUSH_SMALL_N, PUSH_LARGE_N, PUSH_T_ON, PUSH_DURATION
-    )
-    figures.fig_curve(curves, out / "lwr_stiffness.png", PUSH_DURATION)
-    figures.fig_moving_path(
-        obs_moving["proposed, gravity ff"],
-        imp.obs,
-        out / "lwr_fig13_path.png",
-        moving_contact.IMPEDANCE_KP,
-    )
-    figures.fig_moving_force(obs_moving, out / "lwr_fig14_force.png")
+    pushes, obs_push = _pushes(res, scen, ffs)
+    moving, obs_moving = _moving(res, imp, scen, ffs)
+    diverged = _diverged(res, imp, scen, ffs)
+    _figures(out, obs_push, curves, obs_moving)
     step("LWR4+ figures")
 
-    q_push, q_paper_deg = np.asarray(Q_PUSH), np.asarray(Q_PUSH_PAPER_DEG)
-    p0, p0_paper = moving_contact.start(), np.asarray(moving_contact.P0_PAPER)
     return {
-        "lwr.q_push_deg": np.rad2deg(q_push).tolist(),
-        "lwr.q_push_paper_deg": q_paper_deg.tolist(),
-        "lwr.q_push_distance_deg": float(np.linalg.norm(np.rad2deg(q_push) - q_paper_deg)),
+        **_configurations(),
         "lwr.discretisation_ratio": ratio,
-        "lwr.quasi_static": {
-            "q_push": quasi_static_stiffness(q_push),
-            "q_paper": quasi_static_stiffness(np.deg2rad(q_paper_deg)),
-        },
+        "lwr.quasi_static": _quasi_static(),
         "lwr.push": pushes,
         "lwr.curve": curves,
         "lwr.moving": moving,
-        "lwr.moving.p0_m": p0.tolist(),
-        "lwr.moving.p0_paper_m": p0_paper.tolist(),
-        "lwr.moving.p0_offset_m": float(np.linalg.norm(p0 - p0_paper)),
-        "lwr.moving.peak_speed_m_per_s": moving_contact.peak_speed(),
-        "lwr.moving.wall_point_m": point.tolist(),
-        "lwr.moving.wall_normal": normal.tolist(),
-        "lwr.moving.t_pd_at_wall_s": t_wall,
+        **_moving_geometry(),
         "lwr.diverged": diverged,
         "lwr.quick": quick,
         "lwr.feedforwards": list(ffs),
