@@ -1,11 +1,14 @@
-"""README.md's code runs as a user would paste it.
+"""The code of README.md and of every docs/*.md page runs as a user would paste it.
 
 Every fenced block tagged ``python`` runs as a script, and every ``bash``/``sh`` block whose
 first command starts with ``ppcr `` runs through bash, each in a fresh subprocess, in a
 fresh temporary folder, with the environment of a user's shell (conftest's ``user_env``: no
 ``XLA_FLAGS``, no JAX or package settings; the virtual environment's ``bin`` first on
 ``PATH``, as after ``. .venv/bin/activate``). A block preceded by the line
-``<!-- no-test -->`` (install commands, long sweeps, option synopses) is skipped.
+``<!-- no-test: REASON -->`` (option synopses, transcripts, templates) is skipped with that
+reason, which must not be empty. Test ids name the page and the block's opening line,
+``docs/cli.md:L42-bash``. Every relative link and image of these pages must resolve (file
+and ``#anchor``), and README.md links every docs page.
 
 A block does not only have to finish: a python line ``EXPR  # … → (a, b)`` (a value the
 README states but a script does not print) is run as ``print(EXPR)`` and must give the
@@ -26,8 +29,12 @@ import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
-# The marker a README block's preceding line carries to be skipped here.
-NO_TEST = "<!-- no-test -->"
+# The pages whose blocks run here: the landing page and the reference pages it links.
+PAGES = [README, *sorted((ROOT / "docs").glob("*.md"))]
+# The marker a block's preceding line carries to be skipped here, with its reason:
+# ``<!-- no-test: option synopsis -->``. A marker without a reason still skips (and
+# ``test_every_no_test_marker_has_a_reason`` fails on it).
+NO_TEST = re.compile(r"^<!--\s*no-test\b(?:\s*:(?P<reason>.*?))?\s*-->$")
 # The slowest block is a tuning run plus an independent stiffness sweep (≈ 20 s + 10 s warm,
 # plus ≈ 60 s of compilation cold, README's own numbers); ×5 for a 2-core machine shared
 # with other jobs.
@@ -50,15 +57,28 @@ class Block:
     lang: str
     source: str
     no_test: bool
+    page: str = "README.md"  # the page's path relative to the repository root
+    reason: str = ""  # the no-test marker's reason
 
     @property
     def id(self) -> str:
-        return f"L{self.line}-{self.lang}"
+        return f"{self.page}:L{self.line}-{self.lang}"
 
 
-def readme_blocks(text: str) -> list[Block]:
-    """Every fenced block of ``text``, with its language tag and whether the last non-blank
-    line before its opening fence is ``NO_TEST``."""
+def no_test_reason(line: str) -> str | None:
+    """The reason of a no-test marker line (``""`` for a bare marker), None if it is none."""
+    m = NO_TEST.match(line.strip())
+    return None if m is None else (m.group("reason") or "").strip()
+
+
+def page_name(path: pathlib.Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+def readme_blocks(text: str, page: str = "README.md") -> list[Block]:
+    """Every fenced block of ``text`` (the page ``page``), with its language tag and whether
+    the last non-blank line before its opening fence is a ``NO_TEST`` marker (and its
+    reason)."""
     blocks, lines, i = [], text.splitlines(), 0
     while i < len(lines):
         m = FENCE.match(lines[i])
@@ -71,8 +91,10 @@ def readme_blocks(text: str) -> list[Block]:
             body.append(lines[i])
             i += 1
         before = [ln.strip() for ln in lines[:start] if ln.strip()]
-        no_test = bool(before) and before[-1] == NO_TEST
-        blocks.append(Block(start + 1, m.group(1).lower(), "\n".join(body) + "\n", no_test))
+        reason = no_test_reason(before[-1]) if before else None
+        source = "\n".join(body) + "\n"
+        lang = m.group(1).lower()
+        blocks.append(Block(start + 1, lang, source, reason is not None, page, reason or ""))
         i += 1  # past the closing fence
     return blocks
 
@@ -155,6 +177,8 @@ XI_E_REL = 1e-6
 PRINT_HALF_UNIT = 0.5e-8
 # The robots the README's comment names (robots.register may add more).
 README_ROBOTS = {"arm3", "lwr4plus", "panda", "ur5"}
+# The landing page's length (issue 31; model projects: optax ~150, MuJoCo ~200 lines).
+README_MAX_LINES = 250
 
 
 def _check_python_api(stdout: str, claimed: dict[int, list[float]]) -> None:
@@ -188,13 +212,105 @@ def _check_python_api(stdout: str, claimed: dict[int, list[float]]) -> None:
 OUTPUT_CHECKS = {API_FRAGMENT: _check_python_api}
 
 
-BLOCKS = readme_blocks(README.read_text(encoding="utf-8"))
+TEXTS = {page_name(p): p.read_text(encoding="utf-8") for p in PAGES}
+BLOCKS = [b for page, text in TEXTS.items() for b in readme_blocks(text, page)]
 RUNNABLE = [b for b in BLOCKS if b.lang == "python" or is_ppcr_command(b)]
 
 
 def test_the_readme_has_runnable_blocks():
     assert any(b.lang == "python" for b in RUNNABLE)
     assert any(b.lang != "python" for b in RUNNABLE)
+    # the snippets followed the text to its pages: some run from docs/
+    assert any(b.page.startswith("docs/") and not b.no_test for b in RUNNABLE)
+
+
+def test_every_no_test_marker_has_a_reason():
+    """Each ``no-test`` marker of README.md and docs/*.md states why the block is not run,
+    and stands right before a fenced block (a marker that marks nothing, or a bare
+    ``<!-- no-test -->``, fails)."""
+    markers, bad = 0, []
+    for page, text in TEXTS.items():
+        lines = text.splitlines()
+        for i, line in enumerate(lines):
+            if "no-test" not in line:
+                continue
+            reason = no_test_reason(line)
+            nxt = next((ln for ln in lines[i + 1 :] if ln.strip()), "")
+            if reason is None:
+                if line.lstrip().startswith("<!--"):
+                    bad.append(f"{page}:{i + 1}: not a marker: {line!r}")
+                continue  # prose that names the marker
+            markers += 1
+            if not reason:
+                bad.append(f"{page}:{i + 1}: no reason: {line!r}")
+            if not FENCE.match(nxt):
+                bad.append(f"{page}:{i + 1}: marks no fenced block (next: {nxt!r})")
+    assert not bad, "\n".join(bad)
+    assert markers == sum(b.no_test for b in BLOCKS)
+    assert markers > 0
+
+
+# A heading's GitHub anchor: lower case, punctuation dropped, spaces to hyphens.
+HEADING = re.compile(r"^#{1,6}\s+(?P<title>.+?)\s*#*\s*$")
+LINK = re.compile(r"!?\[[^\]]*\]\((?P<target>[^)\s]+)\)")
+
+
+def anchors(text: str) -> set[str]:
+    """The ``#anchor`` of every heading of a markdown page, outside fenced blocks, as GitHub
+    makes them (repeated titles get ``-1``, ``-2``, …)."""
+    out, seen, fenced = set(), {}, False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+            continue
+        m = None if fenced else HEADING.match(line)
+        if m:
+            slug = re.sub(r"[^\w\- ]", "", m.group("title").lower()).replace(" ", "-")
+            n = seen.get(slug, 0)
+            seen[slug] = n + 1
+            out.add(slug if n == 0 else f"{slug}-{n}")
+    return out
+
+
+def local_links(text: str) -> list[str]:
+    """The targets of the page's markdown links and images outside fenced blocks, except
+    web addresses."""
+    out, fenced = [], False
+    for line in text.splitlines():
+        if line.startswith("```"):
+            fenced = not fenced
+            continue
+        if not fenced:
+            out += [t for t in LINK.findall(line) if not re.match(r"[a-z]+:", t)]
+    return out
+
+
+def test_links_and_images_resolve():
+    """Every relative link and image of README.md and docs/*.md names a file that exists
+    (relative to its page: docs pages link their images as ``img/...``), and a ``#anchor``
+    a heading of that page."""
+    bad = []
+    for page, text in TEXTS.items():
+        here = (ROOT / page).parent
+        for target in local_links(text):
+            path, _, anchor = target.partition("#")
+            dest = (here / path).resolve() if path else ROOT / page
+            if not dest.exists():
+                bad.append(f"{page}: {target}: no such file")
+            elif anchor and dest.suffix == ".md":
+                if anchor not in anchors(dest.read_text(encoding="utf-8")):
+                    bad.append(f"{page}: {target}: no such heading")
+    assert not bad, "\n".join(bad)
+
+
+def test_the_readme_links_every_docs_page():
+    """The landing page stays the way in: each docs page is linked from README.md, and the
+    README stays a landing page (issue 31: at most 250 lines)."""
+    text = TEXTS["README.md"]
+    linked = {(ROOT / t.partition("#")[0]).resolve() for t in local_links(text)}
+    missing = [page for page in TEXTS if page != "README.md" and ROOT / page not in linked]
+    assert not missing, missing
+    assert len(text.splitlines()) <= README_MAX_LINES
 
 
 def test_output_checks_find_their_blocks():
@@ -209,7 +325,10 @@ def test_output_checks_find_their_blocks():
 
 @pytest.mark.parametrize(
     "block",
-    [pytest.param(b, marks=pytest.mark.skip(reason=NO_TEST)) if b.no_test else b for b in RUNNABLE],
+    [
+        pytest.param(b, marks=pytest.mark.skip(reason=f"no-test: {b.reason}")) if b.no_test else b
+        for b in RUNNABLE
+    ],
     ids=[b.id for b in RUNNABLE],
 )
 def test_readme_block_runs(block, tmp_path, user_env):
@@ -234,11 +353,11 @@ def test_readme_block_runs(block, tmp_path, user_env):
         )
     except subprocess.TimeoutExpired as e:
         pytest.fail(
-            f"README.md:{block.line} ({block.lang}) ran past {BLOCK_TIMEOUT_S} s:\n"
+            f"{block.page}:{block.line} ({block.lang}) ran past {BLOCK_TIMEOUT_S} s:\n"
             f"{block.source}\n--- stderr (end) ---\n{(e.stderr or b'')[-TAIL_CHARS:]!r}"
         )
     assert p.returncode == 0, (
-        f"README.md:{block.line} ({block.lang}) exited {p.returncode}:\n{block.source}\n"
+        f"{block.page}:{block.line} ({block.lang}) exited {p.returncode}:\n{block.source}\n"
         f"--- stdout (end) ---\n{p.stdout[-TAIL_CHARS:]}\n"
         f"--- stderr (end) ---\n{p.stderr[-TAIL_CHARS:]}"
     )
@@ -251,7 +370,7 @@ def test_readme_block_runs(block, tmp_path, user_env):
             decimals = len(text.split(".")[1]) if "." in text else 0
             half_unit = 0.5 * 10.0**-decimals  # "0.323" means [0.3225, 0.3235]
             assert abs(value - float(text)) <= half_unit, (
-                f"README.md:{number} states {text}, the code gives {value}"
+                f"{block.page}:{number} states {text}, the code gives {value}"
             )
     for fragment, check in OUTPUT_CHECKS.items():
         if fragment in block.source:
