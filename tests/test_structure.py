@@ -15,7 +15,8 @@ import grimp
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = "ppcr_jax"
 
-# The house rule (docs/architecture.md): split a room when it passes ~700 lines.
+# The house rule "split a room when it passes ~700 lines": one module, one topic a reader can
+# hold; past ~700 lines it holds two, and is cut by what it holds (issue 31).
 MAX_MODULE_LINES = 700
 # A function longer than this hides its stages: write it as a short list of named stages,
 # each a function with one line of docstring (as MJX's ``forward`` is written).
