@@ -258,27 +258,23 @@ def test_batch_equals_single_calls(arm3_case, arm3_runs):
         assert np.abs(one - many).max() <= BATCH_RTOL * np.abs(many).max(), case
 
 
+def _compiles() -> int:
+    """Executables compiled through the engine's one program cache (``engine.loop.program``):
+    each program's jit cache, summed. A call that leaves it unchanged compiled nothing; a
+    program keyed on a value (a new cache entry, or the value static in the jit) adds one."""
+    return sum(getattr(f, "_cache_size", lambda: 0)() for _, f in engine.loop._COMPILED.values())
+
+
 def test_new_plant_values_do_not_recompile(arm3_case):
+    """Counted with the compile cache (``_compiles``), not by the absence of a log word."""
     rb, _, m, singles, _ = arm3_case
     cfg = types.Config(n_steps=20, engine="chain", max_delay=MAX_DELAY, site=rb.site)
     engine.rollout(m, singles[0], cfg)
-    with jax.log_compiles():
-        import logging
-
-        records = []
-
-        class H(logging.Handler):
-            def emit(self, rec):
-                records.append(rec.getMessage())
-
-        lg = logging.getLogger("jax")
-        h = H()
-        lg.addHandler(h)
-        try:
-            engine.rollout(m, singles[-1], cfg)  # other payload, friction, delay, noise
-        finally:
-            lg.removeHandler(h)
-    assert not [r for r in records if "Compiling" in r], records
+    fn = engine.loop._compiled(m, cfg, batched=False)
+    total = _compiles()
+    engine.rollout(m, singles[-1], cfg)  # other payload, friction, delay, noise
+    assert fn._cache_size() == 1, "the first call did not compile the program counted"
+    assert _compiles() == total, "new plant values compiled a program"
 
 
 # Forward-mode derivative vs central finite differences in float64: step 1e-5 of each

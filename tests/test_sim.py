@@ -124,10 +124,19 @@ def test_vmap_equals_loop_of_single_calls(model, short_batch):
         )
 
 
+def _compiles() -> int:
+    """Executables compiled through the engine's one program cache (``engine.loop.program``):
+    each program's jit cache, summed. A call that leaves it unchanged compiled nothing; a
+    program keyed on a value (a new cache entry, or the value static in the jit) adds one."""
+    return sum(getattr(f, "_cache_size", lambda: 0)() for _, f in engine.loop._COMPILED.values())
+
+
 def test_changing_gains_does_not_recompile(model, short_batch):
+    """Counted with the compile cache (``_compiles``), not by the absence of a log word."""
     _, batch, cfg = short_batch
     engine.rollout_batch(model, batch, cfg)
     before = engine.loop._compiled(model, cfg, batched=True)._cache_size()
+    total = _compiles()
     other = types.replace(
         batch,
         **{
@@ -142,6 +151,7 @@ def test_changing_gains_does_not_recompile(model, short_batch):
     )
     engine.rollout_batch(model, other, cfg)
     assert engine.loop._compiled(model, cfg, batched=True)._cache_size() == before == 1
+    assert _compiles() == total, "new gain / K_v / impact values compiled a program"
 
 
 def test_summary_matches_trajectory_metrics(model, short_batch):

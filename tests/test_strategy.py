@@ -245,7 +245,15 @@ def test_gradient_is_zero_not_nan_before_a_trigger(arm3):
     assert all(float(v) == 0.0 for v in g.values()), g
 
 
+def _compiles() -> int:
+    """Executables compiled through the engine's one program cache (``engine.loop.program``):
+    each program's jit cache, summed. A call that leaves it unchanged compiled nothing; a
+    program keyed on a value (a new cache entry, or the value static in the jit) adds one."""
+    return sum(getattr(f, "_cache_size", lambda: 0)() for _, f in engine.loop._COMPILED.values())
+
+
 def test_vmap_over_leaves_equals_single_calls_and_never_recompiles(clamp_case):
+    """Counted with the compile cache (``_compiles``): three t_p values, one program."""
     p, n = clamp_case
     m = engine.make_model(robots.get("arm3").load())
     cfg = Config(n_steps=n, strategy="stop", record="summary")
@@ -254,11 +262,14 @@ def test_vmap_over_leaves_equals_single_calls_and_never_recompiles(clamp_case):
     batch = replace(batch, **{"strategy.t_p": t_p})
     out = engine.rollout_batch(m, batch, cfg).summary
     fn = engine.loop._compiled(m, cfg, batched=False)
+    total = None
     for i, v in enumerate(t_p):
         one = engine.rollout(m, p._replace(strategy=strategy.default(t_p=v)), cfg).summary
         np.testing.assert_allclose(
             float(one.peak_force), float(out.peak_force[i]), rtol=ROUNDOFF_REL
         )
+        total = _compiles() if total is None else total  # after the first single call
+        assert _compiles() == total, f"t_p = {v} compiled a program"
     assert fn._cache_size() == 1  # three leaf values, one program
 
 
