@@ -5,7 +5,8 @@ loop with a MuJoCo C plant, against the JAX rollout of the same gains: the issue
 The plant loop here is written in the test (``mj_step``, the pulse on the site through
 Jᵀ F at the start of each period, as ``engine.rollout`` defines it); the reference is the
 default engine's rollout. Also: a gains file drives it, the output stage clips as stated,
-and a non-finite measurement gives the hold command without raising."""
+a non-finite measurement gives the hold command without raising, and the torque and
+torque-rate limits act as stated (each test names the wrong output stage it catches)."""
 
 from __future__ import annotations
 
@@ -106,27 +107,81 @@ def test_from_gains_file_runs_the_files_gains(tmp_path):
     np.testing.assert_allclose(tau, d.qfrc_bias, rtol=0, atol=1e-9)
 
 
-def test_output_stage_and_bad_measurement():
+# The proposed law of the output-stage tests: the Panda holding p_e(q0).
+HOLD_GAINS = dict(k=0.06, ks=3.0, rho0=3e-3, rho_inf=3e-4, l=20.0)
+
+
+def _panda_pair():
+    """The Panda's held point with the robot file's limits, and the same without them."""
     rb = robots.get("panda")
     p = rb.hold_point()
-    ctrl = Controller(rb, dict(k=0.06, ks=3.0, rho0=3e-3, rho_inf=3e-4, l=20.0),
-                      rb.kv_vector(), (p, p, 1.0), 1e-3)  # fmt: skip
-    lim = robots.limits(rb)
+    return rb, [
+        Controller(rb, HOLD_GAINS, rb.kv_vector(), (p, p, 1.0), 1e-3, limits=limits)
+        for limits in (True, False)
+    ]
+
+
+def test_torque_limit_saturates_at_tau_max():
+    """A command past τ_max (a measured q̇ of 30 rad/s: |τ| up to 7.7 kN·m) comes out at
+    ±τ_max exactly on those joints, unchanged on the others, and sets ``saturated``;
+    at rest it is untouched and the flag is down. Fails for: no clip, a flag never set
+    (or always set), a clip at another bound."""
+    rb, (ctrl, free) = _panda_pair()
+    tau_max = np.asarray(robots.limits(rb).tau_max)
+    q0 = np.asarray(rb.q0, float)
+    rest = ctrl.step(0.0, q0, np.zeros(7)).copy()
+    np.testing.assert_array_equal(rest, free.step(0.0, q0, np.zeros(7)))
+    assert not ctrl.saturated and not ctrl.rate_limited
+    ctrl, free = _panda_pair()[1]  # the first step of each: no rate limit yet
+    want = free.step(0.0, q0, np.full(7, 30.0)).copy()
+    over = np.abs(want) > tau_max
+    assert over.sum() >= 3 and not over.all()  # the limit is reached, not everywhere
+    got = ctrl.step(0.0, q0, np.full(7, 30.0))
+    assert ctrl.saturated and not ctrl.rate_limited
+    np.testing.assert_array_equal(got[over], np.sign(want[over]) * tau_max[over])
+    np.testing.assert_array_equal(got[~over], want[~over])
+
+
+def test_rate_limit_moves_by_the_allowed_step_toward_the_request():
+    """Rate limit τ_rate·dt about the last output: a request within it comes out as asked
+    (flag down); one beyond it moves by exactly ±τ_rate·dt toward the request on those
+    joints, and as asked on the others (flag up). Fails for: a limiter that outputs zeros,
+    holds the last output, clips about zero instead of about the last output, or never
+    sets the flag."""
+    rb, (ctrl, free) = _panda_pair()
+    step = np.asarray(robots.limits(rb).tau_rate) * 1e-3
     q0 = np.asarray(rb.q0, float)
     first = ctrl.step(0.0, q0, np.zeros(7)).copy()
-    assert np.all(np.abs(first) <= np.asarray(lim.tau_max) + 1e-12)
-    # a jump of the measurement asks for a large torque: rate-limited to tau_rate*dt
-    second = ctrl.step(1e-3, q0 + 0.05, np.zeros(7)).copy()
+    free.step(0.0, q0, np.zeros(7))
+    # within the rate (|Δτ| ≤ 0.16 N·m): the request itself
+    want = free.step(1e-3, q0 + 1e-5, np.zeros(7)).copy()
+    assert np.all(np.abs(want - first) < step) and np.abs(want - first).max() > 1e-3
+    second = ctrl.step(1e-3, q0 + 1e-5, np.zeros(7)).copy()
+    assert not ctrl.rate_limited and not ctrl.saturated
+    np.testing.assert_array_equal(second, want)
+    # beyond it on 6 joints (a jump of the measured q asks for up to 250 N·m)
+    want = free.step(2e-3, q0 + 0.05, np.zeros(7)).copy()
+    far = np.abs(want - second) > step
+    assert far.sum() >= 3 and not far.all()
+    third = ctrl.step(2e-3, q0 + 0.05, np.zeros(7))
     assert ctrl.rate_limited
-    assert np.all(np.abs(second - first) <= np.asarray(lim.tau_rate) * 1e-3 + 1e-9)
+    np.testing.assert_array_equal(third[far], second[far] + np.sign(want - second)[far] * step[far])
+    np.testing.assert_array_equal(third[~far], want[~far])
+
+
+def test_bad_measurement_gives_the_hold_command():
+    rb, (ctrl, _) = _panda_pair()
+    q0 = np.asarray(rb.q0, float)
+    ctrl.step(0.0, q0 + 0.05, np.zeros(7))
     # NaN in q: the hold command (gravity at the last finite q), flagged, no exception
-    hold = ctrl.step(2e-3, np.full(7, np.nan), np.zeros(7))
+    hold = ctrl.step(1e-3, np.full(7, np.nan), np.zeros(7))
     assert ctrl.fault == "non-finite measurement" and np.all(np.isfinite(hold))
     m = rb.load()
     d = mujoco.MjData(m)
     d.qpos[:] = q0 + 0.05
     mujoco.mj_forward(m, d)
     np.testing.assert_allclose(hold, d.qfrc_bias, rtol=0, atol=1e-9)
+    assert ctrl.step(2e-3, q0, np.zeros(7)) is not None and ctrl.fault is None
 
 
 def test_cli_deploy_sim_prints_latency(tmp_path, capsys):
@@ -238,20 +293,40 @@ def test_deployed_impedance_baselines_equal_the_jax_rollout(name):
 
 def test_limits_the_robot_file_does_not_know_are_not_applied():
     """arm3 knows no limit, the LWR4+ no torque rate: limits=True applies what is known (an
-    unknown one read as NaN would clip every torque to NaN and the plant would reset)."""
+    unknown one read as NaN would clip every torque to NaN and the plant would reset). The
+    command is driven past the LWR4+'s τ_max (a measured q̇ of 30 rad/s), and changes by far
+    more than any rate per period."""
     for name in ("arm3", "lwr4plus"):
         rb = robots.get(name)
         p = rb.hold_point()
         q0 = np.asarray(rb.q0, float)
-        taus = []
+        nv = len(q0)
+        taus, flags = [], []
         for limits in (True, False):
-            ctrl = Controller(rb, dict(k=0.06, ks=3.0, rho0=3e-3, rho_inf=3e-4, l=20.0),
-                              rb.kv_vector(), (p, p, 1.0), 1e-3, limits=limits)  # fmt: skip
-            ctrl.step(0.0, q0, np.zeros(len(q0)))
-            taus.append(ctrl.step(1e-3, q0 + 1e-3, np.zeros(len(q0))).copy())
+            ctrl = Controller(rb, HOLD_GAINS, rb.kv_vector(), (p, p, 1.0), 1e-3, limits=limits)
+            ctrl.step(0.0, q0, np.zeros(nv))
+            taus.append(ctrl.step(1e-3, q0 + 1e-3, np.full(nv, 30.0)).copy())
+            flags.append((ctrl.saturated, ctrl.rate_limited))
         assert np.all(np.isfinite(taus[0])), name
         lim = robots.limits(rb)
         if lim.tau_max is None:
             np.testing.assert_array_equal(taus[0], taus[1])
+            assert flags[0] == (False, False), name
         else:
-            np.testing.assert_array_equal(taus[0], np.clip(taus[1], -lim.tau_max, lim.tau_max))
+            tau_max = np.asarray(lim.tau_max)
+            assert np.any(np.abs(taus[1]) > tau_max), name  # the limit is reached
+            np.testing.assert_array_equal(taus[0], np.clip(taus[1], -tau_max, tau_max))
+            assert flags[0] == (True, False), name  # saturated; no rate known
+
+
+def test_shared_names_are_cores():
+    """``ppcr_jax.names`` (what the numpy controller validates) holds core's words."""
+    from ppcr_jax import control, names
+    from ppcr_jax.core import strategy, types
+
+    assert names.CONTROLLERS == types.CONTROLLERS == control.LAWS
+    assert names.FEEDFORWARDS == types.FEEDFORWARDS
+    assert names.STRATEGIES == strategy.STRATEGIES
+    assert names.MAX_JOINT_SPEED == types.MAX_JOINT_SPEED
+    assert control.LEAVES == strategy.Strategy._fields
+    assert control.IMPEDANCE_FIELDS == types.Impedance._fields

@@ -1,0 +1,20 @@
+"""The names every layer shares, in a module that imports nothing.
+
+The JAX side (``core.types``, ``core.strategy``), the numpy controller (``control``) and
+the MuJoCo C oracle (``oracle``) validate the same words; they are written once here.
+``core`` still defines its own copies (``core.types.CONTROLLERS`` ...);
+``tests/test_deploy.py::test_shared_names_are_cores`` holds the two equal.
+
+Units: MAX_JOINT_SPEED [rad/s].
+"""
+
+__all__ = ["CONTROLLERS", "FEEDFORWARDS", "MAX_JOINT_SPEED", "STRATEGIES"]
+
+# The laws of ``engine.controllers.REGISTRY``: (27)-(28), the impedance baselines.
+CONTROLLERS = ("proposed", "impedance", "switched")
+# The proposed law's feed-forward: (28) in full, or gravity only.
+FEEDFORWARDS = ("full", "gravity")
+# Remark 5's post-impact strategies (``core.strategy``'s leaves).
+STRATEGIES = ("none", "stop", "retract")
+# |q̇| at or above which a rollout counts as diverged (then frozen) [rad/s].
+MAX_JOINT_SPEED = 1.0e3
