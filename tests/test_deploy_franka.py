@@ -124,10 +124,21 @@ def test_the_adapters_rate_limit_on_a_step_of_the_demand(panda_gains):
     got = lim.callback(st, 0.0)
     np.testing.assert_allclose(got, np.clip(want, -STEP_NM, STEP_NM), rtol=0, atol=1e-12)
     assert lim.rate_limited and lim.rate_limited_periods == 1
-    # about the robot's tau_J_d (what it received), as libfranka's limitRate
+    # about the robot's tau_J_d (what it received), as libfranka's limitRate: ±STEP_NM from
+    # it toward the request where that is farther, the request where it is not (a limiter
+    # that sent zeros, or the last command, would fail)
     prev = np.linspace(-1.0, 1.0, 7)
-    got = lim.callback(_state(q0 + 0.05, np.zeros(7), prev), 1e-3)
-    assert np.all(np.abs(got - prev) <= STEP_NM + 1e-12)
+    twin = FrankaAdapter.from_gains(panda_gains, limit_rate=False, saturate=False)
+    twin.hold_at(q0)
+    twin.callback(st, 0.0)
+    want = twin.callback(_state(q0 + 0.05, np.zeros(7), prev), 1e-3).copy()
+    last = want + np.array([0.5, -0.5, 3.0, -3.0, 0.2, 5.0, -5.0])  # 3 within, 4 beyond
+    far = np.abs(want - last) > STEP_NM
+    got = lim.callback(_state(q0 + 0.05, np.zeros(7), last), 1e-3)
+    np.testing.assert_allclose(got[far], last[far] + np.sign(want - last)[far] * STEP_NM,
+                               rtol=0, atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(got[~far], want[~far], rtol=0, atol=1e-12)
+    assert lim.rate_limited and lim.rate_limited_periods == 2
     # the adapter's scalar output stage is the numpy limit_rate / lowpass, bit for bit
     filt = FrankaAdapter.from_gains(panda_gains, saturate=False, cutoff_frequency=100.0)
     filt.hold_at(q0)
@@ -156,6 +167,32 @@ def test_non_finite_state_gives_the_hold_command_and_a_flag(panda_gains):
     a.callback(_state(q0, np.zeros(7)), float("nan"))
     assert a.fault.startswith("ValueError: non-finite or negative period")
     assert a.faults == 3
+
+
+def test_the_adapter_saturates_tau_at_tau_max_before_g_is_subtracted(panda_gains):
+    """A measured q̇ of 30 rad/s asks the Panda for |τ| up to 7.7 kN·m: the sent τ − G is
+    ±τ_max − G on those joints, the unsaturated τ − G on the others, and ``saturated`` is
+    set (down at rest). Fails for: no saturation, a flag never set, saturating τ − G
+    instead of τ (G ≠ 0 on the Panda's shoulder and elbow)."""
+    q0 = np.asarray(robots.get("panda").q0, float)
+    tau_max = np.asarray(robots.limits(robots.get("panda")).tau_max)
+    sat = FrankaAdapter.from_gains(panda_gains, limit_rate=False)
+    free = FrankaAdapter.from_gains(panda_gains, limit_rate=False, saturate=False)
+    for a in (sat, free):
+        a.hold_at(q0)
+        a.callback(_state(q0, np.zeros(7)), 0.0)
+    assert not sat.saturated and sat.saturated_periods == 0
+    fast = _state(q0, np.full(7, 30.0))
+    want = free.callback(fast, 1e-3).copy()  # τ − G, unsaturated
+    G = free.ctrl.g_scale * free.ctrl.G
+    tau = want + G
+    over = np.abs(tau) > tau_max
+    assert over.sum() >= 3 and not over.all() and np.abs(G[over]).max() > 1.0
+    got = sat.callback(fast, 1e-3)
+    assert sat.saturated and sat.saturated_periods == 1 and sat.fault is None
+    np.testing.assert_allclose(got[over], np.sign(tau[over]) * tau_max[over] - G[over],
+                               rtol=0, atol=1e-12)  # fmt: skip
+    np.testing.assert_array_equal(got[~over], want[~over])
 
 
 def test_adapter_refuses_a_controller_with_its_own_limits(panda_gains):
@@ -251,7 +288,6 @@ def test_the_limiter_holds_libfrankas_rate_where_the_law_jumps(panda_gains):
     by more than libfranka's step."""
     rb = robots.get("panda")
     params = replace(rb.params(), **{"impact.amplitude": 40.0})
-    adapter = FrankaAdapter.from_gains(panda_gains)
     sim = SimFrankaRobot(force=lambda t, p: _pulse(t, params.impact), pace=False)
     sent = []
 
@@ -260,7 +296,29 @@ def test_the_limiter_holds_libfrankas_rate_where_the_law_jumps(panda_gains):
             sent.append(np.array(tau_J))
             self.tau_J, self.motion_finished = tau_J, False
 
+    class Requested(FrankaAdapter):
+        """The adapter, and beside it the same one without the rate limit, fed the same
+        states: what the limiter was asked for in each period, about what it last sent."""
+
+        def hold_at(self, q):
+            free.hold_at(q)
+            return super().hold_at(q)
+
+        def callback(self, state, period):
+            asked.append((free.callback(state, period).copy(), np.array(state.tau_J_d)))
+            return super().callback(state, period)
+
+    asked = []
+    free = FrankaAdapter.from_gains(panda_gains, limit_rate=False)
+    adapter = Requested(Controller.from_gains(panda_gains, robot="panda", limits=False))
     control_loop(adapter, sim, Log, rb.stiffness.duration)
     steps = np.abs(np.diff(np.asarray(sent), axis=0))
     assert adapter.rate_limited_periods > 10 and adapter.faults == 0
     assert steps.max() <= STEP_NM + 1e-12
+    # and it sends libfranka's limitRate of the request, not merely a small step (a
+    # limiter that sent zeros or held its first command would pass the bound above)
+    ref = np.zeros(7)
+    for k, (want, last) in enumerate(asked):
+        limit_rate(want, last, ref)
+        np.testing.assert_allclose(sent[k], ref, rtol=0, atol=1e-12, err_msg=f"period {k}")
+    assert max(np.abs(w - s).max() for (w, _), s in zip(asked, sent, strict=True)) > 10.0
