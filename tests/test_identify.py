@@ -18,10 +18,16 @@ from ppcr_jax.core import plantspec
 from ppcr_jax.ident import fit, identify, record, write_csv
 from ppcr_jax.oracle import plant as oplant
 
-# The issue's acceptance bounds.
-MASS_REL = 0.03
-COM_TOL_M = 5e-3
-FRICTION_REL = 0.10
+# Bounds a few times above what the fits achieve (measured 2026-12-24, float64; each fit
+# test prints its errors): the floor is the encoder noise (1e-5 rad) differentiated
+# through the fit's velocity/acceleration filter, not the algebra. A fit 1 % off in mass,
+# or without the payload's CoM (0.088 m), fails them.
+MASS_REL = 1e-4  # achieved 1.02e-5 (Panda), 1.05e-5 (LWR4+), 1.08e-5 (Panda, 8 s log)
+COM_TOL_M = 5e-4  # achieved 1.03e-4 m, 7.6e-5 m, 1.20e-4 m
+COULOMB_REL = 5e-3  # achieved 7.7e-4, 7.4e-4 (worst joint)
+# The viscous term is the smallest torque (0.02-0.1 N·m·s/rad at the excitation's speeds),
+# the one the noise moves most: achieved 4.0e-2, 3.5e-2 (worst joint); the issue's bound.
+VISCOUS_REL = 0.10
 # The regressor is exact algebra on MuJoCo C's kinematics: two float64 evaluations of the
 # same rigid-body dynamics (merged inertia vs Newton-Euler at the site) differ by round-off.
 REGRESSOR_TOL = 1e-9
@@ -64,6 +70,16 @@ def test_payload_regressor_equals_mujoco_c_merged_body(name):
         np.testing.assert_allclose(id0[k] + Y @ pi, dp.qfrc_inverse, rtol=0, atol=REGRESSOR_TOL)
 
 
+def _print_errors(name, P, res):
+    """What the fit achieved, against the bounds above (shown with ``pytest -s``)."""
+    print(
+        f"{name}: mass {abs(res.payload_mass / 1.7 - 1):.2e} rel, CoM "
+        f"{np.linalg.norm(res.payload_com - PAYLOAD['payload_com']):.2e} m, Coulomb "
+        f"{np.max(np.abs(res.coulomb / P.coulomb - 1)):.2e}, viscous "
+        f"{np.max(np.abs(res.viscous / P.viscous - 1)):.2e} rel (worst joint)"
+    )
+
+
 @pytest.fixture(scope="module")
 def panda_fit():
     P = _hidden("panda")
@@ -72,11 +88,12 @@ def panda_fit():
 
 def test_panda_payload_friction_delay_from_a_20s_log(panda_fit):
     P, res = panda_fit
+    _print_errors("panda", P, res)
     assert res.delay == 1
     assert abs(res.payload_mass / 1.7 - 1) <= MASS_REL
     assert np.linalg.norm(res.payload_com - PAYLOAD["payload_com"]) <= COM_TOL_M
-    np.testing.assert_allclose(res.coulomb, P.coulomb, rtol=FRICTION_REL)
-    np.testing.assert_allclose(res.viscous, P.viscous, rtol=FRICTION_REL)
+    np.testing.assert_allclose(res.coulomb, P.coulomb, rtol=COULOMB_REL)
+    np.testing.assert_allclose(res.viscous, P.viscous, rtol=VISCOUS_REL)
     assert res.unidentified == []
 
 
@@ -94,11 +111,12 @@ def lwr4plus_log():
 def test_lwr4plus_payload_friction_delay_from_a_20s_log(lwr4plus_log):
     P, log = lwr4plus_log
     res = identify("lwr4plus", log, max_delay=2)
+    _print_errors("lwr4plus", P, res)
     assert res.delay == 1
     assert abs(res.payload_mass / 1.7 - 1) <= MASS_REL
     assert np.linalg.norm(res.payload_com - PAYLOAD["payload_com"]) <= COM_TOL_M
-    np.testing.assert_allclose(res.coulomb, P.coulomb, rtol=FRICTION_REL)
-    np.testing.assert_allclose(res.viscous, P.viscous, rtol=FRICTION_REL)
+    np.testing.assert_allclose(res.coulomb, P.coulomb, rtol=COULOMB_REL)
+    np.testing.assert_allclose(res.viscous, P.viscous, rtol=VISCOUS_REL)
     assert res.unidentified == []
 
 
@@ -126,6 +144,7 @@ def test_cli_identify_writes_a_plant_file_that_plant_accepts(tmp_path, capsys, p
     assert cli.main(argv) == 0
     res = json.loads(capsys.readouterr().out)
     assert res["delay"] == 1 and abs(res["payload_mass"] / 1.7 - 1) <= MASS_REL
+    assert np.linalg.norm(np.array(res["payload_com"]) - PAYLOAD["payload_com"]) <= COM_TOL_M
     spec = plantspec.load(str(out))
     assert spec.max_delay == 1
 

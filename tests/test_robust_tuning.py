@@ -51,11 +51,34 @@ def test_payload_error_is_the_plants_own_gravity_difference(problem):
     assert err["threshold_share_N"] > 0
 
 
+# The delayed loop's stability limit by bisection on ``numpy.roots`` (independent of the
+# closed form 2 sin(π/(2(2d + 1))) the code uses): 60 halvings of [0, 2.5], the crossing a
+# simple one, so the limit to ~1e-13.
+ROOT_LIMIT_ABS = 1e-9
+
+
+def _root_limit(delay: int) -> float:
+    """The largest r with every root of z^{d+1} − z^d + r inside |z| < 1 (the torque
+    ``delay`` periods late: s_{i+1} = s_i − r·s_{i−d}), by bisection on numpy.roots."""
+    lo, hi = 0.0, 2.5
+    for _ in range(60):
+        r = 0.5 * (lo + hi)
+        poly = [1.0, -1.0] + [0.0] * (delay - 1) + [r] if delay else [1.0, r - 1.0]
+        lo, hi = (r, hi) if np.max(np.abs(np.roots(poly))) < 1.0 else (lo, r)
+    return lo
+
+
 def test_delay_limits_keep_the_factor_two_margin():
+    """Each limit is half of the delayed loop's own stability limit, found from the roots
+    (not from ``theorem1``'s formula); by hand: d = 0 → 2 (z = 1 − r), d = 1 → 1 (the
+    roots' product r reaches 1)."""
+    assert _root_limit(0) == pytest.approx(2.0, abs=ROOT_LIMIT_ABS)
+    assert _root_limit(1) == pytest.approx(1.0, abs=ROOT_LIMIT_ABS)
     for d in range(4):
         disc, inner = delay_limits(d)
-        r = theorem1.inner_loop_limit_delayed(d)
-        assert inner == pytest.approx(r / 2) and disc == pytest.approx(r / 2)
+        half = _root_limit(d) / 2
+        assert inner == pytest.approx(half, abs=ROOT_LIMIT_ABS), d
+        assert disc == pytest.approx(half, abs=ROOT_LIMIT_ABS), d
     assert delay_limits(0) == (theorem1.DISCRETISATION_LIMIT, theorem1.INNER_LOOP_LIMIT)
 
 
@@ -102,9 +125,9 @@ def test_loop_limits_for_a_delay_match_an_independent_eigenvalue():
 def test_problem_for_a_delay_tightens_kv_box():
     p0 = make_problem(20.0, 650.0, tune="k,ks,rho_inf,kv")
     p2 = make_problem(20.0, 650.0, tune="k,ks,rho_inf,kv", max_delay=2)
-    ratio = theorem1.inner_loop_limit_delayed(2) / theorem1.inner_loop_limit_delayed(0)
+    ratio = _root_limit(2) / _root_limit(0)  # from the roots, not theorem1's formula
     assert float(p2.spec.kv_hi) == pytest.approx(float(p0.spec.kv_hi) * ratio, rel=1e-9)
-    assert p2.inner_loop_limit == pytest.approx(ratio * theorem1.INNER_LOOP_LIMIT)
+    assert p2.inner_loop_limit == pytest.approx(ratio * theorem1.INNER_LOOP_LIMIT, rel=1e-9)
 
 
 def test_robust_tune_meets_targets_on_fresh_plants(problem):
