@@ -1,23 +1,28 @@
 """The plant flags of ``ppcr tune`` and ``ppcr stiffness`` as a user meets them: bad input is
 one line naming the flag or key and exit status 2 (each run fails before compiling), a
 payload on a site welded to the world is refused by the engine, and ``ppcr stiffness
---plant`` runs the spec's centre plant."""
+--plant`` runs the spec's centre plant (the same numbers as the library on
+``spec.nominal``, not the ideal plant's).
+
+The bad-input cases run through ``cli.main`` in this process (capsys: the exit status and
+the one line on stderr); one case per command also runs as a user's shell does (a fresh
+``ppcr`` interpreter, its real stdout/stderr)."""
 
 from __future__ import annotations
 
 import json
-from concurrent.futures import ThreadPoolExecutor
 
 import jax.numpy as jnp
+import numpy as np
 import pytest
 from ppcr_cli import run_ppcr
 
-from ppcr_jax import engine, robots
+from ppcr_jax import analysis, cli, engine, robots
 from ppcr_jax.core import plant as plant_core
-from ppcr_jax.core import types
+from ppcr_jax.core import plantspec, types
 
 # A subprocess only starts Python and JAX before it fails (≈ 5 s idle), ×10 for a loaded
-# 2-core machine running them in parallel.
+# 2-core machine.
 SUBPROCESS_TIMEOUT_S = 120
 
 TUNE = ["tune", "--threshold", "20", "--stiffness", "650"]
@@ -74,28 +79,44 @@ BAD = {
 }
 
 
-@pytest.fixture(scope="module")
-def bad_runs(tmp_path_factory):
-    from conftest import _STARTED_WITH, HARNESS_PREFIXES
+# One case per command that also runs in a fresh ``ppcr`` process (what a shell shows).
+IN_A_SHELL = ("unknown key", "robustness unknown region")
 
-    env = {k: v for k, v in _STARTED_WITH.items() if not k.startswith(HARNESS_PREFIXES)}
-    cwd = tmp_path_factory.mktemp("bad")
 
-    def one(argv):
-        return run_ppcr(*argv, env=env, cwd=cwd, timeout=SUBPROCESS_TIMEOUT_S)
+def run_main(argv, capsys) -> tuple[int, str, str]:
+    """``ppcr ARGV`` in this process: (exit status, stdout, stderr). argparse's own errors
+    exit (``SystemExit(2)``), the commands' ``ValueError`` returns 2 from ``cli.main``."""
+    try:
+        rc = cli.main(list(argv))
+    except SystemExit as exc:
+        rc = exc.code
+    out = capsys.readouterr()
+    return rc, out.out, out.err
 
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        return dict(zip(BAD, pool.map(one, [a for a, _ in BAD.values()]), strict=True))
+
+def assert_one_line(rc, stdout, stderr, words):
+    """Exit status 2, nothing on stdout, one ``ppcr: error:`` line naming ``words``."""
+    lines = stderr.strip().splitlines()
+    assert rc == 2, (rc, stderr)
+    assert stdout == "", stdout
+    assert len(lines) == 1 and lines[0].startswith("ppcr: error: "), stderr
+    for word in words:
+        assert word in lines[0], (word, lines[0])
 
 
 @pytest.mark.parametrize("case", list(BAD))
-def test_bad_plant_flags_are_one_line(bad_runs, case):
-    out = bad_runs[case]
-    lines = out.stderr.strip().splitlines()
-    assert out.returncode == 2, (out.returncode, out.stderr)
-    assert len(lines) == 1 and lines[0].startswith("ppcr: error: "), out.stderr
-    for word in BAD[case][1]:
-        assert word in lines[0], (word, lines[0])
+def test_bad_plant_flags_are_one_line(case, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # as a user's run in a fresh folder: nothing written here
+    argv, words = BAD[case]
+    assert_one_line(*run_main(argv, capsys), words)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("case", IN_A_SHELL)
+def test_bad_plant_flag_in_a_shell_is_one_line(case, user_env, tmp_path):
+    argv, words = BAD[case]
+    out = run_ppcr(*argv, env=user_env(), cwd=tmp_path, timeout=SUBPROCESS_TIMEOUT_S)
+    assert_one_line(out.returncode, out.stdout, out.stderr, words)
 
 
 SITE_ON_WORLD = """
@@ -122,26 +143,62 @@ def test_payload_on_a_site_welded_to_the_world_is_refused():
         engine.rollout(m, p, cfg)
 
 
-def test_stiffness_with_a_plant_runs_its_centre(user_env, tmp_path):
-    out = run_ppcr(
-        "stiffness",
-        "--forces",
-        "5,40",
-        "--duration",
-        "1.3",
-        "--plant",
-        "payload=0:0.2,delay=0:2",
-        "--json",
-        env=user_env(),
-        cwd=tmp_path,
-    )
-    assert out.returncode == 0, out.stderr
-    data = json.loads(out.stdout)
+PLANT = "payload=0:0.2,delay=0:2"
+CENTRE_FORCES = [5.0, 40.0]  # [N]: one in each mode of arm3's Fig. 6
+CENTRE_DURATION_S = 1.3
+# The CLI and the library below run the same compiled program on the same numbers.
+CENTRE_REL_TOL = 1e-12
+IDEAL_K_DIFFERS_REL = 5e-3  # the ideal plant's K differs from the centre's by more (≥ 1.5 %)
+THRESHOLD_TOL_N = 0.1  # ``analysis.stiffness_curve``'s threshold resolution (its ``tol``)
+
+
+def direct_stiffness(centre: bool):
+    """The library's stiffness curve of arm3's pulse on ``PLANT``'s centre plant
+    (``spec.nominal``; ``centre=False``: the ideal plant), with the spec's ``max_delay``,
+    without the CLI."""
+    su = analysis.setup("arm3", "pulse", dt=1e-3)
+    spec = plantspec.parse(PLANT)
+    params = su.params
+    if centre:
+        lim = robots.limits(su.robot)  # the robot's own limits, as ``PlantSpec.sample``'s
+        defaults = {"tau_max": lim.tau_max, "tau_rate": lim.tau_rate}
+        defaults["speed_limit"] = lim.speed_limit
+        params = params._replace(plant=spec.nominal(int(su.m.nv), defaults))
+    return analysis.stiffness_curve(
+        su.m, params, np.array(CENTRE_FORCES), "x", site=su.site, duration=CENTRE_DURATION_S,
+        feedforward=su.feedforward, mode_axes=su.mode_axes, max_delay=spec.max_delay,
+        engine="chain",
+    )  # fmt: skip
+
+
+def test_stiffness_with_a_plant_runs_its_centre(capsys, tmp_path, monkeypatch):
+    """``ppcr stiffness --plant SPEC`` simulates ``spec.nominal`` (the centre of each range):
+    its threshold and stiffnesses are the library's on that plant, which differ from the
+    ideal plant's (so a CLI that ignored ``--plant`` fails here)."""
+    monkeypatch.chdir(tmp_path)
+    argv = ["stiffness", "--forces", ",".join(f"{f:g}" for f in CENTRE_FORCES), "--duration",
+            str(CENTRE_DURATION_S), "--plant", PLANT, "--engine", "chain", "--json"]  # fmt: skip
+    rc, stdout, stderr = run_main(argv, capsys)
+    assert rc == 0, stderr
+    data = json.loads(stdout)
     assert data["plant"].startswith("payload 0–0.2 kg")
-    assert [r["F_N"] for r in data["rows"]] == [5.0, 40.0]
+    assert [r["F_N"] for r in data["rows"]] == CENTRE_FORCES
+    centre, ideal = direct_stiffness(True), direct_stiffness(False)
+    k_cli = [r["K_N_per_m"] for r in data["rows"]]
+    k_centre = [r["K_N_per_m"] for r in centre.rows()]
+    np.testing.assert_allclose(k_cli, k_centre, rtol=CENTRE_REL_TOL)
+    assert [r["mode"] for r in data["rows"]] == [r["mode"] for r in centre.rows()]
+    assert data["threshold_N"] == pytest.approx(centre.threshold_N, rel=CENTRE_REL_TOL)
+    assert data["threshold_bracket_N"] == pytest.approx(list(centre.threshold_bracket))
+    # The centre plant (0.1 kg payload, 1 period of delay) shows in the numbers: on the ideal
+    # plant K is 59 % (5 N) and 1.5 % (40 N) higher and the threshold 0.43 N (measured),
+    # far beyond the tolerances above.
+    k_ideal = np.array([r["K_N_per_m"] for r in ideal.rows()])
+    assert np.all(np.abs(k_ideal / np.array(k_centre) - 1) > IDEAL_K_DIFFERS_REL), k_ideal
+    assert abs(ideal.threshold_N - centre.threshold_N) > THRESHOLD_TOL_N, ideal.threshold_N
     # The centre plant's delay is 1 period: arm3's own K_v (inner ratio ~0.83) is inside
     # the delay-free limit 1 and beyond the 1-period limit 0.5 — reported and warned about.
     lim = data["loop_limits"]
     assert lim["max_delay"] == 1 and lim["inner_loop_limit"] == pytest.approx(0.5), lim
     assert lim["within"] is False and lim["inner_loop_ratio"] > 0.5, lim
-    assert "beyond a sampled-loop limit for the plant's delay of 1" in out.stderr
+    assert "beyond a sampled-loop limit for the plant's delay of 1" in stderr

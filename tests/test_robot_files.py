@@ -2,12 +2,12 @@
 CLI's ``--mjcf/--site``, ``--urdf/--ee``): the files are written here, loaded through the
 public API and the ``ppcr`` command line, and compared with references that share no code
 with the loaders — MuJoCo C loading the same MJCF directly, Pinocchio building the same
-URDF, and numpy on ``mj_fullM``. Bad files must be refused with one line naming the fault.
+URDF, and numpy on ``mj_fullM``. Bad files must be refused with one line naming the fault
+(each refusal through ``cli.main`` in this process, one also in a fresh ``ppcr`` process).
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import json
 import math
 import subprocess
@@ -18,7 +18,7 @@ import pinocchio as pin
 import pytest
 from ppcr_cli import run_ppcr
 
-from ppcr_jax import robots
+from ppcr_jax import cli, robots
 
 # ---------------------------------------------------------------------------- the files
 
@@ -167,7 +167,6 @@ STIFFNESS_TIMEOUT_S = 300
 REFUSAL_TIMEOUT_S = 120
 N_RANDOM_Q = 5
 SEED = 20240611
-WORKERS = 2  # parallel refusal subprocesses (a 2-core machine)
 
 
 def ppcr(*argv: str, cwd, timeout: float) -> subprocess.CompletedProcess:
@@ -448,26 +447,29 @@ REFUSALS = {
 }  # fmt: skip
 
 
-@pytest.fixture(scope="module")
-def refusals(tmp_path_factory):
-    """Every refusal's ``ppcr stiffness ... --json`` run, WORKERS at a time."""
+# The refusal that also runs as a user's shell runs it (a fresh ``ppcr`` interpreter, its real
+# stdout/stderr: MuJoCo's XML parser is C code); every refusal runs through ``cli.main``.
+IN_A_SHELL = "mjcf-malformed"
 
-    def key(case):  # cases that differ only in what they check share one run
-        fname, text, argv, _, _ = REFUSALS[case]
-        return fname, text, tuple(argv)
 
-    def run(case):
-        fname, text, argv = key(case)
-        folder = tmp_path_factory.mktemp(case)
-        if text is not None:
-            (folder / fname).write_text(text)
-        argv = [str(folder / fname) if a == "FILE" else a for a in argv]
-        return ppcr("stiffness", *argv, "--json", cwd=folder, timeout=REFUSAL_TIMEOUT_S)
+def refusal_argv(case, folder) -> list[str]:
+    """``stiffness ... --json`` of ``case``, its file (if any) written into ``folder``."""
+    fname, text, argv, _, _ = REFUSALS[case]
+    if text is not None:
+        (folder / fname).write_text(text)
+    return ["stiffness", *(str(folder / fname) if a == "FILE" else a for a in argv), "--json"]
 
-    first = {key(c): c for c in reversed(list(REFUSALS))}
-    with concurrent.futures.ThreadPoolExecutor(WORKERS) as pool:
-        done = dict(zip(first, pool.map(run, first.values()), strict=True))
-    return {c: done[key(c)] for c in REFUSALS}
+
+def assert_one_line(case, rc, stdout, stderr):
+    """Exit status 2, nothing on stdout, one ``ppcr: error:`` line with the case's words."""
+    assert "Traceback" not in stderr, stderr
+    assert rc == 2, stderr
+    assert stdout == ""
+    lines = stderr.splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("ppcr: error:"), lines[0]
+    for w in REFUSALS[case][3]:
+        assert w in lines[0], (w, lines[0])
 
 
 @pytest.mark.parametrize(
@@ -477,14 +479,16 @@ def refusals(tmp_path_factory):
         for c, v in REFUSALS.items()
     ],
 )
-def test_bad_robot_file_is_one_line(case, refusals):
-    res = refusals[case]
-    words = REFUSALS[case][3]
-    assert "Traceback" not in res.stderr, res.stderr
-    assert res.returncode == 2, res.stderr
-    assert res.stdout == ""
-    lines = res.stderr.splitlines()
-    assert len(lines) == 1, res.stderr
-    assert lines[0].startswith("ppcr: error:"), lines[0]
-    for w in words:
-        assert w in lines[0], (w, lines[0])
+def test_bad_robot_file_is_one_line(case, tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    try:
+        rc = cli.main(refusal_argv(case, tmp_path))
+    except SystemExit as exc:  # argparse's own errors
+        rc = exc.code
+    out = capsys.readouterr()
+    assert_one_line(case, rc, out.out, out.err)
+
+
+def test_bad_robot_file_in_a_shell_is_one_line(tmp_path):
+    res = ppcr(*refusal_argv(IN_A_SHELL, tmp_path), cwd=tmp_path, timeout=REFUSAL_TIMEOUT_S)
+    assert_one_line(IN_A_SHELL, res.returncode, res.stdout, res.stderr)
