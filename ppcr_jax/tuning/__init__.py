@@ -11,8 +11,9 @@ Theorem 1 and the discretisation limits hold by construction (a reparametrisatio
 is not tuned).
 
 Modules (each imports only those above it):
-  ``theorem1``  the tuner's Theorem-1 algebra on top of ``core.theorem1``: δ(kv)
-                models, b(k_s·c), k_min, ``predicted_threshold``.
+  ``theorem1``  the tuner's Theorem-1 algebra on top of ``core.theorem1``: ``Spec``
+                (the reparametrisation's data), δ(kv) models, b(k_s·c), k_min,
+                ``predicted_threshold``.
   ``problem``   ``Problem``, ``make_problem``, ``setup``; targets, the robot × scenario,
                 the nominal path (host IK, ``Robot.inertia``) and the a-priori
                 (outcome) constraints ``Problem.prior``.

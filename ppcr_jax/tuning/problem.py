@@ -48,6 +48,7 @@ from .theorem1 import (
     K_OFF_FRACTION,
     KIND,
     THEOREM1_MODELS,
+    Spec,
     _delta_jit,
     _kv_for_theorem1,
 )
@@ -76,23 +77,9 @@ WINDOW_AFTER_S = 0.3
 PATH_STRIDE = 10
 
 
-class _Spec(NamedTuple):
-    """Dynamic data of the reparametrisation (float array leaves)."""
-
-    f_guard: jax.Array  # force that Theorem 1 must cover (= target threshold) [N]
-    dt: jax.Array
-    limit: jax.Array
-    rho0: jax.Array
-    rho_inf_hi: jax.Array
-    k_hi: jax.Array
-    kv_lo: jax.Array
-    kv_hi: jax.Array
-    fixed: jax.Array  # (5,) values of GAINS used when not tuned (kv: scale)
-    kv_pattern: jax.Array  # (nv,) the robot's K_v pattern: K_v = kv·kv_pattern
-    jtn: jax.Array  # (W, nv) J(q_t)ᵀ n over the pulse window
-    minv: jax.Array  # (W, nv, nv) M(q_t)⁻¹
-    pulse: jax.Array  # (W,) |F(t)| / F_E
-    h_m: jax.Array
+# The reparametrisation's data live with the Theorem-1 algebra that reads them; ``_Spec`` is
+# the old private name (``reparam`` imports it).
+_Spec = Spec
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,7 +106,7 @@ class Problem:
         feed-forward).
       mode_axes: "axis" or "any", how the scenario reads the mode (which ``Summary``
         field, max_abs_xi or max_abs_xi_all, decides nominal vs reaction).
-      spec: ``_Spec`` of the reparametrisation.
+      spec: ``theorem1.Spec`` of the reparametrisation.
       e0: e(0) = p_e(q0) − p_d(0) [m]; lam_min_M: min eigenvalue of M along the path.
       prior: constraints violated before any simulation (empty: none).
       axis: "x" | "y" | "z", the pulse's direction (default: the robot's stiffness axis).
@@ -140,7 +127,7 @@ class Problem:
     params: Params
     cfg: Config
     mode_axes: str
-    spec: _Spec
+    spec: Spec
     e0: np.ndarray
     lam_min_M: float
     prior: tuple
@@ -194,13 +181,22 @@ def _positive_target(name, value):
     return v
 
 
-def _path(robot: robots.Robot, params: Params, dt, duration):
-    """Nominal path (IK of p_d(t) from q0) of the scenario.
+class _PathData(NamedTuple):
+    """The nominal path's host data (``_path``); W periods in the pulse window, S sampled
+    points of the whole path."""
 
-    Returns (jtn (W, nv) = J(q_t)ᵀn, minv (W, nv, nv) = M(q_t)⁻¹, pulse (W,) = |F(t)|/F_E
-    over the pulse window's W control periods; M (S, nv, nv) at every sampled point of the
-    whole path; lam_min = min eig M over it [kg·m²]; e0 = p_e(q0) − p_d(0) (3,) [m];
-    q_win (W, nq) the window's configurations [rad]).
+    jtn: np.ndarray  # (W, nv) J(q_t)ᵀ n
+    minv: np.ndarray  # (W, nv, nv) M(q_t)⁻¹
+    pulse: np.ndarray  # (W,) |F(t)| / F_E
+    M: np.ndarray  # (S, nv, nv) M(q) at every sampled point of the whole path
+    lam_min: float  # min eigenvalue of M over the path [kg·m²]
+    e0: np.ndarray  # (3,) e(0) = p_e(q0) − p_d(0) [m]
+    q_win: np.ndarray  # (W, nq) the window's configurations [rad]
+
+
+def _path(robot: robots.Robot, params: Params, dt, duration) -> _PathData:
+    """Nominal path (IK of p_d(t) from q0) of the scenario, sampled every control period
+    in the pulse window and every ``PATH_STRIDE`` periods elsewhere (``_PathData``).
     M is ``robot.inertia`` (MuJoCo C), J the site's translational Jacobian.
     """
     model = robot.load()
@@ -237,11 +233,35 @@ def _path(robot: robots.Robot, params: Params, dt, duration):
     Ms = np.array(Ms)
     lam_min = float(np.min(np.linalg.eigvalsh(Ms)[:, 0]))
     e0 = robot.hold_point(params.q0) - np.asarray(quintic(0.0, task)[0])
-    return np.array(jtn), np.array(minv), prof, Ms, lam_min, e0, np.array(q_win)
+    return _PathData(np.array(jtn), np.array(minv), prof, Ms, lam_min, e0, np.array(q_win))
 
 
 # The delay-aware limits live with Theorem 1 (``core.theorem1.delay_limits``).
 delay_limits = core_theorem1.delay_limits
+
+
+class _Request(NamedTuple):
+    """A validated ``make_problem`` request (targets [N, N/m, N], dt [s])."""
+
+    threshold_N: float
+    stiffness_N_per_m: float
+    f_ref_N: float
+    tune: tuple
+    scenario: scenarios.Scenario
+    robot: robots.Robot
+    theorem1: str
+    dt: float
+    max_delay: int
+
+
+class _Setting(NamedTuple):
+    """The scenario on the robot: its ``Params`` (pulse along ``axis``), the tuner's
+    rollout ``Config`` and the path checks' span ``duration`` [s]."""
+
+    params: Params
+    axis: str
+    cfg: Config
+    duration: float
 
 
 def make_problem(
@@ -276,29 +296,29 @@ def make_problem(
       axis: "x", "y" or "z": the pulse's direction (default: the robot's stiffness axis).
       max_delay: the largest control delay [periods] of the plant: the discretisation
         and inner-loop limits are those of ``delay_limits(max_delay)``.
+      engine: the rollouts' engine (``Config.engine``).
     Raises:
       ValueError: non-positive targets, unknown gain/robot/scenario/model, a scenario
         without a force pulse, or fixed gains that violate the discretisation limits
         (naming the parameter).
     """
     _require_x64()
+    req = _validate(threshold, stiffness, f_ref, tune, scenario, robot, theorem1, dt, max_delay)
+    setting = _setting(req, axis, duration, engine)
+    path = _path(req.robot, setting.params, req.dt, setting.duration)
+    prob = _assemble(req, setting, path)
+    _check_fixed(prob)
+    prob = _with_kv_lo(prob, _kv_lo_box(prob))
+    return dataclasses.replace(prob, prior=tuple(_prior_constraints(prob)))
+
+
+def _validate(threshold, stiffness, f_ref, tune, scenario, robot, theorem1, dt, max_delay):
+    """``make_problem``'s arguments checked (ValueError naming the flag) as a ``_Request``."""
     F_t = _positive_target("--threshold", threshold)
     K_t = _positive_target("--stiffness", stiffness)
     f_ref = _positive_target("--f-ref", f_ref)
     names = _parse_tune(tune)
-    try:
-        sc = scenarios.get(scenario)
-    except ValueError:
-        raise ValueError(
-            f"--scenario must be a registered scenario with a force pulse "
-            f"({', '.join(n for n in scenarios.names() if scenarios.get(n).force)}), "
-            f"got {scenario!r}"
-        ) from None
-    if not sc.force:
-        raise ValueError(
-            f"--scenario {sc.name!r} has no force pulse; the tuner needs one "
-            f"({', '.join(n for n in scenarios.names() if scenarios.get(n).force)})"
-        )
+    sc = _pulse_scenario(scenario)
     try:
         rb = robots.get(robot)
     except ValueError as exc:
@@ -309,6 +329,35 @@ def make_problem(
             f"--theorem1 must be one of {', '.join(THEOREM1_MODELS)}, got {theorem1!r}"
         )
     _positive_target("dt", dt)
+    if not (isinstance(max_delay, int) and max_delay >= 0):
+        raise ValueError(f"max_delay must be an int >= 0 (control periods), got {max_delay!r}")
+    return _Request(F_t, K_t, f_ref, names, sc, rb, theorem1, dt, max_delay)
+
+
+def _pulse_scenario(scenario: str) -> scenarios.Scenario:
+    """The registered scenario ``scenario``, which must have a force pulse."""
+
+    def with_force():
+        return ", ".join(n for n in scenarios.names() if scenarios.get(n).force)
+
+    try:
+        sc = scenarios.get(scenario)
+    except ValueError:
+        raise ValueError(
+            f"--scenario must be a registered scenario with a force pulse ({with_force()}), "
+            f"got {scenario!r}"
+        ) from None
+    if not sc.force:
+        raise ValueError(
+            f"--scenario {sc.name!r} has no force pulse; the tuner needs one ({with_force()})"
+        )
+    return sc
+
+
+def _setting(req: _Request, axis, duration, engine: str) -> _Setting:
+    """The scenario's ``Params`` on the robot with the pulse along ``axis``, the tuner's
+    short-horizon summary ``Config`` and the path checks' span."""
+    sc, rb, dt = req.scenario, req.robot, req.dt
     params = scenarios.params(sc, rb, jnp.float64)
     axis = rb.stiffness.axis if axis is None else axis
     if axis not in AXES:
@@ -316,8 +365,7 @@ def make_problem(
     params = replace(params, **{"impact.direction": AXES[axis]})
     horizon = float(sc.duration(rb))
     duration = horizon if duration is None else _positive_target("duration", duration)
-    imp = params.impact
-    t_end = min(horizon, float(imp.t_off) + HORIZON_AFTER_PULSE_S)
+    t_end = min(horizon, float(params.impact.t_off) + HORIZON_AFTER_PULSE_S)
     cfg = Config(
         n_steps=int(round(t_end / dt)),
         feedforward=sc.feedforward(rb),
@@ -326,11 +374,13 @@ def make_problem(
         site=rb.site,
         engine=engine,
     )
-    jtn, minv, pulse_w, Ms, lam_min, e0, q_win = _path(rb, params, dt, duration)
-    if not (isinstance(max_delay, int) and max_delay >= 0):
-        raise ValueError(f"max_delay must be an int >= 0 (control periods), got {max_delay!r}")
-    limit, inner_limit = delay_limits(max_delay)
+    return _Setting(params, axis, cfg, duration)
 
+
+def _spec(req: _Request, params: Params, path: _PathData, limit: float, inner_limit: float):
+    """The reparametrisation's ``Spec``: the gains' boxes from the discretisation limit
+    (k, ρ∞) and the inner-loop limit along the path and at q0 (kv), and the path data."""
+    rb, dt, names = req.robot, req.dt, req.tune
     g = params.gains
     kv_pattern = np.asarray(rb.kv_pattern, dtype=float)
     rho0 = float(g.rho0)
@@ -345,11 +395,11 @@ def make_problem(
     # inner loop: dt·λ_max(M⁻¹K_v) ≤ L along the whole path and at q0 (where the rollout
     # starts and ``analysis.check_gains`` checks it: on arm3 p_e(q0) ≠ p_d(0), and q0's
     # λ_max is the larger; without it the grid tuner returned kv 18.35 > 18.04); linear in kv
-    M_all = np.concatenate([Ms, rb.inertia(np.asarray(params.q0, float))[None]])
+    M_all = np.concatenate([path.M, rb.inertia(np.asarray(params.q0, float))[None]])
     inner_unit = core_theorem1.inner_loop_ratio(kv_pattern, M_all, dt)
     kv_hi = inner_limit / inner_unit / (1.0 + BOUND_EPS)
-    spec = _Spec(
-        f_guard=F_t,
+    spec = Spec(
+        f_guard=req.threshold_N,
         dt=dt,
         limit=limit,
         rho0=rho0,
@@ -359,36 +409,44 @@ def make_problem(
         kv_hi=kv_hi,
         fixed=fixed,
         kv_pattern=kv_pattern,
-        jtn=jtn,
-        minv=minv,
-        pulse=pulse_w,
+        jtn=path.jtn,
+        minv=path.minv,
+        pulse=path.pulse,
         h_m=law.h_max(KIND),
     )
-    spec = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), spec)
-    prob = Problem(
-        threshold_N=F_t,
-        stiffness_N_per_m=K_t,
-        f_ref_N=f_ref,
-        tune=names,
-        scenario=sc.name,
-        robot=rb,
-        dt=float(dt),
-        theorem1=theorem1,
-        params=params,
-        cfg=cfg,
-        mode_axes=sc.mode_axes(rb),
-        spec=spec,
-        e0=np.asarray(e0),
-        lam_min_M=lam_min,
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float64), spec)
+
+
+def _assemble(req: _Request, setting: _Setting, path: _PathData) -> Problem:
+    """The ``Problem`` of the request (no a-priori constraints yet; kv's box as built)."""
+    limit, inner_limit = delay_limits(req.max_delay)
+    return Problem(
+        threshold_N=req.threshold_N,
+        stiffness_N_per_m=req.stiffness_N_per_m,
+        f_ref_N=req.f_ref_N,
+        tune=req.tune,
+        scenario=req.scenario.name,
+        robot=req.robot,
+        dt=float(req.dt),
+        theorem1=req.theorem1,
+        params=setting.params,
+        cfg=setting.cfg,
+        mode_axes=req.scenario.mode_axes(req.robot),
+        spec=_spec(req, setting.params, path, limit, inner_limit),
+        e0=np.asarray(path.e0),
+        lam_min_M=path.lam_min,
         prior=(),
-        axis=axis,
-        max_delay=max_delay,
+        axis=setting.axis,
+        max_delay=req.max_delay,
         inner_loop_limit=inner_limit,
-        path_q=q_win,
+        path_q=path.q_win,
     )
-    _check_fixed(prob)
-    prob = _with_kv_lo(prob, min(KV_MIN_FRACTION * rb.kv, 0.5 * kv_hi))
-    return dataclasses.replace(prob, prior=tuple(_prior_constraints(prob)))
+
+
+def _kv_lo_box(prob: Problem) -> float:
+    """Lower end of kv's box before Theorem 1: ``KV_MIN_FRACTION`` of the robot's default
+    scale, never above half the inner-loop bound."""
+    return min(KV_MIN_FRACTION * prob.robot.kv, 0.5 * float(prob.spec.kv_hi))
 
 
 def _with_kv_lo(prob: Problem, kv_lo_box: float) -> Problem:
@@ -494,11 +552,10 @@ def retarget(prob: Problem, stiffness: float, threshold: float | None = None) ->
     new = dataclasses.replace(prob, stiffness_N_per_m=K_t, prior=())
     if threshold is not None:
         F_t = _positive_target("--threshold", threshold)
-        kv_lo_box = min(KV_MIN_FRACTION * prob.robot.kv, 0.5 * float(prob.spec.kv_hi))
         new = dataclasses.replace(
             new, threshold_N=F_t, spec=new.spec._replace(f_guard=jnp.float64(F_t))
         )
-        new = _with_kv_lo(new, kv_lo_box)
+        new = _with_kv_lo(new, _kv_lo_box(prob))
     return dataclasses.replace(new, prior=tuple(_prior_constraints(new)))
 
 

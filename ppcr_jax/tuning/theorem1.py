@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import TYPE_CHECKING
+from typing import NamedTuple, Protocol
 
 import jax
 import jax.numpy as jnp
@@ -25,9 +25,6 @@ import numpy as np
 from .. import engine
 from ..core import law
 from ..core.theorem1 import discretisation_ratio
-
-if TYPE_CHECKING:
-    from .problem import Problem, _Spec
 
 # How Δ(F) = F·δ(kv), the axis component of the velocity-level disturbance J d_p of (40),
 # is computed along the nominal path (arm at the IK of p_d(t)) for the scenario's pulse:
@@ -57,6 +54,34 @@ BOUND_EPS = 1e-9  # relative slack so that rounding never crosses a ≤ constrai
 KIND = "sine"  # the transformation of the tuner's rollouts (``Config.kind``'s default)
 
 
+class Spec(NamedTuple):
+    """Dynamic data of the reparametrisation (float64 array leaves; built by
+    ``problem.make_problem``). Units: N, s, m, m/s; W control periods of the pulse window,
+    nv joints."""
+
+    f_guard: jax.Array  # force that Theorem 1 must cover (= target threshold) [N]
+    dt: jax.Array  # control period [s]
+    limit: jax.Array  # the limit on ``discretisation_ratio(k, ρ∞, dt)`` (``delay_limits``) [–]
+    rho0: jax.Array  # ρ0 [m]
+    rho_inf_hi: jax.Array  # upper end of ρ∞'s box [m]
+    k_hi: jax.Array  # upper end of k's box [m/s]
+    kv_lo: jax.Array  # lower end of kv's box [–, scale of the K_v pattern]
+    kv_hi: jax.Array  # upper end of kv's box (inner-loop limit) [–]
+    fixed: jax.Array  # (5,) values of GAINS used when not tuned (kv: scale)
+    kv_pattern: jax.Array  # (nv,) the robot's K_v pattern: K_v = kv·kv_pattern
+    jtn: jax.Array  # (W, nv) J(q_t)ᵀ n over the pulse window
+    minv: jax.Array  # (W, nv, nv) M(q_t)⁻¹
+    pulse: jax.Array  # (W,) |F(t)| / F_E
+    h_m: jax.Array  # h_M = max |h| of the transformation ``KIND`` [–]
+
+
+class Posed(Protocol):
+    """What this module reads of a ``problem.Problem``: its ``spec`` and Theorem-1 model."""
+
+    spec: Spec
+    theorem1: str
+
+
 def _delta_model(theorem1: str) -> str:
     """The Δ model ("static"/"dynamic") of a ``THEOREM1_MODELS`` name ("off": static)."""
     return "dynamic" if theorem1.startswith("dynamic") else "static"
@@ -76,7 +101,7 @@ def _b_ks(a):
     return law.h(z, KIND) + a * z
 
 
-def _k_lo(spec: _Spec, names: tuple, theorem1: str, kv, ks):
+def _k_lo(spec: Spec, names: tuple, theorem1: str, kv, ks):
     """Lower end of k's box: Theorem 1 at the target force (see ``THEOREM1_MODELS``)."""
     if theorem1 == "off":
         delta = _delta_unit(kv * spec.kv_pattern, spec, "static")
@@ -98,7 +123,7 @@ def _k_lo_jit(spec, names, theorem1, kv, ks):
     return _k_lo(spec, names, theorem1, kv, ks)
 
 
-def _delta_unit(kv_vec, spec: _Spec, model: str):
+def _delta_unit(kv_vec, spec: Spec, model: str):
     """δ(kv) = Δ(F)/F: max over the window of the axis disturbance per newton."""
     if _delta_model(model) == "dynamic":
 
@@ -125,7 +150,7 @@ def _delta_jit(kv_vec, spec, model):
     return engine.program(None, None, f"tuning.delta.{model}", make)(kv_vec, spec)
 
 
-def predicted_threshold(problem: Problem, g: dict, model: str | None = None) -> float:
+def predicted_threshold(problem: Posed, g: dict, model: str | None = None) -> float:
     """Theorem 1's threshold [N] for ``model`` (default: the problem's; "off": static):
     F_pred = h_M·k/δ(kv), or k·b(k_s·ρ∞/k)/δ(kv) for the "-ks" models."""
     model = model or ("static" if problem.theorem1 == "off" else problem.theorem1)
@@ -136,7 +161,7 @@ def predicted_threshold(problem: Problem, g: dict, model: str | None = None) -> 
     return float(problem.spec.h_m) * g["k"] / d
 
 
-def _kv_for_theorem1(problem: Problem, k: float, model=None, factor: float = 1.0) -> float:
+def _kv_for_theorem1(problem: Posed, k: float, model=None, factor: float = 1.0) -> float:
     """Smallest kv in [kv_lo, kv_hi] with factor·F_target·δ(kv) < h_M·k (δ decreases with
     kv); bisection."""
     sp = problem.spec
