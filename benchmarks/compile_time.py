@@ -1,6 +1,7 @@
 #!/usr/bin/env python
 """Compile time of the programs a user waits for (issue 22's targets: ≤ 10 s for every
-built-in robot's rollout program, ≤ 30 s for the 7-DOF forward-mode program).
+built-in robot's rollout program, ≤ 30 s for the 7-DOF forward-mode program), and the
+gradient tuner's wall time on arm3 (issue 6's target: ≤ 2 min with its programs compiled).
 
 For each robot of ``--robots`` (default: every built-in one), in a fresh process each
 (``--point``), JAX's persistent compilation cache off:
@@ -10,7 +11,11 @@ For each robot of ``--robots`` (default: every built-in one), in a fresh process
   recording — the sweep's and the robustness tests' program;
 * ``jvp``: the gradient tuner's forward-mode program (``tuning.evaluate``: ``jax.jvp`` of
   one pulse rollout along 6 tangents, float64), timed as its first call minus its second
-  (the call itself is one rollout of the tuner's horizon).
+  (the call itself is one rollout of the tuner's horizon);
+* ``tune`` (arm3 only): ``tuning.tune(..., "grad")`` on issue 6's acceptance pair (20 N,
+  650 N/m; k, k_s, ρ∞), run twice: ``seconds`` is the second run (its programs compiled,
+  what ``tests/test_tuning.py::test_acceptance`` used to assert), ``first_call_s`` the
+  first (compiles included).
 
 Prints one line per program and, with ``--json``, one JSON object. Wall seconds on a shared
 machine: compare against the targets with the load average it prints.
@@ -28,6 +33,8 @@ import time
 
 ROLLOUT_TARGET_S = 10.0
 JVP_TARGET_S = 30.0
+TUNE_TARGET_S = 120.0  # issue 6: the gradient tuner finishes within 2 min (warm)
+TARGETS = {"rollout": ROLLOUT_TARGET_S, "jvp": JVP_TARGET_S, "tune": TUNE_TARGET_S}
 
 
 def _point(robot: str, what: str, dtype: str, batch: int) -> dict:
@@ -55,7 +62,18 @@ def _point(robot: str, what: str, dtype: str, batch: int) -> dict:
         }
     import numpy as np
 
+    from ppcr_jax import tuning
     from ppcr_jax.tuning import evaluate, make_problem, setup
+
+    if what == "tune":
+        prob = make_problem(20.0, 650.0, tune="k,ks,rho_inf", robot=robot)
+        m = setup(robot)
+        times = []
+        for _ in range(2):
+            t0 = time.perf_counter()
+            res = tuning.tune(m, prob, "grad")
+            times.append(time.perf_counter() - t0)
+        return {"seconds": times[1], "first_call_s": times[0], "feasible": bool(res.feasible)}
 
     prob = make_problem(20.0, 1000.0, tune="k,ks,rho_inf,kv", robot=robot, scenario="pulse")
     m = setup(robot)
@@ -84,8 +102,7 @@ def main(argv=None) -> int:
     out = {"load_avg_at_start": list(os.getloadavg()), "points": []}
     for robot in args.robots.split(","):
         jobs = [("rollout", "float64"), ("rollout", "float32")]
-        if robot != "arm3":
-            jobs.append(("jvp", "float64"))
+        jobs.append(("tune", "float64") if robot == "arm3" else ("jvp", "float64"))
         for what, dtype in jobs:
             cmd = [
                 sys.executable,
@@ -103,7 +120,7 @@ def main(argv=None) -> int:
                 pt["error"] = (r.stderr.strip().splitlines() or ["?"])[-1]
             else:
                 pt.update(json.loads(r.stdout.strip().splitlines()[-1]))
-            target = JVP_TARGET_S if what == "jvp" else ROLLOUT_TARGET_S
+            target = TARGETS[what]
             pt["target_s"] = target
             out["points"].append(pt)
             sec = pt.get("seconds")
