@@ -21,8 +21,19 @@ os.environ.setdefault("PPCR_JAX_CACHE", str(ROOT / ".jax_cache"))
 from ppcr_jax import runtime  # noqa: E402
 
 jax = runtime.configure("float64")
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+# The tests store programs that took over half a second to compile (the package: 1 s).
+CACHE_MIN_COMPILE_S = 0.5
+jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
 jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+
+
+@pytest.fixture(autouse=True)
+def _tests_cache_threshold():
+    """A test that runs ``cli.main`` in-process (``runtime.configure``) sets the package's
+    1 s threshold; the next tests in this worker get the tests' own back."""
+    yield
+    if jax.config.jax_persistent_cache_min_compile_time_secs != CACHE_MIN_COMPILE_S:
+        jax.config.update("jax_persistent_cache_min_compile_time_secs", CACHE_MIN_COMPILE_S)
 
 
 # What configures JAX/XLA, matplotlib or this package, or is pytest's own: a user's fresh
@@ -58,23 +69,26 @@ def user_env():
 
 
 # The test files that take longest (seconds of a cold run on the 2-core machine, measured
-# with --durations=0), first: ``--dist loadfile`` hands out whole files in collection
-# order, so a long file collected last would run alone at the end while the other worker
-# idles. Every other file keeps its place after these.
+# with --durations=0), first: ``--dist loadfile --no-loadscope-reorder`` (pyproject's
+# addopts) hands out whole files in collection order, so a long file collected last would
+# run alone at the end while the other worker idles. (Without ``--no-loadscope-reorder``
+# xdist hands out the files with the most tests first and this order is lost.) Every other
+# file keeps its place after these. test_plant_cli and test_robot_files run their bad-input
+# cases in-process now (~30 s each alone, from ~130 s): after the long ones.
 LONGEST_FIRST = (
     "test_readme.py",
     "test_notebooks.py",
     "test_strategy.py",
     "test_robustness.py",
     "test_tuning.py",
-    "test_plant_cli.py",
-    "test_robot_files.py",
     "test_safety.py",
     "test_plant.py",
     "test_robust_tuning.py",
     "test_gains_file.py",
     "test_builtin_urdf_robots.py",
     "test_reproduce.py",
+    "test_plant_cli.py",
+    "test_robot_files.py",
 )
 
 
