@@ -15,9 +15,9 @@ import json
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from ppcr_cli import run_ppcr
+from ppcr_cli import run_main, run_ppcr
 
-from ppcr_jax import analysis, cli, engine, robots
+from ppcr_jax import analysis, engine, robots
 from ppcr_jax.core import plant as plant_core
 from ppcr_jax.core import plantspec, types
 
@@ -83,40 +83,28 @@ BAD = {
 IN_A_SHELL = ("unknown key", "robustness unknown region")
 
 
-def run_main(argv, capsys) -> tuple[int, str, str]:
-    """``ppcr ARGV`` in this process: (exit status, stdout, stderr). argparse's own errors
-    exit (``SystemExit(2)``), the commands' ``ValueError`` returns 2 from ``cli.main``."""
-    try:
-        rc = cli.main(list(argv))
-    except SystemExit as exc:
-        rc = exc.code
-    out = capsys.readouterr()
-    return rc, out.out, out.err
-
-
-def assert_one_line(rc, stdout, stderr, words):
+def assert_one_line(out, words):
     """Exit status 2, nothing on stdout, one ``ppcr: error:`` line naming ``words``."""
-    lines = stderr.strip().splitlines()
-    assert rc == 2, (rc, stderr)
-    assert stdout == "", stdout
-    assert len(lines) == 1 and lines[0].startswith("ppcr: error: "), stderr
+    lines = out.stderr.strip().splitlines()
+    assert out.returncode == 2, (out.returncode, out.stderr)
+    assert out.stdout == "", out.stdout
+    assert len(lines) == 1 and lines[0].startswith("ppcr: error: "), out.stderr
     for word in words:
         assert word in lines[0], (word, lines[0])
 
 
 @pytest.mark.parametrize("case", list(BAD))
-def test_bad_plant_flags_are_one_line(case, capsys, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # as a user's run in a fresh folder: nothing written here
+def test_bad_plant_flags_are_one_line(case, capsys, tmp_path):
     argv, words = BAD[case]
-    assert_one_line(*run_main(argv, capsys), words)
-    assert list(tmp_path.iterdir()) == []
+    assert_one_line(run_main(*argv, capsys=capsys, cwd=tmp_path), words)
+    assert list(tmp_path.iterdir()) == []  # as a user's run in a fresh folder: nothing written
 
 
 @pytest.mark.parametrize("case", IN_A_SHELL)
 def test_bad_plant_flag_in_a_shell_is_one_line(case, user_env, tmp_path):
     argv, words = BAD[case]
     out = run_ppcr(*argv, env=user_env(), cwd=tmp_path, timeout=SUBPROCESS_TIMEOUT_S)
-    assert_one_line(out.returncode, out.stdout, out.stderr, words)
+    assert_one_line(out, words)
 
 
 SITE_ON_WORLD = """
@@ -171,16 +159,15 @@ def direct_stiffness(centre: bool):
     )  # fmt: skip
 
 
-def test_stiffness_with_a_plant_runs_its_centre(capsys, tmp_path, monkeypatch):
+def test_stiffness_with_a_plant_runs_its_centre(capsys, tmp_path):
     """``ppcr stiffness --plant SPEC`` simulates ``spec.nominal`` (the centre of each range):
     its threshold and stiffnesses are the library's on that plant, which differ from the
     ideal plant's (so a CLI that ignored ``--plant`` fails here)."""
-    monkeypatch.chdir(tmp_path)
     argv = ["stiffness", "--forces", ",".join(f"{f:g}" for f in CENTRE_FORCES), "--duration",
             str(CENTRE_DURATION_S), "--plant", PLANT, "--engine", "chain", "--json"]  # fmt: skip
-    rc, stdout, stderr = run_main(argv, capsys)
-    assert rc == 0, stderr
-    data = json.loads(stdout)
+    out = run_main(*argv, capsys=capsys, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr
+    data = json.loads(out.stdout)
     assert data["plant"].startswith("payload 0–0.2 kg")
     assert [r["F_N"] for r in data["rows"]] == CENTRE_FORCES
     centre, ideal = direct_stiffness(True), direct_stiffness(False)
@@ -201,4 +188,4 @@ def test_stiffness_with_a_plant_runs_its_centre(capsys, tmp_path, monkeypatch):
     lim = data["loop_limits"]
     assert lim["max_delay"] == 1 and lim["inner_loop_limit"] == pytest.approx(0.5), lim
     assert lim["within"] is False and lim["inner_loop_ratio"] > 0.5, lim
-    assert "beyond a sampled-loop limit for the plant's delay of 1" in stderr
+    assert "beyond a sampled-loop limit for the plant's delay of 1" in out.stderr

@@ -16,9 +16,9 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
-from ppcr_cli import run_ppcr
+from ppcr_cli import run_main, run_ppcr
 
-from ppcr_jax import cli, robots
+from ppcr_jax import robots
 
 # ---------------------------------------------------------------------------- the files
 
@@ -460,13 +460,13 @@ def refusal_argv(case, folder) -> list[str]:
     return ["stiffness", *(str(folder / fname) if a == "FILE" else a for a in argv), "--json"]
 
 
-def assert_one_line(case, rc, stdout, stderr):
+def assert_one_line(case, res):
     """Exit status 2, nothing on stdout, one ``ppcr: error:`` line with the case's words."""
-    assert "Traceback" not in stderr, stderr
-    assert rc == 2, stderr
-    assert stdout == ""
-    lines = stderr.splitlines()
-    assert len(lines) == 1, stderr
+    assert "Traceback" not in res.stderr, res.stderr
+    assert res.returncode == 2, res.stderr
+    assert res.stdout == ""
+    lines = res.stderr.splitlines()
+    assert len(lines) == 1, res.stderr
     assert lines[0].startswith("ppcr: error:"), lines[0]
     for w in REFUSALS[case][3]:
         assert w in lines[0], (w, lines[0])
@@ -479,16 +479,10 @@ def assert_one_line(case, rc, stdout, stderr):
         for c, v in REFUSALS.items()
     ],
 )
-def test_bad_robot_file_is_one_line(case, tmp_path, capsys, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    try:
-        rc = cli.main(refusal_argv(case, tmp_path))
-    except SystemExit as exc:  # argparse's own errors
-        rc = exc.code
-    out = capsys.readouterr()
-    assert_one_line(case, rc, out.out, out.err)
+def test_bad_robot_file_is_one_line(case, tmp_path, capsys):
+    assert_one_line(case, run_main(*refusal_argv(case, tmp_path), capsys=capsys, cwd=tmp_path))
 
 
 def test_bad_robot_file_in_a_shell_is_one_line(tmp_path):
     res = ppcr(*refusal_argv(IN_A_SHELL, tmp_path), cwd=tmp_path, timeout=REFUSAL_TIMEOUT_S)
-    assert_one_line(IN_A_SHELL, res.returncode, res.stdout, res.stderr)
+    assert_one_line(IN_A_SHELL, res)
