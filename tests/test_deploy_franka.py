@@ -172,8 +172,8 @@ def test_non_finite_state_gives_the_hold_command_and_a_flag(panda_gains):
 def test_the_adapter_saturates_tau_at_tau_max_before_g_is_subtracted(panda_gains):
     """A measured q̇ of 30 rad/s asks the Panda for |τ| up to 7.7 kN·m: the sent τ − G is
     ±τ_max − G on those joints, the unsaturated τ − G on the others, and ``saturated`` is
-    set (down at rest). Fails for: no saturation, a flag never set, saturating τ − G
-    instead of τ (G ≠ 0 on the Panda's shoulder and elbow)."""
+    set (down at rest). Fails for: no saturation, a flag never set, sending sat(τ − G)
+    instead of sat(τ) − G (G ≠ 0 on the Panda's shoulder and elbow)."""
     q0 = np.asarray(robots.get("panda").q0, float)
     tau_max = np.asarray(robots.limits(robots.get("panda")).tau_max)
     sat = FrankaAdapter.from_gains(panda_gains, limit_rate=False)

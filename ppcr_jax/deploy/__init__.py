@@ -2,7 +2,9 @@
 
 ``Controller`` (``deploy.controller``): ``Controller.from_gains("gains.json").step(t, q,
 dq) -> tau``, the proposed law (or, ``law=``, the impedance baselines) in numpy on MuJoCo C
-with preallocated buffers; the JAX rollout of the same gains is its test.
+with preallocated buffers: ``control.NumpyController`` (the one numpy controller, which
+the MuJoCo C oracle drives too) given the robot file's model, limits and defaults; the JAX
+rollout of the same gains is its test.
 
 ``FrankaAdapter`` (``deploy.franka``): that controller as pylibfranka's torque callback on a
 Franka arm (τ − G, libfranka's torque-rate limiter, the hold command), ``SimFrankaRobot``
