@@ -37,7 +37,8 @@ from ..analysis import metrics, stiffness_curve
 from ..core import strategy, theorem1
 from ..core.signals import quintic
 from ..core.types import Config, replace
-from ..engine import backends, make_model, rollout_batch
+from ..engine import make_model, rollout_batch
+from ..engine.loop import engine_ran
 from ..scenarios import partial_gravity, wall
 from . import figures, numbers
 from .section42 import take
@@ -273,7 +274,7 @@ def _metrics(arm: _Arm, st, forces, runs: _Runs, sweep, f_dist, quick: bool, eng
         "diverged": runs.diverged,
         "quick": quick,
         "version": __version__,
-        "engine": backends.resolve(arm.m, engine),
+        "engine": engine_ran(arm.m, engine),
     }
     mt["tracking.ratio"] = (
         mt["tracking.impedance_660_max_error_m"] / mt["tracking.proposed_max_error_m"]

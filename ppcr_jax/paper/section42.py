@@ -46,8 +46,9 @@ from .. import robots, scenarios
 from ..analysis import curve_from_summary, metrics, refine_threshold
 from ..core import law, theorem1
 from ..core.types import Config, replace
-from ..engine import backends, rollout, rollout_batch
 from ..engine import make_model as _make_model
+from ..engine import rollout, rollout_batch
+from ..engine.loop import engine_ran
 from ..robots.lwr4plus import Q_PUSH, Q_PUSH_PAPER_DEG
 from ..scenarios import moving_contact
 from . import figures
@@ -501,6 +502,6 @@ def reproduce_section(
         "lwr.diverged": diverged,
         "lwr.quick": quick,
         "lwr.feedforwards": list(ffs),
-        "lwr.engine": backends.resolve(m, engine),
+        "lwr.engine": engine_ran(m, engine),
         "lwr.seconds": time.time() - t_start,
     }
