@@ -22,13 +22,15 @@ F exceeds F_T by more than ``INERTIA_MARGIN`` is infeasible at any gains;
 F_T/√(μ_c K) is then an upper bound on the feasible speed, and the closest point reported
 is the tuned gains' simulated limit speed below it.
 
-``safety_report`` writes ``safety.md``, ``safety.json`` and ``safety_force.png``.
+The report (``safety.md``, ``safety.json``, ``safety_force.png``) is
+``tuning.safety_report.safety_report``.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import numpy as np
@@ -36,11 +38,14 @@ import numpy as np
 from .. import analysis, scenarios
 from ..analysis import safety as asafety
 from ..core import gainsfile, iso15066, jsonio
+from ..core import strategy as strategy_core
 from ..core.gainsfile import GAINS_FORMAT
 from ..scenarios import collision
+from .clamping import Collider, choose_leaves
 from .evaluate import gains_params
 from .frontend import tune
 from .problem import Problem, retarget
+from .result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N
 
 __all__ = [
     "INERTIA_MARGIN",
@@ -50,7 +55,6 @@ __all__ = [
     "nominal_stiffness",
     "save_gains",
     "load_gains",
-    "safety_report",
     "tune_safe",
 ]
 
@@ -192,6 +196,33 @@ def _violation(reg, row) -> tuple[float, str | None]:
     return (r_t, "region_transient") if r_t >= r_q else (r_q, "region_quasi_static")
 
 
+class _Collision(NamedTuple):
+    """What each round's gains are collided on: the ``Collider``, the ISO/TS 15066 region
+    ``reg`` (``iso15066.region``), the speed [m/s] or None, ``check`` (a speed to check and
+    no a-priori violation) and the strategy leaves tuned on a grid."""
+
+    col: Collider
+    reg: object
+    contact: str
+    speed: float | None
+    check: bool
+    tune_leaves: tuple
+
+
+class _Rounds(NamedTuple):
+    """The state of the rounds: the round's problem (its stiffness target maybe lowered),
+    its ``TuneResult``, the collision row at the speed (dict or None), the rounds' records,
+    the strategy's leaves (``core.strategy.Strategy`` or None) and the leaves' grid search
+    (``clamping.choose_leaves``'s dict or None)."""
+
+    prob: Problem
+    res: object
+    row: dict | None
+    rounds: list
+    strategy_params: object
+    chosen: dict | None
+
+
 def tune_safe(
     m,
     problem: Problem,
@@ -218,11 +249,56 @@ def tune_safe(
     clamping scenario (``scenarios.clamping``: the path goes on ``through`` past first
     contact; clamped contact only); ``tune_leaves`` names strategy leaves chosen on a grid
     after each round's gains (``tuning.clamping.choose_leaves``)."""
-    from . import clamping as tclamp
-
     reg = iso15066.region(region)
     collision.check_contact(contact)
-    col = tclamp.Collider.make(
+    col = _collider(m, problem, region, contact, strategy, through)
+    strategy_params = _strategy_params(strategy, strategy_params, tune_leaves)
+    speed = _checked_speed(speed, col, maximize)
+    prior, m_R = _prior(problem.robot, region, contact, speed, problem.axis)
+    check = speed is not None and reg.F_T is not None and not prior
+    sc = _Collision(col, reg, contact, speed, check, tuple(tune_leaves))
+    st = _tune_rounds(m, problem, method, kwargs, sc, strategy_params, max_rounds)
+    if tune_leaves and maximize and speed is None and reg.F_T is not None:
+        st = _choose_leaves(st, sc, maximize=True)
+    v_max, at = _limit_speed(st, sc, maximize, prior)
+    row = _closest_on_prior(prior, v_max, at, st.row)
+    binding = list(prior)
+    if row is not None and not prior:
+        binding += _region_binding(sc, row, st.rounds, v_max)
+    binding += _target_binding(problem, st, reg)
+    if maximize and speed is None and v_max == 0.0:
+        binding.append(
+            {
+                "name": "region_no_speed",
+                "message": f"no speed >= {col.speed_min:g} m/s keeps the collision with "
+                f"the {reg.name.lower()} inside its limits with these gains",
+                "detail": at or {},
+            }
+        )
+    return SafetyResult(
+        result=st.res,
+        targets=dict(problem.targets),
+        region=region,
+        contact=contact,
+        speed=speed,
+        collision=row,
+        v_max=v_max,
+        at_v_max=at,
+        feasible=not binding,
+        binding_constraints=binding,
+        rounds=st.rounds,
+        prior=prior,
+        m_R_kg=m_R,
+        scenario=col.describe(),
+        strategy=_strategy_dict(strategy, st.strategy_params),
+        strategy_search=_search_dict(tune_leaves, st.chosen),
+    )
+
+
+def _collider(m, problem: Problem, region: str, contact: str, strategy: str, through):
+    """The ``Collider`` of the region on the problem's robot, period, feed-forward, axis
+    and engine (the clamping scenario with a strategy or ``through``)."""
+    return Collider.make(
         m,
         problem.robot,
         region,
@@ -234,12 +310,21 @@ def tune_safe(
         through=through,
         engine=problem.cfg.engine,
     )
-    if strategy != "none" and strategy_params is None:
-        from ..core import strategy as strategy_core
 
+
+def _strategy_params(strategy: str, strategy_params, tune_leaves):
+    """The post-impact strategy's leaves (the defaults for a strategy without them; None
+    without a strategy); tuned leaves need a strategy (ValueError)."""
+    if strategy != "none" and strategy_params is None:
         strategy_params = strategy_core.default(jnp.float64)
     if tune_leaves and strategy == "none":
         raise ValueError(f"--tune {','.join(tune_leaves)} needs --strategy stop|retract")
+    return strategy_params
+
+
+def _checked_speed(speed, col: Collider, maximize: bool) -> float | None:
+    """The collision speed [m/s] as a float ≥ the collider's smallest (ValueError if not,
+    or if neither a speed nor ``maximize`` is given)."""
     if speed is not None:
         (speed,) = collision.check_speed(speed)
         speed = float(speed)
@@ -247,96 +332,131 @@ def tune_safe(
             raise ValueError(f"--speed must be >= {col.speed_min:g} m/s, got {speed:g}")
     if speed is None and not maximize:
         raise ValueError("--region needs --speed V or --maximize speed")
-    prior, m_R = _prior(problem.robot, region, contact, speed, problem.axis)
-    targets = dict(problem.targets)
-    chosen = None
+    return speed
 
-    def based(prob, gains):
-        b = _base(prob, gains)
-        return b if strategy_params is None else b._replace(strategy=strategy_params)
 
-    prob, rounds, res, row = problem, [], None, None
-    check = speed is not None and reg.F_T is not None and not prior
+def _based(prob: Problem, gains: dict, strategy_params):
+    """The collision's ``Params``: ``_base`` with the strategy's leaves (if any)."""
+    b = _base(prob, gains)
+    return b if strategy_params is None else b._replace(strategy=strategy_params)
+
+
+def _tune_rounds(m, problem, method, kwargs, sc: _Collision, strategy_params, max_rounds):
+    """Tune, collide, and lower the stiffness target by the quasi-static excess, up to
+    ``max_rounds`` times while the excess keeps falling (a single tune without a check)."""
+    st = _Rounds(problem, None, None, [], strategy_params, None)
     for rnd in range(max(1, max_rounds)):
-        res = tune(m, prob, method, **kwargs)
-        if not check:
+        st = st._replace(res=tune(m, st.prob, method, **kwargs))
+        if not sc.check:
             break
-        if tune_leaves:
-            chosen = tclamp.choose_leaves(col, based(prob, res.gains), tune_leaves, speed=speed)
-            strategy_params = strategy_params._replace(**_leaf_arrays(chosen["leaves"]))
-        row = col.hit(based(prob, res.gains), [speed]).row(0)
-        ratio, which = _violation(reg, row)
-        rounds.append(
-            {
-                "round": rnd,
-                "stiffness_target_N_per_m": prob.stiffness_N_per_m,
-                "achieved": res.achieved,
-                "gains": res.gains,
-                "speed_m_per_s": speed,
-                "peak_transient_N": row.get("peak_transient_N"),
-                "quasi_static_N": row.get("quasi_static_N"),
-                "violation_ratio": ratio,
-                "violated": which if ratio > 1.0 else None,
-            }
-        )
-        # only the quasi-static force follows the reaction stiffness; stop as soon as a
-        # round does not lower the excess (2 %)
-        if ratio <= 1.0 or which != "region_quasi_static" or not math.isfinite(ratio):
+        st = _collide_round(st, sc, rnd)
+        K_next = _next_stiffness(st, sc)
+        if K_next is None:
             break
-        if len(rounds) > 1 and ratio > 0.98 * rounds[-2]["violation_ratio"]:
-            break
-        K_now = res.achieved["K_reaction_N_per_m"]
-        if not (K_now and math.isfinite(K_now)):
-            break
-        prob = retarget(prob, K_now * ROUND_MARGIN / ratio)
-    binding = list(prior)
-    if tune_leaves and maximize and speed is None and reg.F_T is not None:
-        chosen = tclamp.choose_leaves(col, based(prob, res.gains), tune_leaves, maximize=True)
-        strategy_params = strategy_params._replace(**_leaf_arrays(chosen["leaves"]))
-    base = based(prob, res.gains)
-    v_max = at = None
-    need_speed = maximize or bool(prior) or (row is not None and _violation(reg, row)[0] > 1.0)
-    if need_speed and reg.F_T is not None:
-        v_max, at = col.max_speed(base)
-    for p in prior:  # the simulated closest point below the inertia bound
+        st = st._replace(prob=retarget(st.prob, K_next))
+    return st
+
+
+def _choose_leaves(st: _Rounds, sc: _Collision, **how) -> _Rounds:
+    """``st`` with the strategy leaves chosen on their grid for the round's gains."""
+    base = _based(st.prob, st.res.gains, st.strategy_params)
+    chosen = choose_leaves(sc.col, base, sc.tune_leaves, **how)
+    return st._replace(
+        strategy_params=st.strategy_params._replace(**_leaf_arrays(chosen["leaves"])),
+        chosen=chosen,
+    )
+
+
+def _collide_round(st: _Rounds, sc: _Collision, rnd: int) -> _Rounds:
+    """The round's collision at the speed (after its leaves' choice) and its record."""
+    if sc.tune_leaves:
+        st = _choose_leaves(st, sc, speed=sc.speed)
+    row = sc.col.hit(_based(st.prob, st.res.gains, st.strategy_params), [sc.speed]).row(0)
+    ratio, which = _violation(sc.reg, row)
+    record = {
+        "round": rnd,
+        "stiffness_target_N_per_m": st.prob.stiffness_N_per_m,
+        "achieved": st.res.achieved,
+        "gains": st.res.gains,
+        "speed_m_per_s": sc.speed,
+        "peak_transient_N": row.get("peak_transient_N"),
+        "quasi_static_N": row.get("quasi_static_N"),
+        "violation_ratio": ratio,
+        "violated": which if ratio > 1.0 else None,
+    }
+    return st._replace(row=row, rounds=[*st.rounds, record])
+
+
+def _next_stiffness(st: _Rounds, sc: _Collision) -> float | None:
+    """The next round's stiffness target [N/m], or None to stop: only a quasi-static
+    excess follows the reaction stiffness, and a round must lower it by 2 %."""
+    ratio, which = _violation(sc.reg, st.row)
+    if ratio <= 1.0 or which != "region_quasi_static" or not math.isfinite(ratio):
+        return None
+    if len(st.rounds) > 1 and ratio > 0.98 * st.rounds[-2]["violation_ratio"]:
+        return None
+    K_now = st.res.achieved["K_reaction_N_per_m"]
+    if not (K_now and math.isfinite(K_now)):
+        return None
+    return K_now * ROUND_MARGIN / ratio
+
+
+def _limit_speed(st: _Rounds, sc: _Collision, maximize: bool, prior: list):
+    """(v_max [m/s], its collision row) of the final gains when asked for, when the prior
+    refused the speed or when the last collision violated a limit; else (None, None)."""
+    row = st.row
+    need = maximize or bool(prior) or (row is not None and _violation(sc.reg, row)[0] > 1.0)
+    if not (need and sc.reg.F_T is not None):
+        return None, None
+    return sc.col.max_speed(_based(st.prob, st.res.gains, st.strategy_params))
+
+
+def _closest_on_prior(prior: list, v_max, at, row):
+    """Name the simulated closest point below an inertia bound in its prior entry (in
+    place); the reported collision is then the one at that speed."""
+    for p in prior:
         if p["name"] == "region_transient_inertia":
             p["detail"]["closest_speed_m_per_s"] = v_max
             p["message"] += (
                 f"; with the tuned gains the collision stays inside up to {v_max:.4g} m/s"
             )
             row = at
-    if row is not None and not prior:
-        ratio, which = _violation(reg, row)
-        if ratio > 1.0:
-            lim = reg.F_T if which == "region_transient" else reg.F_qs
-            key = "peak_transient_N" if which == "region_transient" else "quasi_static_N"
-            got = row.get(key)
-            what = "peak transient" if which == "region_transient" else "quasi-static"
-            msg = (
-                f"{what} force {got:.4g} N > {lim:g} N ({reg.name.lower()}, {contact}, "
-                f"{speed:g} m/s)"
-                if got is not None
-                else f"the collision at {speed:g} m/s did not run (diverged or no contact)"
-            )
-            if which == "region_quasi_static" and len(rounds) > 1:
-                msg += f" after {len(rounds) - 1} round(s) of lowering the stiffness target"
-            msg += f"; closest point: {v_max:.4g} m/s with these gains"
-            binding.append(
-                {
-                    "name": which,
-                    "message": msg,
-                    "detail": {"force_N": got, "limit_N": lim, "closest_speed_m_per_s": v_max},
-                }
-            )
-    # the user's own targets (a round may have lowered the stiffness target)
-    a = res.achieved
-    from .result import ACCEPT_STIFFNESS_REL, ACCEPT_THRESHOLD_N
+    return row
 
+
+def _region_binding(sc: _Collision, row: dict, rounds: list, v_max) -> list:
+    """The region's violated limit at the speed (empty when inside), with the closest
+    speed."""
+    reg, speed = sc.reg, sc.speed
+    ratio, which = _violation(reg, row)
+    if not ratio > 1.0:  # (a NaN ratio binds nothing)
+        return []
+    lim = reg.F_T if which == "region_transient" else reg.F_qs
+    key = "peak_transient_N" if which == "region_transient" else "quasi_static_N"
+    got = row.get(key)
+    what = "peak transient" if which == "region_transient" else "quasi-static"
+    msg = (
+        f"{what} force {got:.4g} N > {lim:g} N ({reg.name.lower()}, {sc.contact}, {speed:g} m/s)"
+        if got is not None
+        else f"the collision at {speed:g} m/s did not run (diverged or no contact)"
+    )
+    if which == "region_quasi_static" and len(rounds) > 1:
+        msg += f" after {len(rounds) - 1} round(s) of lowering the stiffness target"
+    msg += f"; closest point: {v_max:.4g} m/s with these gains"
+    detail = {"force_N": got, "limit_N": lim, "closest_speed_m_per_s": v_max}
+    return [{"name": which, "message": msg, "detail": detail}]
+
+
+def _target_binding(problem: Problem, st: _Rounds, reg) -> list:
+    """The user's own targets that the last round misses (a round may have lowered the
+    stiffness target: then the region's quasi-static limit is what binds)."""
+    a, targets, res = st.res.achieved, problem.targets, st.res
+    out = []
     if abs(a["threshold_N"] - targets["threshold_N"]) > ACCEPT_THRESHOLD_N:
-        binding.extend(res.binding_constraints or [_target("threshold", a, targets)])
+        out.extend(res.binding_constraints or [_target("threshold", a, targets)])
     if abs(a["K_reaction_N_per_m"] / targets["K_reaction_N_per_m"] - 1) > ACCEPT_STIFFNESS_REL:
-        if prob is not problem:
-            binding.append(
+        if st.prob is not problem:
+            out.append(
                 {
                     "name": "region_vs_stiffness",
                     "message": f"the quasi-static limit of the {reg.name.lower()} needs a "
@@ -346,47 +466,31 @@ def tune_safe(
                 }
             )
         else:
-            binding.extend(res.binding_constraints or [_target("stiffness", a, targets)])
-    if maximize and speed is None and v_max == 0.0:
-        binding.append(
-            {
-                "name": "region_no_speed",
-                "message": f"no speed >= {col.speed_min:g} m/s keeps the collision with "
-                f"the {reg.name.lower()} inside its limits with these gains",
-                "detail": at or {},
-            }
-        )
-    return SafetyResult(
-        result=res,
-        targets=targets,
-        region=region,
-        contact=contact,
-        speed=speed,
-        collision=row,
-        v_max=v_max,
-        at_v_max=at,
-        feasible=not binding,
-        binding_constraints=binding,
-        rounds=rounds,
-        prior=prior,
-        m_R_kg=m_R,
-        scenario=col.describe(),
-        strategy=None
-        if strategy_params is None
-        else {
-            "name": strategy,
-            **{f: float(getattr(strategy_params, f)) for f in strategy_params._fields},
-        },
-        strategy_search=None
-        if chosen is None
-        else {
-            "tuned": list(tune_leaves),
-            "chosen": chosen["leaves"],
-            "candidates": [
-                {"leaves": c["leaves"], "objective": c["objective"]} for c in chosen["candidates"]
-            ],
-        },
-    )
+            out.extend(res.binding_constraints or [_target("stiffness", a, targets)])
+    return out
+
+
+def _strategy_dict(strategy: str, strategy_params) -> dict | None:
+    """The post-impact strategy's name and leaves (floats), or None without one."""
+    if strategy_params is None:
+        return None
+    return {
+        "name": strategy,
+        **{f: float(getattr(strategy_params, f)) for f in strategy_params._fields},
+    }
+
+
+def _search_dict(tune_leaves, chosen: dict | None) -> dict | None:
+    """The leaves' grid search for the report (tuned names, chosen leaves, candidates)."""
+    if chosen is None:
+        return None
+    return {
+        "tuned": list(tune_leaves),
+        "chosen": chosen["leaves"],
+        "candidates": [
+            {"leaves": c["leaves"], "objective": c["objective"]} for c in chosen["candidates"]
+        ],
+    }
 
 
 def _leaf_arrays(leaves: dict) -> dict:
@@ -493,6 +597,3 @@ def save_gains(path, problem: Problem, result_dict: dict, robot_source: dict | N
 def load_gains(path) -> dict:
     """``core.gainsfile.load`` (the gains file's one validator; kept here for callers)."""
     return gainsfile.load(path)
-
-
-from .safety_report import safety_report  # noqa: E402  (the report lives in its own file)

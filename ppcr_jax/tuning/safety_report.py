@@ -114,9 +114,27 @@ def _fmt(x, spec=".3g"):
 
 
 def _markdown(out: dict, problem: Problem) -> str:
-    s, g, a, t = out["safety"], out["gains"], out["achieved"], out["targets"]
-    other_c = next(c for c in collision.CONTACTS if c != s["contact"])
+    """``safety.md`` from the report's JSON object ``out``: result, gains, the collision,
+    the speed table per region, the clamping columns and the figure."""
+    s = out["safety"]
     lines = [
+        *_md_gains(out, problem),
+        *_md_collision(s),
+        *_md_speed_table(out),
+        *(_md_strategy(s) if s["strategy"] else []),
+        f"![force vs time]({os.path.basename(out['figure'])})",
+        "",
+        "The ISO/TS 15066 values were compiled from secondary sources (see the data file's "
+        "SOURCES.md); verify them against the licensed standard before a safety case.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def _md_gains(out: dict, problem: Problem) -> list:
+    """The title, the verdict and the tuned gains with what they achieve."""
+    s, g, a, t = out["safety"], out["gains"], out["achieved"], out["targets"]
+    return [
         f"# Collision safety: {problem.robot.name}, {s['region_name'].lower()} ({s['contact']})",
         "",
         f"Result: **{'FEASIBLE' if out['feasible'] else 'INFEASIBLE'}**"
@@ -134,6 +152,13 @@ def _markdown(out: dict, problem: Problem) -> str:
         f"{t['f_ref_N']:g} N {a['K_reaction_N_per_m']:,.0f} N/m (target "
         f"{t['K_reaction_N_per_m']:,.0f}); nominal stiffness {out['K_nominal_N_per_m']:,.0f} N/m.",
         "",
+    ]
+
+
+def _md_collision(s: dict) -> list:
+    """The body model, the arm's effective mass, the collision at the speed and the
+    largest speed inside the limits (``s``: the report's ``safety`` object)."""
+    lines = [
         "## The collision",
         "",
         f"Body model (ISO/TS 15066 Annex A, `ppcr_jax/data/iso_ts_15066.json`): K = "
@@ -168,7 +193,15 @@ def _markdown(out: dict, problem: Problem) -> str:
             f"Largest speed inside the limits with these gains: {s['v_max_m_per_s']:.3g} m/s.",
             "",
         ]
-    lines += [
+    return lines
+
+
+def _md_speed_table(out: dict) -> list:
+    """The speed limits per body region: Annex A's rigid formula next to the simulated
+    limit speeds of the stiff impedance and the tuned gains, for both contacts."""
+    s = out["safety"]
+    other_c = next(c for c in collision.CONTACTS if c != s["contact"])
+    lines = [
         "## Speed limits per body region",
         "",
         f"Speeds for {s['contact']} contact, and the same two for {other_c} contact in the "
@@ -189,23 +222,9 @@ def _markdown(out: dict, problem: Problem) -> str:
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         + ("---|---|" if s["strategy"] else ""),
     ]
-    for r in out["speed_table"]:
-        other = next((r[c] for c in collision.CONTACTS if c in r), {})
-        lines.append(
-            f"| {r['region']} | {_fmt(r['F_T_N'], 'g')} | {r['F_qs_N']:g} | {r['K_N_per_m']:,.0f} "
-            f"| {r['m_H_kg']:g} | {r['m_R_kg']:.4g} | {r['mu_kg']:.3g} | "
-            f"{_fmt(r['v_rigid_m_per_s'])} | {_fmt(r['v_rigid_clamped_m_per_s'])} | "
-            f"{_fmt(r['v_impedance_m_per_s'])} | "
-            f"{_fmt(r['v_tuned_m_per_s'])} | {_fmt(other.get('v_impedance_m_per_s'))} | "
-            f"{_fmt(other.get('v_tuned_m_per_s'))} |"
-            + (
-                f" {_fmt(r.get('v_clamping_tuned_m_per_s'))} | "
-                f"{_fmt(r.get('v_clamping_strategy_m_per_s'))} |"
-                if s["strategy"]
-                else ""
-            )
-        )
-    lines += [
+    lines += [_md_speed_row(r, bool(s["strategy"])) for r in out["speed_table"]]
+    return [
+        *lines,
         "",
         f"0 means no speed >= {asafety.SPEED_MIN:g} m/s stays inside; "
         f"{asafety.SPEED_MAX:g} means every searched speed does. The rigid formula ignores "
@@ -215,22 +234,36 @@ def _markdown(out: dict, problem: Problem) -> str:
         "at any speed, so no speed keeps it inside F_qs.",
         "",
     ]
-    if s["strategy"]:
-        st = s["strategy"]
-        leaves = ", ".join(f"{k} = {_fmt(st.get(k), 'g')}" for k in ("t_p", "t_s", "d_r", "t_r"))
-        lines += [
-            f"The clamping columns: the {s['contact']} body on a path that goes on "
-            f"{_fmt(s.get('through_m') or 0.2, 'g')} m past first contact (scenario "
-            "`clamping`, released 1 s after the path's end), with the paper's law and with "
-            f"Remark 5's post-impact strategy `{st['name']}` ({leaves} [s, m]; t_n = "
-            f"{_fmt(st.get('t_n'), 'g')}); 0 means no speed >= 0.05 m/s stays inside.",
-            "",
-        ]
-    lines += [
-        f"![force vs time]({os.path.basename(out['figure'])})",
-        "",
-        "The ISO/TS 15066 values were compiled from secondary sources (see the data file's "
-        "SOURCES.md); verify them against the licensed standard before a safety case.",
+
+
+def _md_speed_row(r: dict, strategy: bool) -> str:
+    """One region's row of the speed table (``r``: a ``speed_table`` row)."""
+    other = next((r[c] for c in collision.CONTACTS if c in r), {})
+    return (
+        f"| {r['region']} | {_fmt(r['F_T_N'], 'g')} | {r['F_qs_N']:g} | {r['K_N_per_m']:,.0f} "
+        f"| {r['m_H_kg']:g} | {r['m_R_kg']:.4g} | {r['mu_kg']:.3g} | "
+        f"{_fmt(r['v_rigid_m_per_s'])} | {_fmt(r['v_rigid_clamped_m_per_s'])} | "
+        f"{_fmt(r['v_impedance_m_per_s'])} | "
+        f"{_fmt(r['v_tuned_m_per_s'])} | {_fmt(other.get('v_impedance_m_per_s'))} | "
+        f"{_fmt(other.get('v_tuned_m_per_s'))} |"
+        + (
+            f" {_fmt(r.get('v_clamping_tuned_m_per_s'))} | "
+            f"{_fmt(r.get('v_clamping_strategy_m_per_s'))} |"
+            if strategy
+            else ""
+        )
+    )
+
+
+def _md_strategy(s: dict) -> list:
+    """What the clamping columns are: the path through the body and the strategy."""
+    st = s["strategy"]
+    leaves = ", ".join(f"{k} = {_fmt(st.get(k), 'g')}" for k in ("t_p", "t_s", "d_r", "t_r"))
+    return [
+        f"The clamping columns: the {s['contact']} body on a path that goes on "
+        f"{_fmt(s.get('through_m') or 0.2, 'g')} m past first contact (scenario "
+        "`clamping`, released 1 s after the path's end), with the paper's law and with "
+        f"Remark 5's post-impact strategy `{st['name']}` ({leaves} [s, m]; t_n = "
+        f"{_fmt(st.get('t_n'), 'g')}); 0 means no speed >= 0.05 m/s stays inside.",
         "",
     ]
-    return "\n".join(lines)
