@@ -15,6 +15,7 @@ Units: N, m, s, N/m.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -265,53 +266,86 @@ def robustness(
     )[0]
 
 
-def robustness_many(
-    su: Setup,
-    params_seq,
-    plants: plant_core.Plant,
-    *,
-    forces=None,
-    axis: str | None = None,
-    f_ref: float = 40.0,
-    duration: float | None = None,
-    tol: float = 0.1,
-    max_delay: int = 0,
-    targets: Targets | None = None,
-    engine: str = "auto",
-    progress=None,
-) -> list[RobustnessResult]:
-    """``robustness`` of G gain sets on the same N plants, as one batch of G × N × forces:
-    the tuners' batch of gains × plants (one compiled program for the grid, one for each
-    bisection width, whatever the gains).
+class _Rows:
+    """The batch's R = G·N rows (gain set g, plant n at row g·N + n) and their rollouts.
 
-    Args:
-      params_seq: a sequence of G unbatched ``Params`` that differ only in their leaves
-        (gains, K_v, ...); their ``plant`` is ignored. The rest as ``robustness``.
-    Returns:
-      a list of G ``RobustnessResult``, one per gain set, each over all N plants.
-    """
-    params_seq = list(params_seq)
-    if not params_seq:
-        raise ValueError("params_seq must hold at least one Params")
-    rb = su.robot
-    axis = axis or rb.stiffness.axis
-    if axis not in AXES:
-        raise ValueError(f"axis must be one of x, y, z, got {axis!r}")
-    if su.mode_axes not in MODE_AXES:
-        raise ValueError(f"mode_axes must be one of {MODE_AXES}, got {su.mode_axes!r}")
+    ``run`` rolls out (n, b) forces of n rows (default: all R) in one ``rollout_batch``
+    call; ``rollouts`` counts them (padding included, ``robustness_many`` takes the grid's
+    padding off)."""
+
+    def __init__(self, su: Setup, params_seq, P: plant_core.Plant, cfg: Config, axis: str):
+        self.su, self.cfg = su, cfg
+        self.P = P
+        self.N = int(np.shape(P.payload_mass)[0])
+        self.G = len(params_seq)
+        self.R = self.G * self.N
+        self.dtype = jnp.asarray(params_seq[0].kv).dtype
+        direction = np.asarray(AXES[axis])
+        bases = [
+            replace(p._replace(plant=None), **{"impact.direction": direction}) for p in params_seq
+        ]
+        self.base = jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v) for v in x]), *bases)
+        self.rollouts = 0
+        self._batches = {}  # b -> the Params of all R rows, b forces each
+
+    def gather(self, rows):
+        """The batch's ``Params`` of ``rows`` (n,) (gain set and plant per row)."""
+        N = self.N
+        bt = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows // N]), self.base)
+        plant = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows % N], self.dtype), self.P)
+        return bt._replace(plant=plant)
+
+    def run(self, F, rows=None):
+        """Roll out the (n, b) forces [N] of ``rows`` (default: all R); (summary, plant
+        summary) with leaves (n, b, ...)."""
+        n, b = F.shape
+        R = self.R
+        if rows is None:
+            if b not in self._batches:
+                self._batches[b] = self.gather(np.repeat(np.arange(R), b))
+            pb, size = self._batches[b], R
+        else:
+            size = _bucket(n, R)
+            pad = np.concatenate([rows, np.full(size - n, rows[0])])
+            F = np.concatenate([F, np.broadcast_to(F[:1], (size - n, b))])
+            pb = self.gather(np.repeat(pad, b))
+        p = replace(pb, **{"impact.amplitude": jnp.asarray(np.ravel(F), self.dtype)})
+        out = rollout_batch(self.su.m, p, self.cfg)
+        self.rollouts += size * b
+        return jax.tree_util.tree_map(
+            lambda x: np.asarray(x).reshape((size, b) + np.shape(x)[1:])[:n],
+            (out.summary, out.plant),
+        )
+
+    def mode_xi(self, s):
+        """The max |ξ| that decides the mode: on the axis, or over all axes (``mode_axes``)."""
+        return s.max_abs_xi if self.su.mode_axes == "axis" else s.max_abs_xi_all
+
+
+class _Brackets(NamedTuple):
+    """Per row (R,): the threshold's bracket [lo, hi] [N] (hi = inf: every force nominal;
+    0, 0: no nominal mode) and whether the row diverged; refined in place."""
+
+    lo: np.ndarray
+    hi: np.ndarray
+    diverged: np.ndarray
+    no_nominal: np.ndarray
+
+
+def _force_grid(rb, forces, f_ref: float):
+    """The test's increasing forces [N] with F_ref on them, and F_ref's index."""
     from ..core.checks import parse_range
 
     grid = parse_range(rb.stiffness.forces, "forces") if forces is None else forces
     grid = np.unique(np.append(np.asarray(grid, float), float(f_ref)))
     if np.any(grid <= 0):
         raise ValueError(f"forces must be > 0 N, got {grid[grid <= 0]}")
-    n_f = grid.size
-    j_ref = int(np.flatnonzero(grid == float(f_ref))[0])
-    P = jax.tree_util.tree_map(np.asarray, plants)
-    N = int(np.shape(P.payload_mass)[0])
-    G = len(params_seq)
-    R = G * N  # rows: (gain set g, plant n) at row g·N + n
-    plant_core.validate(P, int(su.m.nv), max_delay, su.dt)
+    return grid, int(np.flatnonzero(grid == float(f_ref))[0])
+
+
+def _config(su: Setup, params_seq, duration, max_delay: int, engine: str):
+    """The rollouts' summary ``Config`` and their duration [s]: to the pulse's end +
+    ``HORIZON_AFTER_PULSE_S`` (or ``duration``), for the plants' largest delay."""
     t_off = max(float(np.max(np.asarray(p.impact.t_off))) for p in params_seq)
     duration = float(duration or min(su.duration, t_off + HORIZON_AFTER_PULSE_S))
     if not duration > t_off:
@@ -319,60 +353,33 @@ def robustness_many(
     cfg = Config(
         n_steps=int(round(duration / su.dt)),
         record="summary",
-        site=rb.site,
+        site=su.robot.site,
         feedforward=su.feedforward,
         max_delay=int(max_delay),
         engine=engine,
     )
-    dtype = jnp.asarray(params_seq[0].kv).dtype
-    direction = np.asarray(AXES[axis])
-    bases = [replace(p._replace(plant=None), **{"impact.direction": direction}) for p in params_seq]
-    base = jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v) for v in x]), *bases)
-    counter = {"rollouts": 0}
-    batches = {}
+    return cfg, duration
 
-    def gather(rows):  # row indices (n,) -> the batch's Params (plant per row)
-        bt = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows // N]), base)
-        plant = jax.tree_util.tree_map(lambda x: jnp.asarray(x[rows % N], dtype), P)
-        return bt._replace(plant=plant)
 
-    def run(F, rows=None):  # (n, b) forces of ``rows`` (default: all R) -> leaves (n, b)
-        n, b = F.shape
-        if rows is None:
-            if b not in batches:
-                batches[b] = gather(np.repeat(np.arange(R), b))
-            pb, size = batches[b], R
-        else:
-            size = _bucket(n, R)
-            pad = np.concatenate([rows, np.full(size - n, rows[0])])
-            F = np.concatenate([F, np.broadcast_to(F[:1], (size - n, b))])
-            pb = gather(np.repeat(pad, b))
-        p = replace(pb, **{"impact.amplitude": jnp.asarray(np.ravel(F), dtype)})
-        out = rollout_batch(su.m, p, cfg)
-        counter["rollouts"] += size * b
-        return jax.tree_util.tree_map(
-            lambda x: np.asarray(x).reshape((size, b) + np.shape(x)[1:])[:n],
-            (out.summary, out.plant),
-        )
-
-    def mode_xi(s):
-        return s.max_abs_xi if su.mode_axes == "axis" else s.max_abs_xi_all
-
-    say = progress or (lambda msg: None)
-    who = f"{G} gain sets x {N} plants" if G > 1 else f"{N} plants"
-    say(f"{who} x {n_f} forces = {R * n_f} rollouts of {duration:g} s")
-    # Every batch is b forces wide: the grid runs in chunks of b columns (its last chunk
-    # padded with its last force), so the grid and the bisection rounds share one compiled
-    # program (a 7-DOF float64 compile is ~20 s cold on 2 cores) instead of one per width.
-    b = min(BISECT_PER_PLANT, n_f)
+def _run_grid(rows: _Rows, grid, b: int):
+    """Every row on the whole grid, in chunks of ``b`` forces (the last padded with the
+    largest force), so the grid and the bisection share one compiled program (a 7-DOF
+    float64 compile is ~20 s cold on 2 cores); (summary, plant summary) of (R, n_f)."""
+    n_f = grid.size
     n_chunks = -(-n_f // b)
     padded = np.append(grid, np.full(n_chunks * b - n_f, grid[-1]))
-    chunks = [run(np.broadcast_to(padded[j * b : (j + 1) * b], (R, b))) for j in range(n_chunks)]
-    counter["rollouts"] -= R * (n_chunks * b - n_f)  # the padding is not a rollout of the test
+    R = rows.R
+    cols = [padded[j * b : (j + 1) * b] for j in range(n_chunks)]
+    chunks = [rows.run(np.broadcast_to(c, (R, b))) for c in cols]
+    rows.rollouts -= R * (n_chunks * b - n_f)  # the padding is not a rollout of the test
+    return jax.tree_util.tree_map(lambda *x: np.concatenate(x, axis=1)[:, :n_f], *chunks)
 
-    s, ps = jax.tree_util.tree_map(lambda *x: np.concatenate(x, axis=1)[:, :n_f], *chunks)
-    xi = mode_xi(s)
-    diverged = s.diverged.any(axis=1)
+
+def _grid_brackets(rows: _Rows, grid, s, ps) -> _Brackets:
+    """Each row's bracket on the grid (``metrics.threshold_from_grid``); a row out of its
+    funnel before the pulse has no nominal mode: [0, 0]."""
+    xi = rows.mode_xi(s)
+    R = rows.R
     no_nominal = (ps.max_abs_xi_before >= 1.0).any(axis=1)
     lo = np.zeros(R)
     hi = np.full(R, np.inf)
@@ -380,37 +387,58 @@ def robustness_many(
         lo[i], hi[i] = metrics.threshold_from_grid(grid, xi[i])
     lo[no_nominal] = 0.0
     hi[no_nominal] = 0.0
-    # Batched bisection of every open bracket at once (the same batch of R × b).
+    return _Brackets(lo, hi, s.diverged.any(axis=1), no_nominal)
+
+
+def _bisection_forces(br: _Brackets, active, grid, b: int, R: int):
+    """The rows of a bisection round (n,), their (n, b) forces [N] — b equally spaced
+    inside each open bracket, lo + (hi − lo)·(i/(b + 1)) — and whether they are a subset:
+    from ``BUCKET_MIN_ROWS`` rows on only the open ones (``_Rows.run`` pads them to a
+    bucket size), else all R (one program; the closed rows rerun the grid's first forces).
+    ``metrics.bisect_threshold`` rounds the same points as ((hi − lo)·i)/(b + 1), an ulp
+    apart: this order is kept so that the recorded thresholds stay bit for bit."""
     k = np.arange(1, b + 1) / (b + 1)
+    lo, hi = br.lo, br.hi
+    if R >= BUCKET_MIN_ROWS:
+        act = np.flatnonzero(active)
+        return act, lo[act, None] + (hi - lo)[act, None] * k, True
+    width = np.where(active, hi - lo, 0.0)
+    F = np.where(active[:, None], lo[:, None] + width[:, None] * k, grid[:b])
+    return np.arange(R), F, False
+
+
+def _narrow(br: _Brackets, active, act, F, xi, div) -> None:
+    """Intersect each open row's bracket with the bracket of the threshold on its own b
+    forces (``metrics.threshold_from_grid``: its nominal–reaction step, its largest force
+    when all stay nominal); a row that diverged on any of them is marked."""
+    for j_, i in enumerate(act):
+        if not active[i]:
+            continue
+        br.diverged[i] |= div[j_]
+        lo_f, hi_f = metrics.threshold_from_grid(F[j_], xi[j_])
+        br.lo[i] = max(br.lo[i], lo_f)  # lo_f = 0 when the first force reacts: lo stays
+        br.hi[i] = min(br.hi[i], hi_f)  # hi_f = inf when none reacts: hi stays
+
+
+def _bisect(rows: _Rows, br: _Brackets, grid, b: int, tol: float, say) -> None:
+    """Refine every open bracket to ≤ ``tol`` [N] at once: ``metrics.bisect_threshold``'s
+    rounds (b forces inside the bracket, until hi − lo ≤ tol) for all rows in one batch."""
     rounds = 0
     while True:
-        active = np.isfinite(hi) & (hi - lo > tol) & ~diverged
+        active = np.isfinite(br.hi) & (br.hi - br.lo > tol) & ~br.diverged
         if not active.any():
-            break
+            return
         rounds += 1
         say(f"bisection round {rounds}: {int(active.sum())} brackets wider than {tol:g} N")
-        if R >= BUCKET_MIN_ROWS:  # only the open brackets (padded to a bucket size)
-            act = np.flatnonzero(active)
-            F = lo[act, None] + (hi - lo)[act, None] * k
-            sb, _ = run(F, act)
-        else:  # every row (one program); the closed ones rerun the grid's first forces
-            act = np.arange(R)
-            width = np.where(active, hi - lo, 0.0)
-            F = np.where(active[:, None], lo[:, None] + width[:, None] * k, grid[:b])
-            sb, _ = run(F)
-        react = mode_xi(sb) >= 1.0
-        div = sb.diverged.any(axis=1)
-        for j_, i in enumerate(act):
-            if not active[i]:
-                continue
-            diverged[i] |= div[j_]
-            r = react[j_]
-            if r.any():
-                j = int(np.argmax(r))
-                hi[i] = F[j_, j]
-                lo[i] = F[j_, j - 1] if j > 0 else lo[i]
-            else:
-                lo[i] = F[j_, -1]
+        act, F, subset = _bisection_forces(br, active, grid, b, rows.R)
+        sb, _ = rows.run(F, act if subset else None)
+        _narrow(br, active, act, F, rows.mode_xi(sb), sb.diverged.any(axis=1))
+
+
+def _results(rows: _Rows, params_seq, grid, j_ref, f_ref, axis, s, ps, br, max_delay, targets):
+    """One ``RobustnessResult`` per gain set, over its N rows."""
+    su, N, G = rows.su, rows.N, rows.G
+    rb = su.robot
     e_ref = s.max_abs_e[:, j_ref]
     K_ref = np.where(e_ref > 0, f_ref / np.where(e_ref > 0, e_ref, 1.0), np.inf)
     out = []
@@ -430,19 +458,67 @@ def robustness_many(
                 forces=grid,
                 gains={f: np.asarray(getattr(gn, f)).tolist() for f in gn._fields},
                 kv=np.asarray(params.kv).tolist(),
-                plants=P,
-                threshold_N=lo[sl],
-                threshold_open=~np.isfinite(hi[sl]),
+                plants=rows.P,
+                threshold_N=br.lo[sl],
+                threshold_open=~np.isfinite(br.hi[sl]),
                 K_ref_N_per_m=K_ref[sl],
                 reaction_at_ref=s.max_abs_xi[sl, j_ref] >= 1.0,
                 tracking_m=ps.max_abs_e_settled[sl, 0],
                 saturation_time_s=ps.saturation_time[sl].max(axis=1),
                 over_speed=ps.over_speed[sl].any(axis=1),
-                diverged=diverged[sl],
-                no_nominal_mode=no_nominal[sl],
-                n_rollouts=counter["rollouts"] // G,
+                diverged=br.diverged[sl],
+                no_nominal_mode=br.no_nominal[sl],
+                n_rollouts=rows.rollouts // G,
                 targets=targets,
                 loop_limits=limits[key],
             )
         )
     return out
+
+
+def robustness_many(
+    su: Setup,
+    params_seq,
+    plants: plant_core.Plant,
+    *,
+    forces=None,
+    axis: str | None = None,
+    f_ref: float = 40.0,
+    duration: float | None = None,
+    tol: float = 0.1,
+    max_delay: int = 0,
+    targets: Targets | None = None,
+    engine: str = "auto",
+    progress=None,
+) -> list[RobustnessResult]:
+    """``robustness`` of G gain sets on the same N plants, as one batch of G × N × forces:
+    the tuners' batch of gains × plants (one compiled program for the grid and every
+    bisection round, whatever the gains).
+
+    Args:
+      params_seq: a sequence of G unbatched ``Params`` that differ only in their leaves
+        (gains, K_v, ...); their ``plant`` is ignored. The rest as ``robustness``.
+    Returns:
+      a list of G ``RobustnessResult``, one per gain set, each over all N plants.
+    """
+    params_seq = list(params_seq)
+    if not params_seq:
+        raise ValueError("params_seq must hold at least one Params")
+    axis = axis or su.robot.stiffness.axis
+    if axis not in AXES:
+        raise ValueError(f"axis must be one of x, y, z, got {axis!r}")
+    if su.mode_axes not in MODE_AXES:
+        raise ValueError(f"mode_axes must be one of {MODE_AXES}, got {su.mode_axes!r}")
+    grid, j_ref = _force_grid(su.robot, forces, f_ref)
+    P = jax.tree_util.tree_map(np.asarray, plants)
+    plant_core.validate(P, int(su.m.nv), max_delay, su.dt)
+    cfg, duration = _config(su, params_seq, duration, max_delay, engine)
+    rows = _Rows(su, params_seq, P, cfg, axis)
+    say = progress or (lambda msg: None)
+    who = f"{rows.G} gain sets x {rows.N} plants" if rows.G > 1 else f"{rows.N} plants"
+    say(f"{who} x {grid.size} forces = {rows.R * grid.size} rollouts of {duration:g} s")
+    b = min(BISECT_PER_PLANT, grid.size)  # every batch is b forces wide: one program
+    s, ps = _run_grid(rows, grid, b)
+    br = _grid_brackets(rows, grid, s, ps)
+    _bisect(rows, br, grid, b, tol, say)
+    return _results(rows, params_seq, grid, j_ref, f_ref, axis, s, ps, br, max_delay, targets)
