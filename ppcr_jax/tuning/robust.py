@@ -2,12 +2,9 @@
 plants (``core.plantspec``), not for the nominal one.
 
 Why the nominal targets move: the law's model is the nominal robot, so the plant's model
-error (an unknown payload's weight, link-mass errors, friction) is a joint disturbance
-τ_d — the same channel as an impact (``DESIGN.md`` §9). Theorem 1 then needs
-Δ = F·δ(K_v) + Δ_model < h_M·k with Δ_model = max_t |nᵀ J K_v⁻¹ τ_d| (the static
-model, worst sign per joint), i.e. the model error takes Δ_model/δ newtons of the
-threshold (``model_error``). The sampled-loop limits are those of the spec's largest
-delay (``problem.delay_limits``).
+error is a joint disturbance τ_d that takes Δ_model/δ newtons of Theorem 1's threshold
+(``robust_model.model_error``, re-exported here). The sampled-loop limits are those of
+the spec's largest delay (``problem.delay_limits``).
 
 The tuner (``tune_robust``) is an outer loop around the nominal tuners (``grad`` or
 ``grid``, unchanged): round 0 asks the nominal plant for F_t + Δ_model/δ (Theorem 1 with
@@ -32,6 +29,10 @@ that ≥ q of the tuning plants meet with a margin (``PAIR_MARGIN_*``); those ga
 validated on the fresh plants against that pair, and the binding constraint of the
 requested pair is named.
 
+``tune_robust`` is that list of stages: ``_check_args``, ``_prepare`` (the K_v pattern,
+the tuning plants), ``_rounds`` (``_round_record``, ``_next_goals``), ``_search``,
+``_binding`` and ``_closest`` when the quantile is missed, ``_validate``.
+
 Units: N, m, s, N/m.
 """
 
@@ -39,20 +40,19 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from typing import NamedTuple
 
-import mujoco
 import numpy as np
 
 from .. import analysis, robots
 from ..analysis.robustness import Targets
-from ..core.theorem1 import inner_loop_ratio
-from . import robust_search
+from . import robust_model, robust_search
 from .frontend import tune
 from .problem import Problem, retarget
+from .robust_model import model_error
 
 __all__ = ["RobustResult", "closest_feasible", "model_error", "tune_robust"]
 
-GRAVITY = 9.81  # [m/s²] (the models' own |g|; the bound needs no more digits)
 MAX_ROUNDS = 10
 # The nominal threshold goal never goes below the target itself, nor above this share of
 # F_ref (the a-priori reaction-mode constraint of ``problem``).
@@ -70,79 +70,6 @@ PAIR_MARGIN_STIFFNESS_REL = 0.02
 PAIR_MIN_THRESHOLD_N = 2.0
 # Candidate stiffness targets: K_t · 2^x for x in [-1, 1] (a 0.5 % grid).
 PAIR_K_GRID = np.exp2(np.linspace(-1.0, 1.0, 277))
-
-
-def model_error(problem: Problem, bounds: dict, kv_vec=None) -> dict:
-    """The worst joint disturbance the spec's model error adds along the nominal path, and
-    what it costs in Theorem 1.
-
-    Args:
-      problem: a ``Problem`` (its path over the pulse window, ``path_q``).
-      bounds: ``PlantSpec.bounds()`` (payload, payload_com radius, link_mass scale,
-        coulomb, viscous).
-      kv_vec: K_v (nv,) [N·m·s/rad] (default: the problem's default kv·pattern).
-    Returns a dict: tau_d_max_Nm (nv,) the worst |τ_d,j| over the path [N·m] — payload
-    weight at the worst com in the ball (the 6 axis points and the centre), link-mass
-    errors on each body's own weight, Coulomb + viscous friction at the path's joint
-    speeds; delta_model_m_per_s Δ_model on the impact axis n; delta_model_axes_m_per_s on
-    x, y, z; delta_per_N_m_per_s δ (static, the pulse's peak); threshold_share_N: what the
-    nominal threshold goal must add to F_t so that k covers both — F·δ ≥ F_t·δ + Δ_n and
-    F·δ ≥ max_i Δ_i (an unforced axis must keep its funnel under the model error alone).
-    """
-    rb = problem.robot
-    mjm = rb.load()
-    d = mujoco.MjData(mjm)
-    sid = mujoco.mj_name2id(mjm, mujoco.mjtObj.mjOBJ_SITE, rb.site)
-    bid = int(mjm.site_bodyid[sid])
-    nv = mjm.nv
-    qs = np.asarray(problem.path_q)
-    jtn = np.asarray(problem.spec.jtn)
-    kv_vec = (
-        float(problem.robot.kv) * np.asarray(problem.spec.kv_pattern)
-        if kv_vec is None
-        else np.asarray(kv_vec, float)
-    )
-    mp = float(bounds.get("payload", (0.0, 0.0))[1])
-    r = float(bounds.get("payload_com", (0.0, 0.0))[1])
-    f_link = float(bounds.get("link_mass", (1.0, 1.0))[1]) - 1.0
-    coul = float(bounds.get("coulomb", (0.0, 0.0))[1])
-    visc = float(bounds.get("viscous", (0.0, 0.0))[1])
-    g = np.array([0.0, 0.0, -GRAVITY])
-    pts = [np.zeros(3)] + [s * r * e for e in np.eye(3) for s in (1.0, -1.0)]
-    qdot = np.gradient(qs, problem.dt, axis=0) if len(qs) > 1 else np.zeros_like(qs)
-    jacp = np.zeros((3, nv))
-    tau = np.zeros((len(qs), nv))
-    Js = np.zeros((len(qs), 3, nv))
-    for t, q in enumerate(qs):
-        d.qpos[:] = q
-        mujoco.mj_forward(mjm, d)
-        mujoco.mj_jacSite(mjm, d, Js[t], None, sid)
-        worst = np.zeros(nv)
-        for c in pts:
-            x = d.site_xpos[sid] + d.site_xmat[sid].reshape(3, 3) @ c
-            mujoco.mj_jac(mjm, d, jacp, None, x, bid)
-            worst = np.maximum(worst, np.abs(jacp.T @ (mp * g)))
-        links = np.zeros(nv)
-        for b in range(1, mjm.nbody):
-            mujoco.mj_jac(mjm, d, jacp, None, d.xipos[b], b)
-            links += np.abs(jacp.T @ (mjm.body_mass[b] * g))
-        tau[t] = worst + f_link * links + coul + visc * np.abs(qdot[t])
-    pulse = np.asarray(problem.spec.pulse)
-    # Δ_model on the impact axis n and on each task axis e_i (Theorem 1 holds per axis:
-    # with the "any" mode reading an axis without force must keep its funnel too).
-    delta_m = float(np.max(np.sum(np.abs(jtn) * tau / kv_vec, axis=1)))
-    delta_axes = np.max(np.sum(np.abs(Js) * tau[:, None, :] / kv_vec, axis=2), axis=0)
-    delta_u = float(np.max(pulse * np.sum(jtn**2 / kv_vec, axis=1)))
-    # Nominal threshold goal: F·δ ≥ max(F_t·δ + Δ_n, max_i Δ_i) (the k Theorem 1 needs)
-    share = max(delta_m, float(np.max(delta_axes)) - problem.threshold_N * delta_u) / delta_u
-    return {
-        "tau_d_max_Nm": tau.max(axis=0).tolist(),
-        "delta_model_m_per_s": delta_m,
-        "delta_model_axes_m_per_s": delta_axes.tolist(),
-        "delta_per_N_m_per_s": delta_u,
-        "threshold_share_N": max(share, 0.0),
-        "kv": kv_vec.tolist(),
-    }
 
 
 @dataclasses.dataclass
@@ -211,8 +138,73 @@ class RobustResult:
         }
 
 
-def _evaluate(su, problem, gains, plants, spec, targets, forces, progress):
-    return robust_search.evaluate(su, problem, [gains], plants, spec, targets, forces, progress)[0]
+class _Candidate(NamedTuple):
+    """A gain set measured on the tuning plants: where it comes from ("round i" or "search
+    candidate j"), its gains, its ``RobustnessResult``, its nominal ``TuneResult`` (rounds
+    only; a search candidate's is made when it is chosen, ``robust_search.nominal_at``)."""
+
+    source: str
+    gains: dict
+    rob: object
+    nominal: object = None
+
+
+@dataclasses.dataclass
+class _Best:
+    """The gains chosen so far: the fraction of tuning plants meeting the pair, their
+    nominal ``TuneResult`` and ``RobustnessResult``, and their candidate's source."""
+
+    frac: float
+    res: object
+    rob: object
+    source: str
+
+
+class _Goals(NamedTuple):
+    """A round's nominal goals: threshold F [N], stiffness K [N/m], and the bracket
+    [lo, hi] [N] the threshold goal is bisected in."""
+
+    F: float
+    K: float
+    lo: float
+    hi: float
+
+
+@dataclasses.dataclass
+class _Run:
+    """What the stages of ``tune_robust`` share: the tuner's model ``m``, the (shaped)
+    problem, the spec and the analysis ``Setup``, the tuning plants and the sampling
+    defaults, the requested targets (F_t [N], K_t [N/m]), the quantile and the fraction it
+    needs, the goal's cap 0.9·F_ref [N], the robustness grid's forces, the status line."""
+
+    m: object
+    problem: Problem
+    spec: object
+    su: object
+    nv: int
+    defaults: dict
+    plants: object
+    targets: Targets
+    quantile: float | None
+    need: float
+    F_cap: float
+    forces: object
+    say: object
+
+    @property
+    def F_t(self) -> float:
+        return self.problem.threshold_N
+
+    @property
+    def K_t(self) -> float:
+        return self.problem.stiffness_N_per_m
+
+    def evaluate(self, gains, plants, targets):
+        """``robust_search.evaluate`` of one gain set on ``plants``."""
+        p = self.problem
+        return robust_search.evaluate(
+            self.su, p, [gains], plants, self.spec, targets, self.forces, self.say
+        )[0]
 
 
 def _quantile_threshold(res, quantile):
@@ -252,13 +244,58 @@ def tune_robust(
       rounds: at most this many nominal tunes; forces: the robustness grid [N].
       progress: callable(str) for status lines; tune_kwargs: to the nominal tuner.
       shape_kv: let the K_v pattern move per joint where the spec's model error asks for
-        it (``_shaped``); the result's ``kv_pattern`` is the pattern the gains' kv scales.
+        it (``robust_model.shaped``); the result's ``kv_pattern`` is the pattern the
+        gains' kv scales.
       search: when the rounds miss the quantile, also evaluate a grid of ``search``
         levels per tuned gain over their whole feasible box on the tuning plants, in one
         gains × plants batch (``robust_search``; 0: no search). Its best candidate
         replaces the rounds' gains if more plants meet the pair, and every candidate
         enters ``closest_feasible``.
     """
+    _check_args(problem, spec, quantile, samples, search)
+    t0 = time.perf_counter()
+    run = _prepare(m, problem, spec, quantile, samples, seed, forces, progress, shape_kv)
+    history, cands, best = _rounds(run, rounds, method, tune_kwargs)
+    searched = _search(run, cands, best, search) if best.frac < run.need and search else None
+    binding = closest = None
+    targets = run.targets
+    if best.frac < run.need:
+        binding = _binding(history, best.res, run.F_cap, best.rob, run.targets, quantile)
+        closest, targets = _closest(run, cands, best)
+    val, binding = _validate(run, best, targets, validate, seed + 1, closest, binding)
+    problem = run.problem
+    requested = {"threshold_N": run.F_t, "stiffness_N_per_m": run.K_t, "f_ref_N": problem.f_ref_N}
+    chosen = dict(requested)
+    if closest is not None:
+        chosen.update(threshold_N=targets.threshold_N, stiffness_N_per_m=targets.stiffness_N_per_m)
+    res = best.res
+    kv_vec = float(res.gains["kv"]) * np.asarray(problem.robot.kv_pattern, float)
+    return RobustResult(
+        gains=res.gains,
+        targets=chosen,
+        requested=requested,
+        closest=closest,
+        quantile=quantile,
+        nominal=res,
+        rounds=history,
+        model_error=model_error(problem, spec.bounds(), kv_vec),
+        tuning=best.rob,
+        validation=val,
+        feasible=binding is None,
+        binding_constraint=binding,
+        max_delay=problem.max_delay,
+        inner_loop_limit=problem.inner_loop_limit,
+        seconds=time.perf_counter() - t0,
+        kv_pattern=list(problem.robot.kv_pattern),
+        problem=problem,
+        source=best.source,
+        search=searched,
+    )
+
+
+def _check_args(problem: Problem, spec, quantile, samples, search) -> None:
+    """ValueError for a quantile outside (0, 1], samples < 1, a spec whose delay exceeds
+    the problem's limits, or search levels ``robust_search`` refuses (before any rollout)."""
     if quantile is not None and not 0.0 < quantile <= 1.0:
         raise ValueError(f"--quantile must be in (0, 1], got {quantile}")
     if not isinstance(samples, int) or samples < 1:
@@ -270,256 +307,230 @@ def tune_robust(
         )
     if search:
         robust_search.check_levels(search, len(problem.tune))
+
+
+def _prepare(m, problem, spec, quantile, samples, seed, forces, progress, shape_kv) -> _Run:
+    """The shaped K_v pattern (``robust_model.shaped``), the analysis setup and the tuning
+    plants."""
     say = progress or (lambda msg: None)
-    t0 = time.perf_counter()
     if shape_kv:
-        problem = _shaped(problem, spec, say)
+        problem = robust_model.shaped(problem, spec, say)
     rb = problem.robot
     su = analysis.setup(rb, problem.scenario, problem.dt)
     lim = robots.limits(rb)
     defaults = {"tau_max": lim.tau_max, "tau_rate": lim.tau_rate, "speed_limit": lim.speed_limit}
     nv = int(su.m.nv)
-    plants = spec.sample(samples, nv=nv, seed=seed, defaults=defaults)
-    targets = Targets(problem.threshold_N, problem.stiffness_N_per_m)
-    need = 1.0 if quantile is None else quantile
-    F_t, K_t = problem.threshold_N, problem.stiffness_N_per_m
-    err0 = model_error(problem, spec.bounds())
-    F_cap = F_REF_SHARE * problem.f_ref_N
-    F_goal = min(F_t + err0["threshold_share_N"], F_cap)
-    K_goal = K_t
-    lo_goal, hi_goal = F_t, F_cap  # bracket of the nominal threshold goal
-    history = []
-    trials = []  # (TuneResult, RobustnessResult) per round: the candidates of closest_feasible
-    best = None
-    res = rob = None
-    for r in range(rounds):
-        say(f"round {r}: nominal goals {F_goal:.2f} N, {K_goal:.0f} N/m")
-        prob = retarget(problem, K_goal, F_goal)
-        res = tune(m, prob, method, **tune_kwargs)
-        rob = _evaluate(su, problem, res.gains, plants, spec, targets, forces, say)
-        F_q = _quantile_threshold(rob, quantile)
-        ok = ~rob.diverged & rob.reaction_at_ref  # K is a reaction-mode figure
-        K_med = float(np.median(rob.K_ref_N_per_m[ok])) if ok.any() else float("nan")
-        frac = float(np.mean(rob.meets()))
-        rec = {
-            "round": r,
-            "nominal_goal_threshold_N": F_goal,
-            "nominal_goal_stiffness_N_per_m": K_goal,
-            "nominal_achieved": res.achieved,
-            "nominal_feasible": res.feasible,
-            "quantile_threshold_N": F_q,
-            "median_K_N_per_m": K_med,
-            "fraction_meeting": frac,
-            "gains": res.gains,
-        }
-        history.append(rec)
-        trials.append((res, rob))
-        say(
-            f"round {r}: plants' threshold q = {F_q:.2f} N, median K = {K_med:.0f} N/m, "
-            f"{100 * frac:.1f} % meet the targets"
-        )
-        if best is None or frac > best[0]:
-            best = (frac, res, rob)
-        if frac >= need:
-            break
-        # F*_q grows with the nominal goal but jumps where plants lose their nominal mode
-        # (threshold 0): bisection on the goal's bracket, not a secant step.
-        if F_q < F_t:
-            if F_goal >= F_cap * (1 - 1e-9):
-                break  # the goal is at its cap and the plants still fall short
-            lo_goal = max(lo_goal, F_goal)
-        else:
-            hi_goal = min(hi_goal, F_goal)
-        F_new = 0.5 * (lo_goal + hi_goal)
-        ratio = K_t / K_med if np.isfinite(K_med) and K_med > 0 else 1.0
-        K_new = K_goal * float(np.clip(ratio, 1.0 / K_STEP_MAX, K_STEP_MAX))
-        if hi_goal - lo_goal < GOAL_RESOLUTION_N and abs(K_new / K_goal - 1) < 0.005:
-            break  # the goals stopped moving: the loop has converged to what it can reach
-        F_goal, K_goal = F_new, K_new
-    frac, res, rob = best
-    source = f"round {next(i for i, (r_, _) in enumerate(trials) if r_ is res)}"
-    binding = closest = searched = None
-    requested = {"threshold_N": F_t, "stiffness_N_per_m": K_t, "f_ref_N": problem.f_ref_N}
-    chosen = dict(requested)
-    cand_robs = [r for _, r in trials]
-    cand_gains = [r_.gains for r_, _ in trials]
-    cand_source = [f"round {i}" for i in range(len(trials))]
-    if frac < need and search:
-        searched = {"levels": search, "stages": []}
-        center, step = None, robust_search.spacing(search)
-        for stage in range(1 + robust_search.REFINES):
-            gs, robs, fr = robust_search.search(
-                su, problem, plants, spec, targets, forces, search, say, center,
-                None if center is None else step,
-            )  # fmt: skip
-            bands = [robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N) for r in robs]
-            j = int(np.argmax(fr))
-            searched["stages"].append(
-                {
-                    "center": center,
-                    "step": None if center is None else step,
-                    "candidates": len(gs),
-                    "best_fraction_meeting": float(fr[j]),
-                    "narrowest_K_band_min": min(bands),
-                }
-            )
-            say(
-                f"search stage {stage}: the best of {len(gs)} candidates meets the pair on "
-                f"{100 * fr[j]:.1f} %; narrowest K window x{min(bands):.3f}"
-            )
-            if fr[j] > frac:
-                frac, rob, source = (
-                    float(fr[j]),
-                    robs[j],
-                    f"search candidate {len(cand_robs) - len(trials) + j}",
-                )
-                res = robust_search.nominal_at(m, problem, gs[j], F_t, K_t)
-            cand_robs += robs
-            cand_gains += gs
-            cand_source += [
-                f"search candidate {len(cand_source) - len(trials) + i}" for i in range(len(gs))
-            ]
-            searched.setdefault("fraction_meeting", []).extend(fr.tolist())
-            searched.setdefault("narrowest_K_band", []).extend(bands)
-            if frac >= need or closest_feasible(cand_robs, F_t, K_t, quantile) is not None:
-                break
-            # refine around the candidate whose K window is narrowest, at half the step: the
-            # window over plants with a threshold (≥ 2 N), then over all reacting plants
-            # (when no candidate keeps the quantile's plants in the nominal mode), then the
-            # fraction meeting the pair
-            key = [
-                (
-                    robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N),
-                    robust_search.narrowest_band(r, quantile),
-                    -float(np.mean(r.meets())),
-                )
-                for r in cand_robs
-            ]
-            center = cand_gains[min(range(len(key)), key=key.__getitem__)]
-            step = 0.5 * step
-        fr_all = np.asarray(searched["fraction_meeting"])
-        j = int(np.argmax(fr_all))
-        searched.update(
-            candidates=int(fr_all.size),
-            best_fraction_meeting=float(fr_all[j]),
-            best_gains=cand_gains[len(trials) + j],
-            narrowest_K_band_min=float(
-                min(
-                    robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N)
-                    for r in cand_robs
-                )
-            ),
-            # the same without the 2 N threshold floor (plants with no nominal mode count)
-            narrowest_K_band_min_any_threshold=float(
-                min(robust_search.narrowest_band(r, quantile) for r in cand_robs)
-            ),
-            narrowest_K_band_rounds=float(
-                min(
-                    robust_search.narrowest_band(r, quantile, PAIR_MIN_THRESHOLD_N)
-                    for _, r in trials
-                )
-            ),
-        )
-    if frac < need:
-        binding = _binding(history, res, F_cap, rob, targets, quantile)
-        closest = closest_feasible(cand_robs, F_t, K_t, quantile)
-        if closest is not None:
-            i = closest["round"]
-            closest["source"] = source = cand_source[i]
-            if i < len(trials):
-                res, rob = trials[i]
-            else:
-                rob = cand_robs[i]
-                res = robust_search.nominal_at(
-                    m, problem, cand_gains[i], closest["threshold_N"], closest["stiffness_N_per_m"]
-                )
-            targets = Targets(closest["threshold_N"], closest["stiffness_N_per_m"])
-            rob.targets = targets
-            chosen.update(
-                threshold_N=targets.threshold_N, stiffness_N_per_m=targets.stiffness_N_per_m
-            )
-            say(
-                f"closest feasible pair: {targets.threshold_N:.2f} N, "
-                f"{targets.stiffness_N_per_m:.0f} N/m ({source}'s gains, "
-                f"{100 * closest['fraction_tuning']:.1f} % of the tuning plants)"
-            )
-    val = None
-    if validate:
-        say(f"validation on {validate} fresh plants (seed {seed + 1})")
-        fresh = spec.sample(validate, nv=nv, seed=seed + 1, defaults=defaults)
-        val = _evaluate(su, problem, res.gains, fresh, spec, targets, forces, say)
-        vfrac = float(np.mean(val.meets()))
-        if closest is not None:
-            closest["fraction_validation"] = vfrac
-            closest["validated"] = vfrac >= need
-        elif vfrac < need and binding is None:
-            binding = "validation"
-    kv_vec = float(res.gains["kv"]) * np.asarray(problem.robot.kv_pattern, float)
-    return RobustResult(
-        gains=res.gains,
-        targets=chosen,
-        requested=requested,
-        closest=closest,
-        quantile=quantile,
-        nominal=res,
-        rounds=history,
-        model_error=model_error(problem, spec.bounds(), kv_vec),
-        tuning=rob,
-        validation=val,
-        feasible=binding is None,
-        binding_constraint=binding,
-        max_delay=problem.max_delay,
-        inner_loop_limit=problem.inner_loop_limit,
-        seconds=time.perf_counter() - t0,
-        kv_pattern=list(problem.robot.kv_pattern),
+    return _Run(
+        m=m,
         problem=problem,
-        source=source,
-        search=searched,
+        spec=spec,
+        su=su,
+        nv=nv,
+        defaults=defaults,
+        plants=spec.sample(samples, nv=nv, seed=seed, defaults=defaults),
+        targets=Targets(problem.threshold_N, problem.stiffness_N_per_m),
+        quantile=quantile,
+        need=1.0 if quantile is None else quantile,
+        F_cap=F_REF_SHARE * problem.f_ref_N,
+        forces=forces,
+        say=say,
     )
 
 
-def _shaped(problem: Problem, spec, say) -> Problem:
-    """``problem`` on a K_v pattern ∝ diag(M) (the path's mean over the pulse window) with
-    the old pattern's inner-loop ratio dt·λ_max(M⁻¹K_v), when that lowers the threshold
-    share of the spec's model error. A fixed pattern may starve a joint the model error
-    loads (the LWR4+'s paper pattern gives its wrist 0.25 and 0.025 N·m·s/rad); where the
-    inner loop already binds on that joint, nothing can be gained and the pattern stays.
-    The kv scale and its inner-loop box are then the tuner's, on the new pattern
-    (``make_problem`` again, same targets and limits)."""
+def _rounds(run: _Run, rounds: int, method: str, tune_kwargs) -> tuple:
+    """Nominal tunes whose goals move by what the tuning plants lose, until the quantile is
+    met or the goals stop moving; (history: a record per round, the rounds' candidates,
+    the best of them)."""
+    share = model_error(run.problem, run.spec.bounds())["threshold_share_N"]
+    goals = _Goals(min(run.F_t + share, run.F_cap), run.K_t, run.F_t, run.F_cap)
+    history, cands, best = [], [], None
+    for r in range(rounds):
+        run.say(f"round {r}: nominal goals {goals.F:.2f} N, {goals.K:.0f} N/m")
+        res = tune(run.m, retarget(run.problem, goals.K, goals.F), method, **tune_kwargs)
+        rob = run.evaluate(res.gains, run.plants, run.targets)
+        rec = _round_record(r, goals, res, rob, run.quantile)
+        history.append(rec)
+        cands.append(_Candidate(f"round {r}", res.gains, rob, res))
+        frac = rec["fraction_meeting"]
+        run.say(
+            f"round {r}: plants' threshold q = {rec['quantile_threshold_N']:.2f} N, median K = "
+            f"{rec['median_K_N_per_m']:.0f} N/m, {100 * frac:.1f} % meet the targets"
+        )
+        if best is None or frac > best.frac:
+            best = _Best(frac, res, rob, f"round {r}")
+        if frac >= run.need:
+            break
+        goals = _next_goals(run, goals, rec["quantile_threshold_N"], rec["median_K_N_per_m"])
+        if goals is None:
+            break
+    return history, cands, best
 
-    from .problem import make_problem
 
-    if "kv" not in problem.tune:
-        return problem  # the pattern's scale is fixed: moving the pattern would move K_v
-    P = np.asarray(problem.robot.kv_pattern, float)
-    Ms = np.linalg.inv(np.asarray(problem.spec.minv))
-    Mdiag = np.mean(np.diagonal(Ms, axis1=1, axis2=2), 0)
-    dt = problem.dt
-    r_old = inner_loop_ratio(P, Ms, dt)
-    new = Mdiag * (r_old / inner_loop_ratio(Mdiag, Ms, dt))  # same inner-loop ratio
-    kv = float(problem.robot.kv)
-    b = spec.bounds()
-    old_share = model_error(problem, b, kv * P)["threshold_share_N"]
-    new_share = model_error(problem, b, kv * new)["threshold_share_N"]
-    if not new_share < old_share:
-        return problem
-    say(
-        f"K_v pattern shaped to diag(M): {np.round(P, 4).tolist()} -> {np.round(new, 4).tolist()} "
-        f"(model error's threshold share {old_share:.2f} -> {new_share:.2f} N at kv = {kv:g})"
+def _round_record(r: int, goals: _Goals, res, rob, quantile) -> dict:
+    """A round's record: its nominal goals, what the nominal plant reached, the tuning
+    plants' quantile threshold F*_q [N], median K(F_ref) [N/m] (over the plants in
+    reaction mode at F_ref: K is a reaction-mode figure) and fraction meeting the pair."""
+    ok = ~rob.diverged & rob.reaction_at_ref
+    return {
+        "round": r,
+        "nominal_goal_threshold_N": goals.F,
+        "nominal_goal_stiffness_N_per_m": goals.K,
+        "nominal_achieved": res.achieved,
+        "nominal_feasible": res.feasible,
+        "quantile_threshold_N": _quantile_threshold(rob, quantile),
+        "median_K_N_per_m": float(np.median(rob.K_ref_N_per_m[ok])) if ok.any() else float("nan"),
+        "fraction_meeting": float(np.mean(rob.meets())),
+        "gains": res.gains,
+    }
+
+
+def _next_goals(run: _Run, goals: _Goals, F_q: float, K_med: float) -> _Goals | None:
+    """The next round's goals, or None when the loop stops (the threshold goal at its cap
+    with the plants still short, or both goals no longer moving). F*_q grows with the
+    goal but jumps where plants lose their nominal mode (threshold 0): bisection on the
+    goal's bracket, not a secant step; K_goal ·= K_t / median K, at most ×``K_STEP_MAX``."""
+    lo, hi = goals.lo, goals.hi
+    if F_q < run.F_t:
+        if goals.F >= run.F_cap * (1 - 1e-9):
+            return None  # the goal is at its cap and the plants still fall short
+        lo = max(lo, goals.F)
+    else:
+        hi = min(hi, goals.F)
+    ratio = run.K_t / K_med if np.isfinite(K_med) and K_med > 0 else 1.0
+    K_new = goals.K * float(np.clip(ratio, 1.0 / K_STEP_MAX, K_STEP_MAX))
+    if hi - lo < GOAL_RESOLUTION_N and abs(K_new / goals.K - 1) < 0.005:
+        return None  # the goals stopped moving: the loop has converged to what it can reach
+    return _Goals(0.5 * (lo + hi), K_new, lo, hi)
+
+
+def _search(run: _Run, cands: list, best: _Best, levels: int) -> dict:
+    """``robust_search``'s grid of ``levels`` per tuned gain on the tuning plants, then up
+    to ``REFINES`` local grids, until a candidate meets the quantile or offers a pair;
+    its candidates join ``cands`` and the best one replaces ``best`` if more plants meet
+    the pair. Returns the search's record (its stages, every candidate's fraction)."""
+    n_rounds = len(cands)
+    searched = {"levels": levels, "stages": []}
+    center, step = None, robust_search.spacing(levels)
+    for stage in range(1 + robust_search.REFINES):
+        gs, robs, fr = robust_search.search(
+            run.su, run.problem, run.plants, run.spec, run.targets, run.forces, levels, run.say,
+            center, None if center is None else step,
+        )  # fmt: skip
+        bands = [robust_search.narrowest_band(r, run.quantile, PAIR_MIN_THRESHOLD_N) for r in robs]
+        j = int(np.argmax(fr))
+        searched["stages"].append(
+            {
+                "center": center,
+                "step": None if center is None else step,
+                "candidates": len(gs),
+                "best_fraction_meeting": float(fr[j]),
+                "narrowest_K_band_min": min(bands),
+            }
+        )
+        run.say(
+            f"search stage {stage}: the best of {len(gs)} candidates meets the pair on "
+            f"{100 * fr[j]:.1f} %; narrowest K window x{min(bands):.3f}"
+        )
+        first = len(cands) - n_rounds  # the search candidates so far
+        if fr[j] > best.frac:
+            best.frac, best.rob, best.source = (
+                float(fr[j]),
+                robs[j],
+                f"search candidate {first + j}",
+            )
+            best.res = robust_search.nominal_at(run.m, run.problem, gs[j], run.F_t, run.K_t)
+        cands += [
+            _Candidate(f"search candidate {first + i}", g, r)
+            for i, (g, r) in enumerate(zip(gs, robs, strict=True))
+        ]
+        searched.setdefault("fraction_meeting", []).extend(fr.tolist())
+        searched.setdefault("narrowest_K_band", []).extend(bands)
+        robs_all = [c.rob for c in cands]
+        offered = closest_feasible(robs_all, run.F_t, run.K_t, run.quantile) is not None
+        if best.frac >= run.need or offered:
+            break
+        center = _refine_center(cands, run.quantile).gains
+        step = 0.5 * step
+    searched.update(_search_summary(searched, cands, n_rounds, run.quantile))
+    return searched
+
+
+def _refine_center(cands: list, quantile) -> _Candidate:
+    """The candidate a local grid is centred on: the narrowest K window over plants with a
+    threshold (≥ 2 N), then over all reacting plants (when no candidate keeps the
+    quantile's plants in the nominal mode), then the largest fraction meeting the pair."""
+    key = [
+        (
+            robust_search.narrowest_band(c.rob, quantile, PAIR_MIN_THRESHOLD_N),
+            robust_search.narrowest_band(c.rob, quantile),
+            -float(np.mean(c.rob.meets())),
+        )
+        for c in cands
+    ]
+    return cands[min(range(len(key)), key=key.__getitem__)]
+
+
+def _search_summary(searched: dict, cands: list, n_rounds: int, quantile) -> dict:
+    """The search's totals: candidates, the best fraction and its gains, the narrowest K
+    window over every candidate (with and without the 2 N threshold floor) and over the
+    rounds' gains alone."""
+    fr_all = np.asarray(searched["fraction_meeting"])
+    j = int(np.argmax(fr_all))
+    band = robust_search.narrowest_band
+    return dict(
+        candidates=int(fr_all.size),
+        best_fraction_meeting=float(fr_all[j]),
+        best_gains=cands[n_rounds + j].gains,
+        narrowest_K_band_min=float(min(band(c.rob, quantile, PAIR_MIN_THRESHOLD_N) for c in cands)),
+        # the same without the 2 N threshold floor (plants with no nominal mode count)
+        narrowest_K_band_min_any_threshold=float(min(band(c.rob, quantile) for c in cands)),
+        narrowest_K_band_rounds=float(
+            min(band(c.rob, quantile, PAIR_MIN_THRESHOLD_N) for c in cands[:n_rounds])
+        ),
     )
-    rb = dataclasses.replace(problem.robot, kv_pattern=tuple(float(v) for v in new))
-    return make_problem(
-        problem.threshold_N,
-        problem.stiffness_N_per_m,
-        tune=problem.tune,
-        f_ref=problem.f_ref_N,
-        scenario=problem.scenario,
-        robot=rb,
-        dt=problem.dt,
-        theorem1=problem.theorem1,
-        axis=problem.axis,
-        max_delay=problem.max_delay,
+
+
+def _closest(run: _Run, cands: list, best: _Best):
+    """When the quantile is missed: ``closest_feasible`` over every candidate; if a pair is
+    offered, ``best`` becomes its candidate's gains (a search candidate's nominal record
+    aimed at the pair). Returns (the closest record or None, the targets to validate)."""
+    closest = closest_feasible([c.rob for c in cands], run.F_t, run.K_t, run.quantile)
+    if closest is None:
+        return None, run.targets
+    c = cands[closest["round"]]
+    closest["source"] = best.source = c.source
+    best.rob = c.rob
+    if c.nominal is not None:
+        best.res = c.nominal
+    else:
+        F, K = closest["threshold_N"], closest["stiffness_N_per_m"]
+        best.res = robust_search.nominal_at(run.m, run.problem, c.gains, F, K)
+    targets = Targets(closest["threshold_N"], closest["stiffness_N_per_m"])
+    best.rob.targets = targets
+    run.say(
+        f"closest feasible pair: {targets.threshold_N:.2f} N, "
+        f"{targets.stiffness_N_per_m:.0f} N/m ({c.source}'s gains, "
+        f"{100 * closest['fraction_tuning']:.1f} % of the tuning plants)"
     )
+    return closest, targets
+
+
+def _validate(run: _Run, best: _Best, targets, validate: int, seed: int, closest, binding):
+    """The chosen gains on ``validate`` fresh plants (``seed``) against ``targets``;
+    (the ``RobustnessResult`` or None, the binding constraint: "validation" when the
+    requested pair met the quantile on the tuning plants but not on the fresh ones)."""
+    if not validate:
+        return None, binding
+    run.say(f"validation on {validate} fresh plants (seed {seed})")
+    fresh = run.spec.sample(validate, nv=run.nv, seed=seed, defaults=run.defaults)
+    val = run.evaluate(best.res.gains, fresh, targets)
+    vfrac = float(np.mean(val.meets()))
+    if closest is not None:
+        closest["fraction_validation"] = vfrac
+        closest["validated"] = vfrac >= run.need
+    elif vfrac < run.need and binding is None:
+        binding = "validation"
+    return val, binding
 
 
 def _binding(history, res, F_cap, rob, targets, quantile) -> str:
@@ -555,14 +566,15 @@ def _spread_message(rob, targets, quantile) -> str:
     lo, hi = np.quantile(K[ok], [0.05, 0.95])
     tol, K_t = targets.stiffness_tol, targets.stiffness_N_per_m
     band = (1 + tol) / (1 - tol)
+    ratio = hi / lo
     if K_t is None:
         where = ""
-    elif hi / lo > band:
-        where = f", wider than the +-{100 * tol:g} % band (ratio {band:.2f})"
+    elif ratio > band:
+        where = f" > {band:.3f}: wider than the +-{100 * tol:g} % band"
     else:
         med = float(np.median(K[ok]))
         where = (
-            f", narrow enough for the +-{100 * tol:g} % band (ratio {band:.2f}) but centred "
+            f" <= {band:.3f}: narrow enough for the +-{100 * tol:g} % band but centred "
             f"at {med:.0f} N/m, {100 * (med / K_t - 1):+.1f} % off K_t = {K_t:g} N/m"
         )
     need = 100.0 if quantile is None else 100 * quantile
@@ -570,7 +582,7 @@ def _spread_message(rob, targets, quantile) -> str:
         f"plant_spread: {100 * float(np.mean(rob.meets())):.1f} % of the plants meet both "
         f"targets (the quantile needs {need:g} %): {100 * float(np.mean(miss_thr)):.1f} % miss "
         f"the threshold, {100 * float(np.mean(miss_K)):.1f} % the stiffness band; "
-        f"K({rob.f_ref:g} N) 5-95 % = {lo:.0f}-{hi:.0f} N/m (a ratio of {hi / lo:.2f}){where}"
+        f"K({rob.f_ref:g} N) 5-95 % = {lo:.0f}-{hi:.0f} N/m, a ratio of {ratio:.3f}{where}"
     )
 
 
