@@ -77,11 +77,6 @@ WINDOW_AFTER_S = 0.3
 PATH_STRIDE = 10
 
 
-# The reparametrisation's data live with the Theorem-1 algebra that reads them; ``_Spec`` is
-# the old private name (``reparam`` imports it).
-_Spec = Spec
-
-
 @dataclasses.dataclass(frozen=True)
 class Constraint:
     """A violated or binding constraint: ``name`` (see module doc), a one-line

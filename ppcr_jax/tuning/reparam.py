@@ -30,8 +30,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..core.theorem1 import discretisation_ratio
-from .problem import GAINS, Problem, _Spec
-from .theorem1 import BOUND_EPS, KIND, _k_lo, _k_lo_jit
+from .problem import GAINS, Problem
+from .theorem1 import BOUND_EPS, KIND, Spec, _k_lo, _k_lo_jit
 
 # k_s and l are only constrained to be positive (g = exp θ, one unit of θ = a factor e);
 # the grid tuner spans these log ranges for them [1/s]:
@@ -44,7 +44,7 @@ def _logbox(th, lo, hi):
     return jnp.exp(a + (b - a) * jax.nn.sigmoid(th))
 
 
-def _gains5(theta, spec: _Spec, names: tuple, theorem1: str):
+def _gains5(theta, spec: Spec, names: tuple, theorem1: str):
     """θ (p,) → (k, k_s, ρ∞, kv, l) (5,), inside the feasible set for every θ."""
     th = dict(zip(names, [theta[i] for i in range(len(names))], strict=True))
     fx = spec.fixed
