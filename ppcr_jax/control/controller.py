@@ -21,8 +21,9 @@ without collision), p = site_xpos, J = ``mj_jacSite``, M = ``mj_fullM``, and the
 by MuJoCo's RNE at three velocities — G = b(q, 0), C(q, q̇)q̇_r by polarisation
 ¼[b(q, q̇ + q̇_r) − b(q, q̇ − q̇_r)] (b(q, w) = C(q, w)w + G is quadratic in w with
 symmetric Christoffel coefficients, so this is exact) — and J̇q̇_r by ``mj_jacDot`` at the
-measured q̇. Every array is allocated once in ``__init__``; the 3×3 solve of the damped
-pseudo-inverse J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ is a closed-form adjugate.
+measured q̇. Every array is allocated once in ``__init__``; the damped pseudo-inverse
+J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ is a closed-form 3×3 Cholesky solve on J's rows (``mat3.cho_solve3``,
+the engine's order of operations; backward stable near a singular pose).
 
 Output stage: with ``tau_rate`` the command is rate-limited to τ_rate·dt per period, with
 ``tau_max`` saturated at ±τ_max; the flags of the last step are ``saturated`` /
@@ -50,7 +51,7 @@ import mujoco
 import numpy as np
 
 from .. import names
-from .mat3 import inv3, sqrtm3
+from .mat3 import cho_solve3, inv3, sqrtm3
 from .path import quintic, ramp, ramp_area
 
 __all__ = [
@@ -194,8 +195,9 @@ class NumpyController:
         """Every work array of ``step``, once."""
         self.J, self.Jd, self.JMi = np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((3, nv))
         self.JT = self.J.T  # a view of J's buffer (J is written in place)
-        self.M, self.Jp = np.zeros((nv, nv)), np.zeros((nv, 3))
-        self.A, self.Ainv = np.zeros((3, 3)), np.zeros((3, 3))
+        self.M, self.JpT = np.zeros((nv, nv)), np.zeros((3, nv))
+        self.Jp = self.JpT.T  # J⁺ (nv, 3), a view of the solve's (3, nv) output
+        self.A = np.zeros((3, 3))
         self.Lam, self.Lam_half = np.zeros((3, 3)), np.zeros((3, 3))
         self.A2, self.A3 = np.zeros((3, 3)), np.zeros((3, 3))
         self.G, self.zero, self.w = np.zeros(nv), np.zeros(nv), np.zeros(nv)
@@ -348,14 +350,13 @@ class NumpyController:
             self.vrd[i] = (
                 dp[i] * acc - alpha_dot * ei - ksa * edi - k * hp * (edi + alpha * ei) / rho
             )
-        # J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ with a closed-form 3×3 inverse
+        # J⁺ = ((JJᵀ + λ²I)⁻¹J)ᵀ by a closed-form 3×3 Cholesky solve on J's rows
         A = self.A
         np.matmul(J, J.T, out=A)
         A[0, 0] += self.lam2
         A[1, 1] += self.lam2
         A[2, 2] += self.lam2
-        inv3(A, self.Ainv)
-        np.matmul(J.T, self.Ainv, out=self.Jp)
+        cho_solve3(A, J, self.JpT, self.b1, self.b2)
         np.matmul(self.Jp, self.vr, out=self.qr)
         # G and the feed-forward terms
         self._rne(self.zero, self.G)

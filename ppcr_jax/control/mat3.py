@@ -1,8 +1,10 @@
 """Closed-form 3×3 linear algebra for the control loop (no LAPACK call, no new array).
 
-``inv3``: the inverse by the adjugate; ``sqrtm3``: the symmetric square root of a
-symmetric positive definite 3×3 by its eigenvalues in closed form and Cayley–Hamilton.
-Both write into caller-owned (3, 3) float64 arrays.
+``inv3``: the inverse by the adjugate; ``cho_solve3``: A⁻¹B for a symmetric positive
+definite 3×3 A by its Cholesky factor in scalars (``engine.linalg.cholesky`` and
+``cho_solve``'s order of operations); ``sqrtm3``: the symmetric square root of a symmetric
+positive definite 3×3 by its eigenvalues in closed form and Cayley–Hamilton. All write into
+caller-owned float64 arrays.
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ import math
 
 import numpy as np
 
-__all__ = ["inv3", "sqrtm3"]
+__all__ = ["cho_solve3", "inv3", "sqrtm3"]
 
 
 def inv3(A, out):
@@ -29,6 +31,41 @@ def inv3(A, out):
     out[0, 2] = (b * f - c * e) * r
     out[1, 2] = (c * d - a * f) * r
     out[2, 2] = (a * e - b * d) * r
+
+
+def cho_solve3(A, B, X, t, t2):
+    """X = A⁻¹B (3, n) for the symmetric positive definite 3×3 A (its lower triangle read)
+    and B (3, n): L = chol(A) in scalars, then forward and back substitution on B's rows
+    (t, t2: (n,) work rows; X must not share memory with B). Backward stable where A is
+    ill-conditioned (an adjugate inverse is not: 2e-5 relative error in a torque at
+    arm3's near-singular poses, measured against the engine's Cholesky)."""
+    l00 = math.sqrt(A[0, 0])
+    l10 = A[1, 0] / l00
+    l20 = A[2, 0] / l00
+    l11 = math.sqrt(A[1, 1] - l10 * l10)
+    l21 = (A[2, 1] - l20 * l10) / l11
+    l22 = math.sqrt(A[2, 2] - (l20 * l20 + l21 * l21))
+    x0, x1, x2 = X[0], X[1], X[2]
+    # L y = B
+    np.divide(B[0], l00, out=x0)
+    np.multiply(x0, l10, out=t)
+    np.subtract(B[1], t, out=x1)
+    x1 /= l11
+    np.multiply(x0, l20, out=t)
+    np.multiply(x1, l21, out=t2)
+    t += t2
+    np.subtract(B[2], t, out=x2)
+    x2 /= l22
+    # Lᵀ x = y
+    x2 /= l22
+    np.multiply(x2, l21, out=t)
+    x1 -= t
+    x1 /= l11
+    np.multiply(x1, l10, out=t)
+    np.multiply(x2, l20, out=t2)
+    t += t2
+    x0 -= t
+    x0 /= l00
 
 
 def sqrtm3(S, out, W, X):
