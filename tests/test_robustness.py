@@ -17,12 +17,11 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import numpy as np
 import pytest
-from ppcr_cli import run_ppcr
+from ppcr_cli import run_main, run_ppcr
 
 from ppcr_jax import analysis, robots
 from ppcr_jax.analysis.robustness import Targets, robustness, robustness_many
@@ -366,27 +365,12 @@ BAD_INPUT = {
 }
 
 
-@pytest.fixture(scope="module")
-def bad_runs():
-    """All bad-input runs at once, in parallel (each only starts Python and imports JAX,
-    then fails), with a user's environment (conftest's ``user_env``, which is
-    function-scoped, rebuilt here for a module fixture)."""
-    from conftest import _STARTED_WITH, HARNESS_PREFIXES
-
-    env = {k: v for k, v in _STARTED_WITH.items() if not k.startswith(HARNESS_PREFIXES)}
-
-    def one(flags):
-        base = ["robustness", "--robot", ROBOT, "--scenario", SCENARIO]
-        return run_ppcr(*base, *flags, env=env, timeout=SUBPROCESS_TIMEOUT_S)
-
-    with ThreadPoolExecutor(max_workers=len(BAD_INPUT)) as pool:
-        runs = dict(zip(BAD_INPUT, pool.map(one, [f for f, _ in BAD_INPUT.values()]), strict=True))
-    return runs
-
-
 @pytest.mark.parametrize("case", list(BAD_INPUT))
-def test_cli_bad_input_is_one_line(bad_runs, case):
-    out = bad_runs[case]
+def test_cli_bad_input_is_one_line(case, capsys, tmp_path):
+    """Through ``cli.main`` in this process (each case fails before compiling; a fresh
+    ``ppcr robustness`` process is run by test_cli_json and by test_plant_cli's shell case)."""
+    base = ["robustness", "--robot", ROBOT, "--scenario", SCENARIO]
+    out = run_main(*base, *BAD_INPUT[case][0], capsys=capsys, cwd=tmp_path)
     words = BAD_INPUT[case][1]
     lines = out.stderr.strip().splitlines()
     assert out.returncode == 2, (out.returncode, out.stderr)

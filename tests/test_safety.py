@@ -19,7 +19,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 from pinocchio_terms import pinocchio_model
-from ppcr_cli import run_ppcr
+from ppcr_cli import run_main, run_ppcr
 
 from ppcr_jax import engine, robots
 from ppcr_jax.analysis import safety
@@ -242,8 +242,9 @@ def _ppcr(*args, env=None):
         (["--axis", "w"], "--axis must be one of x, y, z"),
     ],
 )
-def test_tune_safety_flags_bad_input(flags, message, user_env):
-    r = _ppcr("tune", "--threshold", "20", "--stiffness", "650", *flags, env=user_env())
+def test_tune_safety_flags_bad_input(flags, message, capsys, tmp_path):
+    r = run_main("tune", "--threshold", "20", "--stiffness", "650", *flags, capsys=capsys,
+                 cwd=tmp_path)  # fmt: skip
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("ppcr: error:") and message in lines[0]
@@ -268,10 +269,10 @@ def _gains_file(**change) -> str:
     return json.dumps(d)
 
 
-def test_gains_file_of_another_robot_is_refused(tmp_path, user_env):
+def test_gains_file_of_another_robot_is_refused(tmp_path, capsys):
     path = tmp_path / "gains.json"
     path.write_text(_gains_file())
-    r = _ppcr("stiffness", "--gains", str(path), "--robot", "lwr4plus", env=user_env())
+    r = run_main("stiffness", "--gains", str(path), "--robot", "lwr4plus", capsys=capsys)
     assert r.returncode == 2 and "holds gains of robot 'arm3'" in r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1, r.stderr
@@ -294,11 +295,11 @@ def test_gains_file_of_another_robot_is_refused(tmp_path, user_env):
         (_gains_file(axis="w"), "axis must be x, y or z"),
     ],
 )
-def test_stiffness_bad_gains_file(tmp_path, content, message, user_env):
+def test_stiffness_bad_gains_file(tmp_path, content, message, capsys):
     path = tmp_path / "gains.json"
     if content is not None:
         path.write_text(content)
-    r = _ppcr("stiffness", "--gains", str(path), env=user_env())
+    r = run_main("stiffness", "--gains", str(path), capsys=capsys, cwd=tmp_path)
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], r.stderr
