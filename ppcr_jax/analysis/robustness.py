@@ -324,7 +324,8 @@ class _Rows:
 
 class _Brackets(NamedTuple):
     """Per row (R,): the threshold's bracket [lo, hi] [N] (hi = inf: every force nominal;
-    0, 0: no nominal mode) and whether the row diverged; refined in place."""
+    0, 0: no nominal mode), whether the row diverged and whether it left its funnel
+    before the pulse (no nominal mode); lo, hi and diverged are refined in place."""
 
     lo: np.ndarray
     hi: np.ndarray
