@@ -22,23 +22,10 @@ MAX_MODULE_LINES = 700
 # each a function with one line of docstring (as MJX's ``forward`` is written).
 MAX_FUNCTION_LINES = 120
 
-# Today's offenders ("path::qualname", the path relative to the repository root), so this
-# test passes while they are being shortened. The list may only shrink: an entry that is
-# no longer over the limit (or no longer exists) fails the test until it is removed here.
-ALLOWLIST = {
-    "ppcr_jax/analysis/robustness.py::robustness_many",
-    "ppcr_jax/ident/fit.py::identify",
-    "ppcr_jax/oracle/mjc.py::rollout",
-    "ppcr_jax/paper/report.py::_section41",
-    "ppcr_jax/paper/report.py::_section42",
-    "ppcr_jax/paper/section41.py::reproduce_section",
-    "ppcr_jax/paper/section42.py::reproduce_section",
-    "ppcr_jax/tuning/grid.py::tune_grid",
-    "ppcr_jax/tuning/problem.py::make_problem",
-    "ppcr_jax/tuning/robust.py::tune_robust",
-    "ppcr_jax/tuning/safety.py::tune_safe",
-    "ppcr_jax/tuning/safety_report.py::_markdown",
-}
+# Functions allowed over the limit ("path::qualname", the path relative to the repository
+# root): none. The list may only shrink: an entry that is no longer over the limit (or no
+# longer exists) fails the test until it is removed here.
+ALLOWLIST: set[str] = set()
 
 # CLI argument registration is exempt: a flat list of ``add_argument`` calls, one per flag,
 # reads best as one function however long (splitting it only scatters the flags).
