@@ -2,8 +2,7 @@
 
 The JAX side (``core.types``, ``core.strategy``), the numpy controller (``control``) and
 the MuJoCo C oracle (``oracle``) validate the same words; they are written once here.
-``core`` still defines its own copies (``core.types.CONTROLLERS`` ...);
-``tests/test_deploy.py::test_shared_names_are_cores`` holds the two equal.
+``core.types`` and ``core.strategy`` import them from here (and re-export them).
 
 Units: MAX_JOINT_SPEED [rad/s].
 """

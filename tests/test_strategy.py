@@ -6,8 +6,9 @@ Checked against what is independent of the code under test:
   XLA emits no fused multiply-adds (a fresh interpreter with ``--xla_cpu_max_isa=SSE4_2``),
   and to round-off with the default codegen; the paper's brief pulse (shorter than T_p)
   keeps its max |ξ| and stiffness per force;
-* MuJoCo C: ``oracle.mjc.rollout(strategy=...)`` re-implements the timer, the time scaling
-  and the retraction in scalar Python; the clamping scenario with ``stop`` and ``retract``
+* MuJoCo C: ``oracle.mjc.rollout(strategy=...)`` drives the numpy controller
+  (``control.NumpyController``), which implements the timer, the time scaling and the
+  retraction in scalar Python; the clamping scenario with ``stop`` and ``retract``
   (and a resumption) on both engines against it;
 * closed forms: the smoothstep's integral (the path's time τ) against quadrature, the
   clamping metrics against a hand-made trace;

@@ -57,6 +57,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..names import STRATEGIES
 from .quintic import quintic
 
 __all__ = [
@@ -71,7 +72,7 @@ __all__ = [
     "validate",
 ]
 
-STRATEGIES = ("none", "stop", "retract")
+# The strategies' names are written once, in ``ppcr_jax.names``.
 
 
 class Strategy(NamedTuple):

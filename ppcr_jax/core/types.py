@@ -19,6 +19,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..names import CONTROLLERS, FEEDFORWARDS, MAX_JOINT_SPEED
 from . import checks, law
 from .plant import Plant, PlantSummary
 from .strategy import STRATEGIES, Strategy
@@ -62,9 +63,9 @@ AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 # How a rollout's mode is read: "axis" = |ξ| on the disturbance axis only (the paper's
 # Fig. 6, arm3), "any" = any |ξ_i| (the LWR4+, whose y-pushes leave the funnel through x).
 MODE_AXES = ("axis", "any")
-# The controllers an engine provides (``engine.controllers.REGISTRY`` implements them).
-CONTROLLERS = ("proposed", "impedance", "switched")
-FEEDFORWARDS = ("full", "gravity")
+# The controllers an engine provides (``engine.controllers.REGISTRY`` implements them) and
+# the proposed law's feed-forwards: written once in ``ppcr_jax.names`` (CONTROLLERS,
+# FEEDFORWARDS), which the numpy controller and the oracle validate against too.
 # How J̇·v is computed: "mjx" = ``mjx.jac_dot`` from the velocity stage's cdof_dot (equals
 # mj_jacDot; the default, cheapest); "jvp" = ``jax.jvp`` of q ↦ J(q)v along q̇ (a second
 # kinematics pass per step; kept as an independent check).
@@ -73,8 +74,7 @@ JDOTS = ("mjx", "jvp")
 # trees of hinges), "auto" (chain where the model allows it, else mjx).
 ENGINES = ("auto", "mjx", "chain")
 # A rollout is flagged diverged when the state is non-finite or a joint speed exceeds
-# this [rad/s]: no arm of the paper moves faster than a few rad/s.
-MAX_JOINT_SPEED = 1.0e3
+# MAX_JOINT_SPEED [rad/s] (``ppcr_jax.names``): no arm of the paper moves faster than a few.
 # The Jacobian counts as singular when its inverse condition number σ_min/σ_max falls
 # below this. Theorem 2 assumes "motion away from singular positions"; the paper's arm
 # starts at ≈ 0.2 and J⁺ amplifies errors by 1/σ_min, so 1e-2 (cond > 100) is flagged.
