@@ -18,8 +18,9 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from ..names import CONTROLLERS, FEEDFORWARDS, MAX_JOINT_SPEED
+from ..names import CONTROLLERS, FEEDFORWARDS, MAX_JOINT_SPEED, TASKS
 from . import checks, law
 from .plant import Plant, PlantSummary
 from .strategy import STRATEGIES, Strategy
@@ -35,17 +36,22 @@ __all__ = [
     "MAX_DELAY",
     "MAX_JOINT_SPEED",
     "SINGULAR_INV_COND",
+    "TASKS",
     "Config",
     "Impact",
     "Impedance",
     "Obs",
     "Params",
+    "Posture",
+    "ROT_GAIN_PATHS",
+    "Rotation",
     "Rollout",
     "Summary",
     "Task",
     "Wall",
     "broadcast",
     "replace",
+    "validate_pose",
 ]
 
 # The user-facing gain names (CLI flags, sweep axes, tuner variables) → their ``Params``
@@ -57,6 +63,14 @@ GAIN_PATHS = {
     "rho0": "gains.rho0",
     "rho_inf": "gains.rho_inf",
     "l": "gains.l",
+}
+# The rotation axes' gains (task "pose", ``Params.rot.gains``): the same names, in rad.
+ROT_GAIN_PATHS = {
+    "k_rot": "rot.gains.k",
+    "ks_rot": "rot.gains.k_s",
+    "rho0_rot": "rot.gains.rho0",
+    "rho_inf_rot": "rot.gains.rho_inf",
+    "l_rot": "rot.gains.l",
 }
 # Named task axes (unit vectors in the world frame).
 AXES = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
@@ -100,6 +114,12 @@ class Impact(NamedTuple):
 
     Attributes: amplitude F_E () [N]; direction n (3,) unit; t_on, t_off () [s];
     steepness s () [1/s]. The paper: t_on = 0.95, t_off = 1.05, s = 100, n = x.
+    Optional (None: today's force at the site, today's program):
+      point (3,) [m]: where the force acts, as an offset from the hand site IN THE SITE
+        FRAME (world offset r = R_e·point; a tool tip);
+      torque (3,) [N·m]: a torque vector (world frame) with the same tanh profile.
+    With them the wrench at the site is F = F_E·profile·n, τ = r × F + profile·torque, and
+    the plant gets J_pᵀF + J_rᵀτ.
     """
 
     amplitude: jax.Array
@@ -107,6 +127,8 @@ class Impact(NamedTuple):
     t_on: jax.Array
     t_off: jax.Array
     steepness: jax.Array
+    point: jax.Array | None = None
+    torque: jax.Array | None = None
 
 
 class Wall(NamedTuple):
@@ -156,6 +178,30 @@ class Impedance(NamedTuple):
     contact_threshold: jax.Array
 
 
+class Rotation(NamedTuple):
+    """The rotation axes of the pose task (``Config.task == "pose"``).
+
+    Attributes:
+      gains: ``law.Gains`` of the rotation axes, leaves () or (3,) per axis
+        (ρ0, ρ∞ [rad], l [1/s], k [rad/s], k_s [1/s]).
+      rd: R_d (3, 3), the fixed desired orientation of the hand site (world frame);
+        ω_d = 0.
+    """
+
+    gains: law.Gains
+    rd: jax.Array
+
+
+class Posture(NamedTuple):
+    """The null-space posture term q̇_r += (I − J⁺J)·k_n·(q_n − q) (both task kinds).
+
+    Attributes: k_n () [1/s] (0: no pull, but still the posture program); q_n (nv,) [rad].
+    """
+
+    k_n: jax.Array
+    q_n: jax.Array
+
+
 class Params(NamedTuple):
     """All dynamic inputs of a rollout (float array leaves; vmap over any of them).
 
@@ -172,6 +218,10 @@ class Params(NamedTuple):
       strategy: ``core.strategy.Strategy`` — Remark 5's post-impact strategy's leaves
         (t_p, t_s, d_r, t_r, t_n), read when ``Config.strategy`` is not "none"; None (the
         default) otherwise.
+      rot: ``Rotation`` — the rotation axes' gains and R_d; required when ``Config.task``
+        is "pose", None (the default) otherwise.
+      posture: ``Posture`` — the null-space posture term; None (the default): no term,
+        the program and its numbers as without it (a separate trace, like ``plant``).
     """
 
     gains: law.Gains
@@ -185,6 +235,8 @@ class Params(NamedTuple):
     damping: jax.Array
     plant: Plant | None = None
     strategy: Strategy | None = None
+    rot: Rotation | None = None
+    posture: Posture | None = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -208,6 +260,8 @@ class Config:
         (``Params.plant``) may have; the delay itself is data in 0..D.
       strategy: Remark 5's post-impact strategy, one of ``STRATEGIES`` ("none": the
         paper's law; "stop", "retract": ``core.strategy``, with ``Params.strategy``).
+      task: one of ``TASKS``: "position" (the paper's 3-D law, every number unchanged) or
+        "pose" (6-D: position and orientation, with ``Params.rot``).
     """
 
     n_steps: int
@@ -221,6 +275,7 @@ class Config:
     engine: str = "auto"
     max_delay: int = 0
     strategy: str = "none"
+    task: str = "position"
 
     def __post_init__(self):
         checks.require(
@@ -249,6 +304,7 @@ class Config:
             ("jdot", JDOTS),
             ("engine", ENGINES),
             ("strategy", STRATEGIES),
+            ("task", TASKS),
         ):
             val = getattr(self, name)
             if val not in allowed:
@@ -341,3 +397,59 @@ def replace(params: Params, **paths) -> Params:
             new = jnp.asarray(value, jnp.asarray(sub).dtype)
         params = params._replace(**{head: new})
     return params
+
+
+def _finite(name: str, x, shape=None) -> np.ndarray:
+    """``x`` as a float array; ValueError naming ``name`` if not finite or not ``shape``."""
+    a = np.asarray(x, dtype=float)
+    if shape is not None and a.shape[-len(shape) :] != shape:
+        want = ", ".join(map(str, shape))
+        raise ValueError(f"{name} must have shape (..., {want}), got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite, got {a}")
+    return a
+
+
+def validate_pose(params: Params, cfg: Config, nv: int) -> None:
+    """Host-side check of the pose task and posture leaves (concrete values).
+
+    ``Params.rot`` is required for task "pose" and must be None otherwise; the pose task
+    needs nv ≥ 6 (a 6-D task on an arm of rank < 6 cannot be held); R_d a rotation
+    (RᵀR = I, det R = +1 to 1e-6); the rotation gains as ``law.validate_gains``;
+    ``Params.posture``: k_n ≥ 0, q_n (nv,); ``Impact.point``/``torque`` (3,), finite.
+    Raises ``ValueError`` naming the parameter; returns None.
+    """
+    if cfg.task == "pose":
+        if params.rot is None:
+            raise ValueError(
+                "Params.rot is required when Config.task == 'pose' "
+                "(rotation gains law.Gains and the desired orientation rd (3, 3))"
+            )
+        if nv < 6:
+            raise ValueError(
+                f"Config.task = 'pose' needs an arm with at least 6 dof (a 6-D task), "
+                f"this arm has {nv}: use task 'position'"
+            )
+    elif params.rot is not None:
+        raise ValueError(
+            f"Params.rot must be None with Config.task = {cfg.task!r} "
+            "(rotation gains are read by the pose task only)"
+        )
+    if params.rot is not None:
+        try:
+            law.validate_gains(params.rot.gains)
+        except ValueError as err:
+            raise ValueError(f"Params.rot.gains: {err}") from None
+        rd = _finite("Params.rot.rd", params.rot.rd, (3, 3))
+        ortho = np.abs(np.swapaxes(rd, -1, -2) @ rd - np.eye(3)).max()
+        if ortho > 1e-6 or np.any(np.linalg.det(rd) <= 0):
+            raise ValueError("Params.rot.rd must be a rotation matrix (RᵀR = I, det R = +1)")
+    if params.posture is not None:
+        k_n = _finite("Params.posture.k_n", params.posture.k_n)
+        if np.any(k_n < 0):
+            raise ValueError(f"Params.posture.k_n must be >= 0 [1/s], got {k_n}")
+        _finite("Params.posture.q_n", params.posture.q_n, (nv,))
+    for name in ("point", "torque"):
+        val = getattr(params.impact, name)
+        if val is not None:
+            _finite(f"Params.impact.{name}", val, (3,))
