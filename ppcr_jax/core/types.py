@@ -425,6 +425,11 @@ def validate_pose(params: Params, cfg: Config, nv: int) -> None:
                 "Params.rot is required when Config.task == 'pose' "
                 "(rotation gains law.Gains and the desired orientation rd (3, 3))"
             )
+        if cfg.controller != "proposed":
+            raise ValueError(
+                f"Config.task = 'pose' runs the proposed law only, got controller "
+                f"{cfg.controller!r} (the impedance baselines are position-only)"
+            )
         if nv < 6:
             raise ValueError(
                 f"Config.task = 'pose' needs an arm with at least 6 dof (a 6-D task), "

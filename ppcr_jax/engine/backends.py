@@ -4,6 +4,9 @@
 ``make(m, cfg)`` returns an object with the per-state quantities the rollout and the
 controllers read — ``state(q, q̇) -> x`` (the tuple the rollout carries: (q, q̇) and what
 the engine keeps with them), ``stages(*x) -> d``, ``site(d) -> (p (3,), J (3, nv))``,
+``site_pose(d) -> (p, R (3, 3), J_p, J_r (3, nv))`` (the site frame and its rotational
+Jacobian), ``kinematics_at(d, q)`` (the same at a configuration q: a pure function of q
+for ``jax.jvp``; only the kinematics of ``d`` are replaced),
 ``mass(d) -> M``, ``bias(d) -> b(q, q̇)``, ``gravity(d)``, ``coriolis_times(d, v)``,
 ``jdot_times(d, v)``, ``finish(d, u, F, J, M, L) -> x'`` — so that controllers and
 the loop are written once. ``cfg.engine``: "mjx", "chain", or "auto" (chain where
@@ -49,6 +52,12 @@ class MJX:
 
     def site(self, d):
         return model.site_jac(self.m, d, self.sid, self.bid)
+
+    def site_pose(self, d):
+        return model.site_pose(self.m, d, self.sid, self.bid)
+
+    def kinematics_at(self, d, q):
+        return model.pose_at(self.m, d, self.sid, self.bid, q)
 
     def mass(self, d):
         return mjx.full_m(self.m, d)
@@ -96,6 +105,12 @@ class Chain:
 
     def site(self, d):
         return chain.site(self.s, d, self.sid)
+
+    def site_pose(self, d):
+        return chain.site_pose(self.s, d, self.sid)
+
+    def kinematics_at(self, d, q):
+        return chain.pose_at(self.s, self.sid, q)
 
     def mass(self, d):
         return chain.mass_matrix(self.s, d)

@@ -43,7 +43,7 @@ import numpy as np
 from ..core import trig
 from . import linalg
 
-__all__ = ["ChainData", "Spec", "clear_cache", "spec", "supports"]
+__all__ = ["ChainData", "Spec", "clear_cache", "pose_at", "site_pose", "spec", "supports"]
 
 # Model constants closer than this to 0 or ±1 (e.g. cos(π/2) = 6e-17 from a URDF's rpy)
 # are snapped, so that they fold away; a change of ≤ 1e-14 in a unit rotation or an
@@ -474,6 +474,32 @@ def site(s: Spec, d: ChainData, sid: int):
         cols[s.links[i].dof] = cross(d.a[i], vsub(p, d.o[i]))
     J = [[cols[k][r] for k in range(s.nv)] for r in range(3)]
     return _stack(p, dtype), jnp.stack([_stack(row, dtype) for row in J])
+
+
+def site_pose(s: Spec, d: ChainData, sid: int):
+    """The site's pose and geometric Jacobian: p (3,) [m], R (3, 3) (the site frame, its own
+    rotation offset ``site_R`` included), J_p (3, nv) and J_r (3, nv) (column of dof i ∈
+    anc: a_i, the world hinge axis; MuJoCo's jacp, jacr)."""
+    dtype = d.qd.dtype
+    lk = s.site_link[sid]
+    p, Jp = site(s, d, sid)
+    if lk < 0:
+        R = jnp.stack([_stack(row, dtype) for row in s.site_R[sid]])
+        return p, R, Jp, jnp.zeros((3, s.nv), dtype)
+    R = matmul(d.R[lk], s.site_R[sid])
+    cols = [_O3] * s.nv
+    for i in s.ancestors(lk):
+        cols[s.links[i].dof] = d.a[i]
+    Jr = [[cols[k][r] for k in range(s.nv)] for r in range(3)]
+    R = jnp.stack([_stack(row, dtype) for row in R])
+    return p, R, Jp, jnp.stack([_stack(row, dtype) for row in Jr])
+
+
+def pose_at(s: Spec, sid: int, q):
+    """``site_pose`` at configuration q (nq,) from the kinematics alone: a pure function of
+    q for ``jax.jvp``. -> (p (3,), R (3, 3), J_p (3, nv), J_r (3, nv))"""
+    d = kinematics(s, q, jnp.zeros(s.nv, q.dtype), *joint_sincos(s, q))
+    return site_pose(s, d, sid)
 
 
 def mass_matrix(s: Spec, d: ChainData):

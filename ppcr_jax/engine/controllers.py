@@ -2,11 +2,25 @@
 
 Every controller has the signature ``f(eng, d, st, params, cfg) -> (u, e, ξ, ρ)``
 (``eng`` an engine of ``backends``, ``d`` its stage at the state; u (nv,) [N·m]; e, ξ, ρ
-(3,) for the report); the rollout looks its ``cfg.controller`` up
-in ``REGISTRY`` at trace time, so the scan holds no if-branches over controllers.
+(3,) for the report, (6,) for ``Config.task == "pose"``); the rollout looks its
+``cfg.controller`` up in ``REGISTRY`` at trace time, so the scan holds no if-branches over
+controllers.
 
 ``proposed``   law (27)-(28): q̇_r = J⁺v_r, s_q = q̇ − q̇_r,
                u = −K_v s_q + M q̈_r + C(q, q̇) q̇_r + G ("full") or −K_v s_q + G ("gravity").
+               Task "position" without ``Params.posture``: the paper's
+               q̈_r = J⁺(v̇_r − J̇q̇_r) (today's program, bit for bit).
+               Task "pose" and/or a posture term (issue 28, DESIGN.md §11):
+               e = [p_e − p_d; φ], φ = log(R_e R_dᵀ)∨ [rad] (``core.so3``), one funnel per
+               axis (``Params.gains`` on x, y, z; ``Params.rot.gains`` on the rotation
+               vector), w = [ν_r,p; J_l(φ)ν_r,o] with ν_r per axis from (27) (ω_d = 0), so
+               that φ̇ = J_l(φ)⁻¹ω = ν_r,o when s_q = 0; J = [J_p; J_r] (6 × nv), and
+               q̇_r = J⁺w + (I − J⁺J)·k_n(q_n − q) (the posture term, with the task's J, for
+               either task kind). q̇_r is a function of (q, t) only, with the kinematics
+               evaluated inside it (``reference_joint_velocity``), so
+               q̈_r = ∂q̇_r/∂q·q̇ + ∂q̇_r/∂t exactly: one ``jax.jvp`` along (q̇, 1), which
+               also carries d(J⁺)/dt of the damped or redundant J⁺ that the paper's form
+               drops.
 ``impedance``  force-free impedance M_d ë + K_d ė + K_p e = M_d J M⁻¹ τ_d at K_p = kp_high.
 ``switched``   the same with K_p = kp_high → kp_low at ``delay`` after the first contact
                (an ideal collision detector).
@@ -19,13 +33,13 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ..core import law
+from ..core import law, so3
 from ..core import strategy as strategy_core
 from ..core.signals import quintic
 from ..core.types import Config, Params
 from . import linalg
 
-__all__ = ["REGISTRY", "State", "desired"]
+__all__ = ["REGISTRY", "State", "desired", "reference_joint_velocity"]
 
 
 class State(NamedTuple):
@@ -53,6 +67,8 @@ def desired(t, params: Params, cfg: Config, st: State):
 
 
 def _proposed(eng, d, st: State, params: Params, cfg: Config):
+    if cfg.task == "pose" or params.posture is not None:
+        return _proposed_jvp(eng, d, st, params, cfg)
     g = params.gains
     pd, pd_dot, _ = desired(st.t, params, cfg, st)
     e = st.p - pd
@@ -73,6 +89,64 @@ def _proposed(eng, d, st: State, params: Params, cfg: Config):
         qr_ddot = linalg.matvec(Jp, vr_dot - jdot_qr)
         c_qr = eng.coriolis_times(d, qr)
         u = u + linalg.matvec(st.M, qr_ddot) + c_qr
+    return u, e, e / rho, rho
+
+
+def _task_reference(eng, d, st: State, params: Params, cfg: Config, q, t):
+    """The task's error e, funnel ρ, Jacobian J and reference twist w at (q, t).
+
+    "position": e = p_e − p_d (3,) [m], J = J_p (3, nv), w = ν_r (27). "pose": e = [e_p; φ]
+    (6,) [m, rad] with φ = log(R_e R_dᵀ)∨, J = [J_p; J_r] (6, nv), w = [ν_r,p; J_l(φ)ν_r,o]
+    (ω_d = 0). ρ has e's shape. -> (e, ρ, J, w)
+    """
+    g = params.gains
+    p, R, Jp, Jr = eng.kinematics_at(d, q)
+    pd, pd_dot, _ = desired(t, params, cfg, st)
+    e = p - pd
+    ones = jnp.ones(3, e.dtype)
+    rho = law.performance(t, g.rho0, g.rho_inf, g.l) * ones
+    w = law.reference_velocity(t, e, pd_dot, g, cfg.kind)
+    if cfg.task != "pose":
+        return e, rho, Jp, w
+    rg = params.rot.gains
+    phi = so3.log(R @ params.rot.rd.T.astype(R.dtype))
+    rho_o = law.performance(t, rg.rho0, rg.rho_inf, rg.l) * ones
+    nu_o = law.scalar_control(t, phi, rg, cfg.kind)  # (27) with ω_d = 0
+    omega_r = linalg.matvec(so3.left_jacobian(phi), nu_o)
+    return (
+        jnp.concatenate([e, phi]),
+        jnp.concatenate([rho, rho_o]),
+        jnp.concatenate([Jp, Jr], axis=0),
+        jnp.concatenate([w, omega_r]),
+    )
+
+
+def reference_joint_velocity(eng, d, st: State, params: Params, cfg: Config, q, t):
+    """q̇_r(q, t) = J⁺w (+ (I − J⁺J)·k_n(q_n − q) with ``Params.posture``), the kinematics
+    evaluated at q inside (a pure function of (q, t) for ``jax.jvp``). -> (q̇_r (nv,),
+    (e, ρ))"""
+    e, rho, J, w = _task_reference(eng, d, st, params, cfg, q, t)
+    Jp = linalg.pinv(J, params.damping)
+    qr = linalg.matvec(Jp, w)
+    if params.posture is not None:
+        z = params.posture.k_n * (params.posture.q_n.astype(q.dtype) - q)
+        qr = qr + z - linalg.matvec(Jp, linalg.matvec(J, z))
+    return qr, (e, rho)
+
+
+def _proposed_jvp(eng, d, st: State, params: Params, cfg: Config):
+    """Law (27)-(28) for the pose task and/or the posture term: q̈_r is the exact total
+    derivative of q̇_r(q, t) along (q̇, 1), by ``jax.jvp`` (DESIGN.md §11)."""
+
+    def qr_fn(q, t):
+        return reference_joint_velocity(eng, d, st, params, cfg, q, t)
+
+    qr, qr_ddot, (e, rho) = jax.jvp(qr_fn, (st.q, st.t), (st.qd, jnp.ones_like(st.t)), has_aux=True)
+    s = st.qd - qr
+    G = eng.gravity(d)
+    u = -params.kv * s + params.g_scale * G
+    if cfg.feedforward == "full":
+        u = u + linalg.matvec(st.M, qr_ddot) + eng.coriolis_times(d, qr)
     return u, e, e / rho, rho
 
 

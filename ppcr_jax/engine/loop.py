@@ -19,8 +19,17 @@ from ..core import checks, law, theorem1
 from ..core import plant as plant_core
 from ..core import strategy as strategy_core
 from ..core.plant import PlantSummary
-from ..core.signals import external_force, surface_step
-from ..core.types import MAX_JOINT_SPEED, SINGULAR_INV_COND, Config, Obs, Params, Rollout, Summary
+from ..core.signals import external_force, impact_force, pulse, surface_step
+from ..core.types import (
+    MAX_JOINT_SPEED,
+    SINGULAR_INV_COND,
+    Config,
+    Obs,
+    Params,
+    Rollout,
+    Summary,
+    validate_pose,
+)
 from . import backends, chain, controllers, linalg, model
 from . import plant as plant_engine
 
@@ -53,11 +62,16 @@ def _axis(params: Params):
     return n, t0
 
 
+def _position(v):
+    """The position axes of a task vector: v itself (3,) for "position", v[:3] for "pose"."""
+    return v if v.shape[0] == 3 else v[:3]
+
+
 def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
     n, t0 = _axis(params)
     after = o.t >= t0
-    e_ax = jnp.abs(linalg.dot(o.e, n))
-    xi_ax = jnp.abs(linalg.dot(o.xi, n))
+    e_ax = jnp.abs(linalg.dot(_position(o.e), n))
+    xi_ax = jnp.abs(linalg.dot(_position(o.xi), n))
     fmag = linalg.norm(o.force)
     xi_max = linalg.max_abs(o.xi)
     react = xi_max >= 1.0
@@ -66,7 +80,7 @@ def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
         max_abs_e=jnp.maximum(s.max_abs_e, jnp.where(after, e_ax, 0.0)),
         max_abs_xi=jnp.maximum(s.max_abs_xi, jnp.where(after, xi_ax, 0.0)),
         max_abs_xi_all=jnp.maximum(s.max_abs_xi_all, xi_max),
-        max_abs_e_all=jnp.maximum(s.max_abs_e_all, linalg.max_abs(o.e)),
+        max_abs_e_all=jnp.maximum(s.max_abs_e_all, linalg.max_abs(_position(o.e))),
         peak_force=jnp.where(better, fmag, s.peak_force),
         t_peak_force=jnp.where(better, o.t, s.t_peak_force),
         reaction_time=s.reaction_time + jnp.where(react, dt, 0.0),
@@ -80,14 +94,15 @@ def _summary_update(s: Summary, o: Obs, params: Params, dt, diverged):
 
 def _obs(t, p, e, xi, rho, F, u, x, J, env, dtype) -> Obs:
     """What a period records: the controller's p, e, ξ, ρ and J (the plant's own in the
-    ideal loop), the external force F, the applied torque u and the true state x."""
+    ideal loop), the external force F, the applied torque u and the true state x. e, ξ, ρ
+    have the task's axis count (3 or 6); pd = p − e on the position axes."""
     return Obs(
         t=t,
         p=p,
-        pd=p - e,
+        pd=p - _position(e),
         e=e,
         xi=xi,
-        rho=rho * jnp.ones(3, dtype),
+        rho=rho * jnp.ones(e.shape[0], dtype),
         force=F,
         u=u,
         q=x[0],
@@ -110,9 +125,42 @@ def _stage(eng, x, t, params, env, t_contact):
     return d, p, J, M, L, F, t_contact
 
 
+def _wrench_torque(eng, d, t, params):
+    """J_rᵀτ (nv,) [N·m] of the impact's torque about the site, τ = r × F_imp + profile·torque
+    with r = R_e·``Impact.point`` (``Impact.point``/``torque``); None when both are None."""
+    imp = params.impact
+    if imp.point is None and imp.torque is None:
+        return None
+    _, R, _, Jr = eng.site_pose(d)
+    tau = jnp.zeros(3, Jr.dtype)
+    if imp.point is not None:
+        r = linalg.matvec(R, imp.point.astype(R.dtype))
+        tau = tau + jnp.cross(r, impact_force(t, imp))
+    if imp.torque is not None:
+        tau = tau + pulse(t, 1.0, imp.t_on, imp.t_off, imp.steepness) * imp.torque
+    return linalg.matvec(Jr.T, tau)
+
+
+def _applied(eng, d, t, F, J, params):
+    """The joint torque of the external wrench at the site: J_pᵀF (+ J_rᵀτ, ``_wrench_torque``)
+    (nv,) [N·m]."""
+    qfrc = linalg.matvec(J.T, F)
+    extra = _wrench_torque(eng, d, t, params)
+    return qfrc if extra is None else qfrc + extra
+
+
+def _finish(eng, d, u, F, J, M, L, t, params):
+    """``eng.finish`` with the external force F at the site; with ``Impact.point``/``torque``
+    the whole wrench J_pᵀF + J_rᵀτ through ``finish_applied``."""
+    if params.impact.point is None and params.impact.torque is None:
+        return eng.finish(d, u, F, J, M, L)
+    return eng.finish_applied(d, u, _applied(eng, d, t, F, J, params), M, L)
+
+
 def _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish):
     """Physics steps 1..substeps−1 of a control period (the control held): each re-reads
-    the external force at its own state; ``finish(d, F, J, M, L, x) -> x'`` integrates one."""
+    the external force at its own state; ``finish(d, F, J, M, L, x, t) -> x'`` integrates
+    one."""
     if cfg.substeps == 1:
         return x_new, env_new
 
@@ -124,7 +172,7 @@ def _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish):
         Fj = external_force(tj, pj, params, ec[0])
         ec = surface_step(ec, Fj, tj, t_contact, params.wall, h)
         Mj = eng.mass(dc)
-        return (finish(dc, Fj, Jj, Mj, linalg.cholesky(Mj), xc), ec), None
+        return (finish(dc, Fj, Jj, Mj, linalg.cholesky(Mj), xc, tj), ec), None
 
     (x_new, env_new), _ = jax.lax.scan(sub, (x_new, env_new), jnp.arange(1, cfg.substeps))
     return x_new, env_new
@@ -226,11 +274,11 @@ def _parts(m, cfg: Config):
         u, e, xi, rho = control(eng, d, st, params, cfg)
         traj = _traj_update(cfg, params, traj, t, dt, e, xi)
         obs = _obs(t, p, e, xi, rho, F, u, x, J, env, dtype)
-        x_new = eng.finish(d, u, F, J, M, L)
+        x_new = _finish(eng, d, u, F, J, M, L, t, params)
         env_new = surface_step(env, F, t, t_contact, params.wall, h)
 
-        def finish(dc, Fj, Jj, Mj, Lj, xc):
-            return eng.finish(dc, u, Fj, Jj, Mj, Lj)
+        def finish(dc, Fj, Jj, Mj, Lj, xc, tj):
+            return _finish(eng, dc, u, Fj, Jj, Mj, Lj, tj, params)
 
         x_new, env_new = _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish)
         x_next, ok = _freeze(x_new, x, summ.diverged)
@@ -316,13 +364,14 @@ def _parts_plant(m, cfg: Config):
         u, buf, rate_limited, saturated = plant_core.actuate(pl, u_cmd, buf, u_prev, i, dt)
         obs = _obs(t, pc, e, xi, rho, F, u, x, Jc, env, dtype)
 
-        def finish(dj, Fj, Jj, Mj, Lj, xc):
-            # JᵀF − τ_f(q̇) at the start of a physics step, the friction's slope implicit
+        def finish(dj, Fj, Jj, Mj, Lj, xc, tj):
+            # JᵀF (+ J_rᵀτ) − τ_f(q̇) at the start of a physics step, the friction's slope
+            # implicit
             qd = xc[1]
-            qfrc = linalg.matvec(Jj.T, Fj) - plant_core.friction(pl, qd)
+            qfrc = _applied(eng, dj, tj, Fj, Jj, params) - plant_core.friction(pl, qd)
             return eng.finish_applied(dj, u, qfrc, Mj, Lj, plant_core.friction_slope(pl, qd))
 
-        x_new = finish(d, F, J, M, L, x)
+        x_new = finish(d, F, J, M, L, x, t)
         env_new = surface_step(env, F, t, t_contact, params.wall, h)
 
         x_new, env_new = _substeps(eng, x_new, env_new, t, t_contact, params, cfg, h, dtype, finish)
@@ -487,6 +536,9 @@ def _validate(m, params: Params, cfg: Config) -> None:
     if cfg.controller == "proposed":
         dt = float(np.asarray(m.opt.timestep)) * cfg.substeps
         theorem1.check_discretisation(params.gains.k, params.gains.rho_inf, dt)
+    # The rotation gains are not held to ``check_discretisation`` here: the issue's
+    # feasibility values (k = 1 rad/s, ρ∞ = 2 mrad) give r = 1.23 at 1 kHz and run well.
+    validate_pose(params, cfg, int(m.nv))
     nq = int(m.nq)
     if np.shape(params.q0)[-1:] != (nq,):
         raise ValueError(f"q0 must have shape (..., {nq}), got {np.shape(params.q0)}")

@@ -26,7 +26,9 @@ __all__ = [
     "jdot_times",
     "make_model",
     "site_id",
+    "pose_at",
     "site_jac",
+    "site_pose",
     "stages",
 ]
 
@@ -74,6 +76,26 @@ def site_jac(m, d, sid, bid):
     p = d.site_xpos[sid]
     jacp, _ = mjx.jac(m, d, p, bid)
     return p, jacp.T  # (3,), (3, nv)
+
+
+def site_pose(m, d, sid, bid):
+    """The site's pose and geometric Jacobian from the position stage: p (3,) [m] (site_xpos),
+    R (3, 3) (site_xmat: the site frame, its own quat offset included), J_p (3, nv) and
+    J_r (3, nv) (mj_jacSite's jacp, jacr: world-frame linear and angular velocity per q̇)."""
+    p = d.site_xpos[sid]
+    jacp, jacr = mjx.jac(m, d, p, bid)
+    return p, jnp.reshape(d.site_xmat[sid], (3, 3)), jacp.T, jacr.T
+
+
+def pose_at(m, d, sid, bid, q):
+    """``site_pose`` at an arbitrary configuration q (nq,) (kinematics + com only): a pure
+    function of q for ``jax.jvp``. -> (p (3,), R (3, 3), J_p (3, nv), J_r (3, nv))"""
+    from mujoco.mjx._src import smooth
+
+    dq = d.replace(qpos=q)
+    dq = smooth.kinematics(m, dq)
+    dq = smooth.com_pos(m, dq)
+    return site_pose(m, dq, sid, bid)
 
 
 def bias(m, d, qvel):

@@ -1,0 +1,320 @@
+"""Issue 28 stage 1 on the JAX side: the pose task (orientation funnels) and the posture term.
+
+* ``core.so3`` against MuJoCo C (log, exp) and against its own definitions (J_l by
+  central differences of the log, J_l·J_l⁻¹ = I), finite derivatives at θ = 0;
+* q̈_r of the pose + posture law (``jax.jvp`` of q̇_r(q, t) along (q̇, 1)) against a
+  central difference on the Panda, both engines; on a square arm with λ = 0 the jvp path
+  equals today's J⁺(v̇_r − J̇q̇_r) (then exact);
+* chain vs MJX: a pose-task rollout with posture and a force 0.1 m off the hand;
+* vmap over the rotation gains = a stack of single calls; new gain values never recompile;
+* bad input refused with one-line errors;
+* the demonstration (slow): the hand's rotation after 5 … 60 N pulses, position vs pose.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from ppcr_jax import engine, robots
+from ppcr_jax.core import law, so3, types
+from ppcr_jax.engine import backends, controllers
+
+# float64 log/exp against MuJoCo C's quaternion route: both are a few ulp of θ (the atan2
+# forms; arccos would lose √eps ≈ 1e-8 at tiny angles).
+SO3_ATOL = 1e-13
+# Central differences with step H_FD: truncation ~H²·|f'''| ≈ 1e-12, round-off
+# ~eps·|f|/H ≈ 1e-10 relative; a wrong Jacobian (e.g. J_l for J_l⁻¹, a sign) is O(θ) off.
+H_FD = 1e-6
+FD_RTOL = 1e-7
+# J_l·J_l⁻¹ = I in float64 (series and closed forms each to ~1e-16 relative).
+INV_ATOL = 1e-13
+# Chain vs MJX (float64, ≤ 300 periods, the same arithmetic up to round-off): the
+# issue's bar 1e-9 m / rad (a modelling difference — a missing J_rᵀτ, the site's rotation
+# offset — is ≥ 1e-6).
+ENGINE_ATOL = 1e-9
+# The jvp path against today's closed form on arm3 with λ = 0 (J square: q̈_r is then the
+# same quantity computed two ways), relative to max |u|.
+PATH_RTOL = 1e-9
+DT = 1e-3  # control period of every rollout here [s]
+ANGLES = (0.0, 1e-9, 1e-6, 9.9e-5, 1.01e-4, 1e-3, 0.049, 0.051, 0.3, 1.0, 2.0, 3.0)  # [rad]
+
+
+def _axis(rng):
+    a = rng.normal(size=3)
+    return a / np.linalg.norm(a)
+
+
+def _mjc_rotation(phi):
+    """exp(φ) by MuJoCo C (axis-angle → quaternion → matrix)."""
+    th = np.linalg.norm(phi)
+    quat = np.array([1.0, 0.0, 0.0, 0.0])
+    if th > 0:
+        mujoco.mju_axisAngle2Quat(quat, phi / th, th)
+    mat = np.zeros(9)
+    mujoco.mju_quat2Mat(mat, quat)
+    return mat.reshape(3, 3)
+
+
+def _mjc_log(R):
+    """log(R)∨ by MuJoCo C (mju_mat2Quat, then mju_quat2Vel over dt = 1)."""
+    quat, res = np.zeros(4), np.zeros(3)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(R).reshape(9))
+    mujoco.mju_quat2Vel(res, quat, 1.0)
+    return res
+
+
+def test_so3_log_and_exp_match_mujoco():
+    rng = np.random.default_rng(28)
+    log, exp = jax.jit(so3.log), jax.jit(so3.exp)
+    for th in ANGLES:
+        for _ in range(3):
+            phi = th * _axis(rng)
+            R = _mjc_rotation(phi)
+            np.testing.assert_allclose(np.asarray(log(R)), _mjc_log(R), rtol=0, atol=SO3_ATOL)
+            np.testing.assert_allclose(np.asarray(log(R)), phi, rtol=0, atol=SO3_ATOL)
+            np.testing.assert_allclose(np.asarray(exp(phi)), R, rtol=0, atol=SO3_ATOL)
+
+
+def test_left_jacobian_is_the_derivative_of_the_log():
+    """log(exp(hδ)·R) = φ + h·J_l(φ)⁻¹δ + O(h²) (a world-frame rotation δ), and
+    J_l(φ)·J_l(φ)⁻¹ = I, at every angle of ANGLES (series and closed forms)."""
+    rng = np.random.default_rng(1)
+    log, exp = jax.jit(so3.log), jax.jit(so3.exp)
+    jl, jl_inv = jax.jit(so3.left_jacobian), jax.jit(so3.left_jacobian_inv)
+    for th in ANGLES:
+        phi = th * _axis(rng)
+        R = np.asarray(exp(phi))
+        cols = []
+        for k in range(3):
+            d = np.zeros(3)
+            d[k] = H_FD
+            fwd = np.asarray(log(np.asarray(exp(d)) @ R))
+            bwd = np.asarray(log(np.asarray(exp(-d)) @ R))
+            cols.append((fwd - bwd) / (2 * H_FD))
+        fd = np.stack(cols, axis=1)
+        np.testing.assert_allclose(np.asarray(jl_inv(phi)), fd, rtol=0, atol=FD_RTOL)
+        prod = np.asarray(jl(phi)) @ np.asarray(jl_inv(phi))
+        np.testing.assert_allclose(prod, np.eye(3), rtol=0, atol=INV_ATOL)
+
+
+def test_so3_derivatives_are_finite_at_zero():
+    z = jnp.zeros(3)
+    for f in (so3.left_jacobian, so3.left_jacobian_inv, so3.exp):
+        for jac in (jax.jacfwd(f), jax.jacrev(f)):
+            assert np.all(np.isfinite(np.asarray(jac(z)))), f.__name__
+    eye = jnp.eye(3)
+    for jac in (jax.jacfwd(so3.log), jax.jacrev(so3.log)):
+        g = np.asarray(jac(eye))
+        assert np.all(np.isfinite(g))
+    # d log(exp(φ))/dφ = I at φ = 0 (through the series branches)
+    d = np.asarray(jax.jacfwd(lambda p: so3.log(so3.exp(p)))(z))
+    np.testing.assert_allclose(d, np.eye(3), rtol=0, atol=INV_ATOL)
+
+
+# ------------------------------------------------------------------ the Panda, pose law
+
+
+@pytest.fixture(scope="module")
+def panda():
+    r = robots.get("panda")
+    m = engine.make_model(r.load(), jnp.float64, dt=DT)
+    return r, m
+
+
+def _site_rotation(r, q):
+    """R_e(q) (3, 3) by MuJoCo C (the site frame)."""
+    mj = r.load()
+    d = mujoco.MjData(mj)
+    d.qpos[:] = q
+    mujoco.mj_kinematics(mj, d)
+    sid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_SITE, r.site)
+    return d.site_xmat[sid].reshape(3, 3).copy()
+
+
+def pose_params(r, k_n=1.0, rot=None, dtype=jnp.float64, **impact):
+    """The robot's Params with the pose task's rotation gains (the issue's feasibility
+    values unless ``rot`` is given), R_d = R_e(q0) and the posture q_n = q0 with ``k_n``."""
+    p = r.params(dtype)
+    g = p.gains
+    rot = rot or dict(k=1.0, k_s=6.0, rho0=0.02, rho_inf=0.002, l=float(g.l))
+    q0 = np.asarray(r.q0, float)
+    p = p._replace(
+        rot=types.Rotation(gains=law.Gains(**rot), rd=_site_rotation(r, q0)),
+        posture=types.Posture(k_n=k_n, q_n=q0),
+    )
+    if impact:
+        p = p._replace(impact=p.impact._replace(**impact))
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), p)
+
+
+@pytest.mark.parametrize("eng_name", ["chain", "mjx"])
+def test_qr_ddot_is_the_total_derivative(panda, eng_name):
+    """q̈_r by ``jax.jvp`` equals the central difference of q̇_r(q + h q̇, t + h) at a state
+    off the task (|φ| ≈ 0.1 rad, |e_p| of cm), pose + posture (k_n = 1 /s)."""
+    r, m = panda
+    big = dict(k=0.1, k_s=2.0, rho0=1.0, rho_inf=0.002, l=5.0)  # |ξ| < 1 there: h smooth
+    params = pose_params(r, rot=big)
+    params = params._replace(gains=law.Gains(**big))
+    cfg = types.Config(n_steps=1, task="pose", engine=eng_name, site=r.site)
+    eng = backends.make(m, cfg)
+    rng = np.random.default_rng(5)
+    q = jnp.asarray(np.asarray(r.q0) + 0.05 * rng.normal(size=m.nv))
+    qd = jnp.asarray(0.5 * rng.normal(size=m.nv))
+    t = jnp.asarray(0.3)
+
+    @jax.jit
+    def both(q, qd, t):
+        d = eng.stages(*eng.state(q, qd))
+        st = controllers.State(
+            t=t, p=None, J=None, M=None, L=None, bias=None, q=q, qd=qd, t_contact=jnp.inf
+        )
+
+        def f(q_, t_):
+            return controllers.reference_joint_velocity(eng, d, st, params, cfg, q_, t_)
+
+        qr, qr_dot, (e, _) = jax.jvp(f, (q, t), (qd, jnp.ones_like(t)), has_aux=True)
+        fd = (f(q + H_FD * qd, t + H_FD)[0] - f(q - H_FD * qd, t - H_FD)[0]) / (2 * H_FD)
+        return qr_dot, fd, e
+
+    qr_dot, fd, e = (np.asarray(a) for a in both(q, qd, t))
+    assert e.shape == (6,) and 0.02 < np.linalg.norm(e[3:]) < 0.5, e
+    scale = np.max(np.abs(qr_dot))
+    np.testing.assert_allclose(qr_dot, fd, rtol=0, atol=FD_RTOL * max(scale, 1.0))
+
+
+def test_jvp_path_equals_closed_form_on_square_arm():
+    """arm3 (J square), λ = 0, posture with k_n = 0: the jvp path computes the same q̈_r as
+    today's J⁻¹(v̇_r − J̇q̇_r) (exact when J⁺ = J⁻¹), so the two rollouts agree."""
+    r = robots.get("arm3")
+    m = engine.make_model(r.load(), jnp.float64, dt=DT)
+    p = r.params(jnp.float64)._replace(damping=jnp.asarray(0.0))
+    p = types.replace(p, **{"impact.amplitude": 30.0})
+    post = p._replace(posture=types.Posture(k_n=jnp.asarray(0.0), q_n=jnp.asarray(r.q0)))
+    cfg = types.Config(n_steps=1500, site=r.site, record="full")
+    a, b = engine.rollout(m, p, cfg), engine.rollout(m, post, cfg)
+    scale = float(np.max(np.abs(np.asarray(a.obs.u))))
+    np.testing.assert_allclose(
+        np.asarray(b.obs.u), np.asarray(a.obs.u), rtol=0, atol=PATH_RTOL * scale
+    )
+    assert float(a.summary.max_abs_xi) >= 1.0  # the reaction mode was exercised
+
+
+def _pulse(t_on=0.1, t_off=0.2, amplitude=40.0, point=(0.0, 0.0, 0.1), torque=(0.5, 0.0, 0.0)):
+    return dict(
+        amplitude=amplitude,
+        t_on=t_on,
+        t_off=t_off,
+        point=np.asarray(point),
+        torque=np.asarray(torque),
+    )
+
+
+POSE_STEPS = 300  # periods of the engine comparison (0.3 s; the pulse inside)
+
+
+@pytest.mark.parametrize("robot", ["panda", pytest.param("lwr4plus", marks=pytest.mark.slow)])
+def test_pose_rollout_chain_equals_mjx(robot, panda):
+    r = robots.get(robot)
+    m = panda[1] if robot == "panda" else engine.make_model(r.load(), jnp.float64, dt=DT)
+    params = pose_params(r, **_pulse())
+    out = {}
+    for name in ("chain", "mjx"):
+        cfg = types.Config(n_steps=POSE_STEPS, task="pose", engine=name, site=r.site)
+        out[name] = jax.tree_util.tree_map(np.asarray, engine.rollout(m, params, cfg))
+    a, b = out["chain"].obs, out["mjx"].obs
+    assert a.e.shape == (POSE_STEPS, 6) and a.xi.shape == a.rho.shape == a.e.shape
+    for field in ("q", "e", "xi"):
+        np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=0, atol=ENGINE_ATOL)
+    assert np.max(np.abs(a.e[:, 3:])) > 1e-4  # the off-centre push rotated the hand
+
+
+def test_rot_gains_vmap_and_no_recompile(panda):
+    r, m = panda
+    cfg = types.Config(n_steps=POSE_STEPS, task="pose", engine="chain", site=r.site)
+    params = pose_params(r, **_pulse())
+    ks = np.array([1.0, 2.0])
+    batch = types.replace(
+        types.broadcast(params, 2), **{"rot.gains.k": ks, "posture.k_n": np.array([1.0, 0.5])}
+    )
+    out = engine.rollout_batch(m, batch, cfg)
+    for i in range(2):
+        one = jax.tree_util.tree_map(lambda x, i=i: x[i], batch)
+        single = engine.rollout(m, one, cfg)
+        np.testing.assert_allclose(
+            np.asarray(out.obs.q[i]), np.asarray(single.obs.q), rtol=0, atol=ENGINE_ATOL
+        )
+    prog = engine.loop._compiled(m, cfg, batched=True)
+    before = prog._cache_size()
+    other = types.replace(
+        batch,
+        **{
+            "rot.gains.k": np.array([0.7, 1.5]),
+            "rot.gains.rho_inf": np.full(2, 3e-3),
+            "posture.k_n": np.array([2.0, 0.0]),
+            "rot.rd": np.broadcast_to(np.eye(3), (2, 3, 3)),
+        },
+    )
+    engine.rollout_batch(m, other, cfg)
+    assert prog._cache_size() == before == 1, "new rotation gains / k_n compiled a program"
+
+
+def test_bad_input_is_refused(panda):
+    r, m = panda
+    pose = types.Config(n_steps=10, task="pose", site=r.site)
+    with pytest.raises(ValueError, match=r"Params\.rot is required"):
+        engine.rollout(m, r.params(jnp.float64), pose)
+    with pytest.raises(ValueError, match=r"Params\.rot must be None"):
+        engine.rollout(m, pose_params(r), types.Config(n_steps=10, site=r.site))
+    with pytest.raises(ValueError, match=r"task must be one of"):
+        types.Config(n_steps=10, task="orientation")
+    bad_rd = pose_params(r)
+    bad_rd = bad_rd._replace(rot=bad_rd.rot._replace(rd=2.0 * bad_rd.rot.rd))
+    with pytest.raises(ValueError, match=r"Params\.rot\.rd must be a rotation"):
+        engine.rollout(m, bad_rd, pose)
+    bad_kn = pose_params(r, k_n=-1.0)
+    with pytest.raises(ValueError, match=r"Params\.posture\.k_n must be >= 0"):
+        engine.rollout(m, bad_kn, pose)
+    arm3 = robots.get("arm3")
+    m3 = engine.make_model(arm3.load(), jnp.float64, dt=DT)
+    p3 = arm3.params(jnp.float64)
+    p3 = p3._replace(rot=types.Rotation(gains=p3.gains, rd=jnp.eye(3)))
+    with pytest.raises(ValueError, match=r"Config\.task = 'pose'.*has 3"):
+        engine.rollout(m3, p3, types.Config(n_steps=10, task="pose", site=arm3.site))
+
+
+# ---------------------------------------------------------------- the demonstration
+
+DEMO_FORCES = (5.0, 14.0, 40.0, 60.0)  # [N], 0.3 s pulses along x at the hand
+# The issue's acceptance: the hand's rotation 1 s after the pulse [deg].
+DEMO_MAX_ROT_DEG = 0.05
+
+
+def _rotation_after(r, q, rd):
+    """|log(R_e(q) R_dᵀ)| [deg] by MuJoCo C."""
+    return float(np.degrees(np.linalg.norm(_mjc_log(_site_rotation(r, q) @ rd.T))))
+
+
+@pytest.mark.slow
+def test_demonstration_pose_keeps_the_tool_orientation(panda, capsys):
+    r, m = panda
+    t_on = float(r.stiffness.t_on)
+    t_off = t_on + 0.3
+    n = int(round((t_off + 1.0) / DT)) + 1
+    params = pose_params(r, amplitude=10.0, t_on=t_on, t_off=t_off)
+    rd = np.asarray(params.rot.rd)
+    batch = types.replace(types.broadcast(params, 4), **{"impact.amplitude": np.array(DEMO_FORCES)})
+    plain = batch._replace(rot=None, posture=None)
+    report = {}
+    for task, p in (("position", plain), ("pose", batch)):
+        cfg = types.Config(n_steps=n, task=task, site=r.site, engine="chain", record="full")
+        q_end = np.asarray(engine.rollout_batch(m, p, cfg).obs.q[:, -1])
+        report[task] = [_rotation_after(r, q_end[i], rd) for i in range(4)]
+    with capsys.disabled():
+        for task, vals in report.items():
+            txt = ", ".join(f"{f:g} N: {v:.3f} deg" for f, v in zip(DEMO_FORCES, vals, strict=True))
+            print(f"\n[issue 28 demo] {task}: hand rotation 1 s after the pulse: {txt}")
+    assert max(report["pose"]) <= DEMO_MAX_ROT_DEG
