@@ -36,11 +36,21 @@ Remark 5's post-impact strategy (``strategy`` "stop" | "retract", the leaves of
 ‖e‖) and the closed-form time scaling τ(t), σ(t) and retraction, as scalars along the
 path's direction (the retraction runs along it too), for every law.
 
-After each ``step``: ``p`` (3,) the site position, ``pd`` (3,) p_d(t), ``e`` (3,) p − p_d,
-``xi`` (3,) e/ρ, ``rho`` ρ(t) [m], ``J`` (3, nv) at the measured q.
+The pose task (``task_kind="pose"``: e = [p − p_d; log(R_e R_dᵀ)∨], one funnel per axis,
+ω_r = J_l(φ)ν_r,o, the 6×n J = [J_p; J_r]) and the null-space posture term (``k_n``,
+``q_n``; either task) run ``control.pose.Reference``: the same (27) per axis, q̇_r by
+Cholesky solves with JJᵀ + λ²I and q̈_r its exact total derivative along (q̇, 1) (derived
+there). Without them (``task_kind="position"``, no posture) the paper's path above runs,
+its numbers unchanged.
+
+After each ``step``: ``p`` (3,) the site position, ``pd`` (3,) p_d(t), ``e`` p − p_d
+(3,; for "pose" (6,): [x, y, z, rx, ry, rz] [m, rad]), ``xi`` e/ρ (as ``e``), ``rho`` ρ(t)
+[m] (a float; an array as ``e`` on the pose/posture path), ``J`` (3, nv) J_p and ``Jr``
+(3, nv) J_r (pose) at the measured q; ``qr``, ``qrdd`` q̇_r, q̈_r (nv,) (q̈_r with the
+full feed-forward).
 
 Imports numpy, mujoco and math only (no JAX; ``lint-imports`` holds it).
-Units: s, m, rad, N, N·m. Shapes: nv joints (hinges, nq = nv), task space 3.
+Units: s, m, rad, N, N·m. Shapes: nv joints (hinges, nq = nv), task space 3 (6: "pose").
 """
 
 from __future__ import annotations
@@ -53,6 +63,8 @@ import numpy as np
 from .. import names
 from .mat3 import cho_solve3, inv3, sqrtm3
 from .path import quintic, ramp, ramp_area
+from .pose import Reference
+from .pose import rot_gains as _rot_gains
 
 __all__ = [
     "GAINS",
@@ -73,12 +85,32 @@ IMPEDANCE_FIELDS = ("kp_high", "kp_low", "delay", "zeta", "contact_threshold")
 LEAVES = ("t_p", "t_s", "d_r", "t_r", "t_n")
 
 
-def params_arguments(params) -> dict:
-    """The constructor's gains, kv, task, damping, g_scale, leaves and impedance of an
-    unbatched ``core.types.Params`` (JAX or numpy leaves, read as floats)."""
-    g = params.gains
+def _gains_dict(g, cast) -> dict:
+    """A ``law.Gains`` as {k, ks, rho0, rho_inf, l} (``GAINS``), each leaf cast."""
     values = (g.k, g.k_s, g.rho0, g.rho_inf, g.l)
-    gains = {k: float(v) for k, v in zip(GAINS, values, strict=True)}
+    return {k: cast(v) for k, v in zip(GAINS, values, strict=True)}
+
+
+def _pose_arguments(params) -> dict:
+    """task_kind, rot_gains, rd, k_n and q_n of ``Params.rot`` / ``Params.posture``: task
+    "pose" exactly when ``Params.rot`` is given (``core.types.validate_pose``'s rule)."""
+    rot = getattr(params, "rot", None)
+    posture = getattr(params, "posture", None)
+    return dict(
+        task_kind="position" if rot is None else "pose",
+        rot_gains=None if rot is None else _gains_dict(rot.gains, lambda v: np.asarray(v, float)),
+        rd=None if rot is None else np.asarray(rot.rd, float),
+        k_n=None if posture is None else float(posture.k_n),
+        q_n=None if posture is None else np.asarray(posture.q_n, float),
+    )
+
+
+def params_arguments(params) -> dict:
+    """The constructor's gains, kv, task, damping, g_scale, leaves, impedance and the pose
+    task's and posture's arguments (``task_kind``, ``rot_gains``, ``rd``, ``k_n``, ``q_n``:
+    "pose" iff ``Params.rot`` is not None) of an unbatched ``core.types.Params`` (JAX or
+    numpy leaves, read as floats)."""
+    gains = _gains_dict(params.gains, float)
     tk = params.task
     sp = params.strategy
     return dict(
@@ -89,6 +121,7 @@ def params_arguments(params) -> dict:
         g_scale=float(params.g_scale),
         leaves=None if sp is None else {f: float(getattr(sp, f)) for f in sp._fields},
         impedance={f: float(getattr(params.impedance, f)) for f in IMPEDANCE_FIELDS},
+        **_pose_arguments(params),
     )
 
 
@@ -125,6 +158,13 @@ class NumpyController:
         [N]} (``IMPEDANCE_FIELDS``), all needed unless "proposed"; the switch's delay is
         the attribute ``switch_delay_s`` (seconds, where every other ``delay`` of the
         project counts control periods).
+      task_kind: "position" (the paper's 3-D task) | "pose" (6-D: position and the
+        rotation vector of R_e R_dᵀ; the proposed law, nv ≥ 6; ``control.pose``).
+      rot_gains: the rotation axes' {"k" [rad/s], "ks" [1/s], "rho0" [rad], "rho_inf"
+        [rad], "l" [1/s]}, each one value or three (per axis); rd: R_d (3, 3). Both needed
+        for "pose", both None for "position" (``Params.rot``).
+      k_n [1/s], q_n (nv,) [rad]: the posture term q̇_r += (I − J⁺J)k_n(q_n − q) (both or
+        neither; None: no term, the paper's program; ``Params.posture``).
     """
 
     def __init__(
@@ -144,6 +184,11 @@ class NumpyController:
         leaves: dict | None = None,
         law: str = "proposed",
         impedance: dict | None = None,
+        task_kind: str = "position",
+        rot_gains: dict | None = None,
+        rd=None,
+        k_n: float | None = None,
+        q_n=None,
     ):
         self._set_choices(law, feedforward, strategy, dt)
         self._set_model(model, site)
@@ -151,9 +196,12 @@ class NumpyController:
         self._set_task(task)
         self.tau_max = _limit_array(tau_max, self.nv)
         self.tau_rate = _limit_array(tau_rate, self.nv)
+        rot = self._check_pose(task_kind, rot_gains, rd, k_n, q_n)
         self._allocate(self.nv)
         self._set_impedance(impedance)
         self._set_strategy(leaves)
+        general = self.pose or k_n is not None
+        self.ref = Reference(self, self.pose, rot, rd, k_n, q_n) if general else None
 
     # ----------------------------------------------------------------- construction
     def _set_choices(self, law, feedforward, strategy, dt):
@@ -191,9 +239,46 @@ class NumpyController:
         self.p0, self.dp = np.asarray(p0, float), np.asarray(pf, float) - np.asarray(p0, float)
         self.T = max(float(T), 1e-12)
 
+    def _check_pose(self, task_kind, rot_gains, rd, k_n, q_n):
+        """Check the task kind, the rotation gains, R_d and the posture term; keep ``pose``
+        and ``rows`` (task rows: 6 or 3); return the rotation gains as
+        ``pose.rot_gains`` gives them (None for "position")."""
+        self.pose = _choice("task_kind", task_kind, names.TASKS) == "pose"
+        self.rows = 6 if self.pose else 3
+        if (k_n is None) != (q_n is None):
+            raise ValueError("the posture term needs both k_n [1/s] and q_n (nv,) [rad]")
+        if k_n is not None:
+            kn, qn = float(k_n), np.asarray(q_n, float)
+            if not (math.isfinite(kn) and kn >= 0):
+                raise ValueError(f"k_n must be finite and >= 0 [1/s], got {k_n}")
+            if qn.shape != (self.nv,) or not np.all(np.isfinite(qn)):
+                raise ValueError(f"q_n must be {self.nv} finite joint angles [rad], got {qn}")
+        if not self.pose:
+            if rot_gains is not None or rd is not None:
+                raise ValueError("rot_gains and rd (Params.rot) are read by task 'pose' only")
+            return None
+        if self.law != "proposed":
+            raise ValueError(f"task 'pose' runs law 'proposed' only, got law {self.law!r}")
+        if self.nv < 6:
+            raise ValueError(
+                f"task 'pose' needs an arm with at least 6 joints (a 6-D task), this model "
+                f"has nv = {self.nv}: use task 'position'"
+            )
+        if rot_gains is None or rd is None:
+            raise ValueError("task 'pose' needs rot_gains and rd (Params.rot)")
+        R = np.asarray(rd, float)
+        if R.shape != (3, 3) or not np.all(np.isfinite(R)):
+            raise ValueError(f"rd must be a finite (3, 3) rotation matrix, got shape {R.shape}")
+        if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) <= 0:
+            raise ValueError("rd must be a rotation matrix (RᵀR = I, det R = +1)")
+        return _rot_gains(rot_gains)
+
     def _allocate(self, nv):
         """Every work array of ``step``, once."""
-        self.J, self.Jd, self.JMi = np.zeros((3, nv)), np.zeros((3, nv)), np.zeros((3, nv))
+        # [J_p; J_r] and their rates; J, Jd are J_p's and J̇_p's rows (views)
+        self.J6, self.Jd6 = np.zeros((6, nv)), np.zeros((6, nv))
+        self.J, self.Jd, self.JMi = self.J6[:3], self.Jd6[:3], np.zeros((3, nv))
+        self.Jr = self.J6[3:]
         self.JT = self.J.T  # a view of J's buffer (J is written in place)
         self.M, self.JpT = np.zeros((nv, nv)), np.zeros((3, nv))
         self.Jp = self.JpT.T  # J⁺ (nv, 3), a view of the solve's (3, nv) output
@@ -204,7 +289,9 @@ class NumpyController:
         self.b1, self.b2 = np.zeros(nv), np.zeros(nv)
         self.qr, self.qrdd, self.u = np.zeros(nv), np.zeros(nv), np.zeros(nv)
         self.edot, self.tmp3, self.f, self.tmp3b = (np.zeros(3) for _ in range(4))
-        self.e, self.xi, self.vr, self.vrd, self.pd = (np.zeros(3) for _ in range(5))
+        self.vr, self.vrd, self.pd = (np.zeros(3) for _ in range(3))
+        self.e6, self.xi6 = np.zeros(6), np.zeros(6)
+        self.e, self.xi = self.e6[: self.rows], self.xi6[: self.rows]  # 6 for "pose"
         self.rho = math.nan
         self.u_prev = self.q_good = self.fault = None
         self.saturated = self.rate_limited = False
@@ -296,7 +383,7 @@ class NumpyController:
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
         mujoco.mj_crb(m, d)
-        mujoco.mj_jacSite(m, d, self.J, None, self.sid)
+        mujoco.mj_jacSite(m, d, self.J, self.Jr if self.pose else None, self.sid)
 
     def step(self, t: float, q, dq, f_ext=None) -> np.ndarray:
         """The torque command τ (nv,) [N·m] for the measured joint positions q (nv,) [rad]
@@ -324,8 +411,30 @@ class NumpyController:
         self.fault = None
         return self._limit(u)
 
+    def _general(self, t, dq, pos, vel, acc):
+        """Law (27)-(28) with the pose task and/or the posture term: q̇_r and its exact
+        q̈_r by ``control.pose.Reference``, then the same torque as ``_proposed``'s."""
+        m, d, ref = self.m, self.d, self.ref
+        ref.compute(self, t, dq, pos, vel, acc)
+        self.rho = ref.rho
+        self._rne(self.zero, self.G)
+        u = self.u
+        u[:] = -self.kv * (dq - self.qr) + self.g_scale * self.G
+        if self.full:
+            mujoco.mj_fullM(m, d, self.M)
+            np.add(dq, self.qr, out=self.w)
+            self._rne(self.w, self.b1)
+            np.subtract(dq, self.qr, out=self.w)
+            self._rne(self.w, self.b2)
+            u += self.M @ self.qrdd
+            u += 0.25 * (self.b1 - self.b2)
+        return u
+
     def _proposed(self, t, dq, pos, vel, acc, a0, rho):
-        """Law (27)-(28) at the state set by ``step`` (kinematics, M's CRB, J done)."""
+        """Law (27)-(28) at the state set by ``step`` (kinematics, M's CRB, J done); the
+        pose task and the posture term by ``_general``."""
+        if self.ref is not None:
+            return self._general(t, dq, pos, vel, acc)
         m, d = self.m, self.d
         J, e, xi, pd = self.J, self.e, self.xi, self.pd
         np.matmul(J, dq, out=self.edot)  # J q̇

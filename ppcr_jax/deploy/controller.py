@@ -78,6 +78,8 @@ class Controller(NumpyController):
       impedance: the baselines' {kp_high, kp_low [N/m], delay [s], zeta, contact_threshold
         [N]} (``IMPEDANCE_FIELDS``); missing ones are the robot's ``impedance_defaults``.
         The delay is the attribute ``switch_delay_s``.
+      task_kind, rot_gains, rd, k_n, q_n: the pose task and the posture term
+        (``control.NumpyController``; defaults: the paper's position task, no posture).
     """
 
     def __init__(
@@ -95,6 +97,11 @@ class Controller(NumpyController):
         leaves: dict | None = None,
         law: str = "proposed",
         impedance: dict | None = None,
+        task_kind: str = "position",
+        rot_gains: dict | None = None,
+        rd=None,
+        k_n: float | None = None,
+        q_n=None,
     ):
         from .. import robots
 
@@ -119,6 +126,11 @@ class Controller(NumpyController):
             leaves=_leaves(strategy, leaves, task),
             law=law,
             impedance=_impedance(rb, law, impedance),
+            task_kind=task_kind,
+            rot_gains=rot_gains,
+            rd=rd,
+            k_n=k_n,
+            q_n=q_n,
         )
 
     @classmethod
@@ -133,7 +145,8 @@ class Controller(NumpyController):
         law="proposed",
     ):
         """From ``core.types.Params`` (unbatched; its gains, K_v, task, λ, g_scale,
-        ``params.impedance`` and, with ``strategy``, ``params.strategy``'s leaves)."""
+        ``params.impedance``, with ``strategy`` ``params.strategy``'s leaves, and the pose
+        task (``params.rot``: task "pose") and posture term (``params.posture``))."""
         return cls(
             robot,
             dt=dt,

@@ -12,13 +12,19 @@ module is the plant around it, its own:
 * the external force (the impact pulse and the wall's spring, the moving body behind the
   wall) and, with ``Params.plant``, the perturbed plant of ``oracle.plant`` (its models,
   sensor, actuator and friction);
-* ``d.ctrl = u``, ``d.qfrc_applied = Jᵀ F_ext`` and ``mj_step`` (held for the period).
+* ``d.ctrl = u``, ``d.qfrc_applied = Jᵀ F_ext`` and ``mj_step`` (held for the period);
+  with ``Impact.point``/``Impact.torque`` (a pulse off the hand's centre, a torque pulse)
+  the whole wrench at the site: J_pᵀF + J_rᵀτ, τ = r × F_imp + profile·torque, r =
+  R_e·point (the site frame's offset in the world).
+
+The pose task (``task="pose"``, ``Params.rot``) and the posture term (``Params.posture``)
+are the controller's (``control.pose``); the records e, ξ, ρ then have 6 entries.
 
 Nothing is shared with ``core.law``/``engine`` but the ``Params`` container and the noise
 draws. The timing is the engine's: the state at the start of period i has t = i·dt; what is
 recorded is that state and the control computed from it.
 
-Units: m, s, N, N·m, rad. Shapes: nq = nv = nu (hinge arms), task space 3.
+Units: m, s, N, N·m, rad. Shapes: nq = nv = nu (hinge arms), task space 3 (6: "pose").
 """
 
 from __future__ import annotations
@@ -44,7 +50,14 @@ from ..control import NumpyController, params_arguments  # noqa: E402
 from ..control.path import quintic  # noqa: E402
 from ..core.plant import noise_table  # noqa: E402
 from ..core.strategy import STRATEGIES  # noqa: E402
-from ..core.types import CONTROLLERS, FEEDFORWARDS, MAX_JOINT_SPEED  # noqa: E402
+from ..core.types import (  # noqa: E402
+    CONTROLLERS,
+    FEEDFORWARDS,
+    MAX_JOINT_SPEED,
+    TASKS,
+    Config,
+    validate_pose,
+)
 from . import plant as _plant  # noqa: E402
 
 
@@ -85,6 +98,7 @@ class Oracle:
         self.bid = int(mj_model.site_bodyid[sid])
         nv = mj_model.nv
         self._jacp = np.zeros((3, nv))
+        self._jacr = np.zeros((3, nv))
         self._jacd = np.zeros((3, nv))
         self._M = np.zeros((nv, nv))
         self._b = np.zeros(nv)
@@ -105,6 +119,12 @@ class Oracle:
         """(p (3,) [m], J (3, nv)) of the site: ``site_xpos`` and ``mj_jacSite``."""
         mujoco.mj_jacSite(self.model, self.data, self._jacp, None, self.sid)
         return self.data.site_xpos[self.sid].copy(), self._jacp.copy()
+
+    def rotation(self):
+        """(R_e (3, 3), J_r (3, nv)) of the site: ``site_xmat`` and ``mj_jacSite``'s jacr."""
+        d = self.data
+        mujoco.mj_jacSite(self.model, d, None, self._jacr, self.sid)
+        return d.site_xmat[self.sid].reshape(3, 3).copy(), self._jacr.copy()
 
     def mass(self):
         """M(q) (nv, nv) by ``mj_fullM``."""
@@ -175,6 +195,20 @@ def _external_force(t, p, P, surface=0.0):
     return F
 
 
+def _impact_torque(t, R, imp):
+    """τ (3,) [N·m] of the impact about the site at t [s]: r × F_imp + profile·torque, with
+    r = R_e·``imp.point`` (R = R_e (3, 3)) and F_imp the pulse alone (the wall acts at the
+    site); ``Impact.point``/``torque`` None count as zero."""
+    s = float(imp.steepness)
+    profile = 0.5 * (math.tanh(s * (t - float(imp.t_on))) - math.tanh(s * (t - float(imp.t_off))))
+    tau = np.zeros(3)
+    if imp.point is not None:
+        tau += np.cross(R @ imp.point, float(imp.amplitude) * profile * imp.direction)
+    if imp.torque is not None:
+        tau += profile * imp.torque
+    return tau
+
+
 def _surface(state, F, t, t_contact, wall, h):
     """The body behind the wall over one physics step h [s] (semi-implicit Euler): it is
     pushed by the robot's force on it, m·s̈ = F·n (mass 0: fixed), and walks away at
@@ -222,13 +256,24 @@ class _Plant:
         d.qpos[:] = P.q0
         self.t_contact, self.diverged = math.inf, False
         self.env = (0.0, 0.0)  # the wall's surface: (s [m], ṡ [m/s])
+        # the impact's torque about the site (``Impact.point``/``torque``), at R_e and J_r
+        self.wrench = P.impact.point is not None or P.impact.torque is not None
 
     def state(self):
         """(q (nq,), q̇ (nv,), p (3,), J (3, nv)) of the plant at the start of a period."""
         self.orc.stages()
         d = self.orc.data
         p, J = self.orc.site()
+        if self.wrench:
+            self.R, self.Jr = self.orc.rotation()
         return d.qpos.copy(), d.qvel.copy(), p, J
+
+    def _applied(self, t, J, F):
+        """J_pᵀF (+ J_rᵀτ of ``_impact_torque`` at the last read R_e, J_r) (nv,) [N·m]."""
+        qfrc = J.T @ F
+        if self.wrench:
+            qfrc = qfrc + self.Jr.T @ _impact_torque(t, self.R, self.P.impact)
+        return qfrc
 
     def measure(self, i, q, qd):
         """What the controller reads in period i: the sensor's (q, q̇), or the true state."""
@@ -262,19 +307,21 @@ class _Plant:
         return self.friction(self.orc.data.qvel) if self.perturbed else 0.0
 
     def advance(self, t, u, J, F):
-        """u held over the period from t: ``substeps`` mj_steps, Jᵀ F_ext applied (the force
-        re-evaluated at each later physics step)."""
+        """u held over the period from t: ``substeps`` mj_steps, Jᵀ F_ext (and J_rᵀτ)
+        applied (the force re-evaluated at each later physics step)."""
         m, d = self.orc.model, self.orc.data
         d.ctrl[:] = u
-        d.qfrc_applied[:] = J.T @ F + self._friction()
+        d.qfrc_applied[:] = self._applied(t, J, F) + self._friction()
         mujoco.mj_step(m, d)
         for j in range(1, self.substeps):
             tj = t + j * self.h
             self.orc.stages()
             pj, Jj = self.orc.site()
+            if self.wrench:
+                self.R, self.Jr = self.orc.rotation()
             Fj = _external_force(tj, pj, self.P, self.env[0])
             self.env = _surface(self.env, Fj, tj, self.t_contact, self.P.wall, self.h)
-            d.qfrc_applied[:] = Jj.T @ Fj + self._friction()
+            d.qfrc_applied[:] = self._applied(tj, Jj, Fj) + self._friction()
             mujoco.mj_step(m, d)
 
     def check(self, q, qd):
@@ -289,8 +336,10 @@ class _Plant:
             d.qvel[:] = qd
 
 
-def _check_choices(controller, feedforward, strategy, n_steps):
+def _check_choices(controller, feedforward, strategy, n_steps, task):
     """The rollout's names and its number of periods, or a ValueError."""
+    if task not in TASKS:
+        raise ValueError(f"task must be one of {TASKS}, got {task!r}")
     if controller not in CONTROLLERS:
         raise ValueError(f"controller must be one of {CONTROLLERS}, got {controller!r}")
     if feedforward not in FEEDFORWARDS:
@@ -324,9 +373,10 @@ def _controller(plant, site, P, controller, feedforward, strategy):
     )
 
 
-def _records(n, nq, nv):
-    """The rollout's records, zeros with leading axis n."""
-    out = {k: np.zeros((n, 3)) for k in ("p", "pd", "e", "xi", "rho", "force")}
+def _records(n, nq, nv, ne):
+    """The rollout's records, zeros with leading axis n (e, ξ, ρ: ne task axes)."""
+    out = {k: np.zeros((n, 3)) for k in ("p", "pd", "force")}
+    out.update({k: np.zeros((n, ne)) for k in ("e", "xi", "rho")})
     out.update(t=np.zeros(n), u=np.zeros((n, nv)), q=np.zeros((n, nq)), qd=np.zeros((n, nv)))
     out.update(manip=np.zeros(n), surface=np.zeros(n))
     return out
@@ -352,6 +402,7 @@ def rollout(
     substeps: int = 1,
     dt: float | None = None,
     strategy: str = "none",
+    task: str = "position",
 ) -> dict[str, np.ndarray]:
     """Simulate the closed loop of ``engine.rollout`` with MuJoCo C and the numpy controller.
 
@@ -369,21 +420,25 @@ def rollout(
       dt: control period [s]; default ``substeps·opt.timestep``.
       strategy: Remark 5's post-impact strategy, "none", "stop" or "retract" (with
         ``params.strategy``; ``core.strategy``).
+      task: "position" (the paper's) or "pose" (with ``params.rot``; ``Config.task``);
+        ``params.posture`` adds the posture term to either (``core.types.validate_pose``).
     Returns:
       dict of numpy arrays, leading axis n_steps, recorded at the start of each period:
-      t (n,) [s]; p, pd, e, xi, rho, force (n, 3) [m, m, m, –, m, N]; u (n, nv) [N·m];
+      t (n,) [s]; p, pd, e, xi, rho, force (n, 3) [m, m, m, –, m, N] (e, xi, rho (n, 6)
+      for "pose": [x, y, z, rx, ry, rz], m and rad); u (n, nv) [N·m];
       q (n, nq) [rad]; qd (n, nv) [rad/s]; manip (n,) √det(JJᵀ); surface (n,) how far the
       wall's surface has moved away [m]; and ``diverged`` (bool
       scalar array: state went non-finite or |q̇| ≥ MAX_JOINT_SPEED, then frozen as the engine
       does). With ``params.plant``: also u_cmd (n, nv) [N·m] (u is what reached the
       joints) and the flags saturated, rate_limited, over_speed (n,).
     """
-    _check_choices(controller, feedforward, strategy, n_steps)
+    _check_choices(controller, feedforward, strategy, n_steps, task)
     mj_model = _with_period(mj_model, dt, substeps)
     P = _np_params(params)
+    validate_pose(P, Config(n_steps=n_steps, task=task), int(mj_model.nv))
     plant = _Plant(mj_model, P, site, n_steps, substeps)
     ctrl = _controller(plant, site, P, controller, feedforward, strategy)
-    out = _records(n_steps, plant.orc.model.nq, plant.orc.model.nv)
+    out = _records(n_steps, plant.orc.model.nq, plant.orc.model.nv, ctrl.rows)
     for i in range(n_steps):
         t = i * plant.period
         q, qd, p_true, J_true = plant.state()
