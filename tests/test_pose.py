@@ -236,7 +236,7 @@ def test_rot_gains_vmap_and_no_recompile(panda):
     r, m = panda
     cfg = types.Config(n_steps=POSE_STEPS, task="pose", engine="chain", site=r.site)
     params = pose_params(r, **_pulse())
-    ks = np.array([1.0, 2.0])
+    ks = np.array([1.0, 0.5])
     batch = types.replace(
         types.broadcast(params, 2), **{"rot.gains.k": ks, "posture.k_n": np.array([1.0, 0.5])}
     )
@@ -252,7 +252,7 @@ def test_rot_gains_vmap_and_no_recompile(panda):
     other = types.replace(
         batch,
         **{
-            "rot.gains.k": np.array([0.7, 1.5]),
+            "rot.gains.k": np.array([0.7, 1.2]),
             "rot.gains.rho_inf": np.full(2, 3e-3),
             "posture.k_n": np.array([2.0, 0.0]),
             "rot.rd": np.broadcast_to(np.eye(3), (2, 3, 3)),
@@ -278,6 +278,9 @@ def test_bad_input_is_refused(panda):
     bad_kn = pose_params(r, k_n=-1.0)
     with pytest.raises(ValueError, match=r"Params\.posture\.k_n must be >= 0"):
         engine.rollout(m, bad_kn, pose)
+    ringing = pose_params(r, rot=dict(k=2.0, k_s=6.0, rho0=0.02, rho_inf=0.002, l=1.0))
+    with pytest.raises(ValueError, match=r"Params\.rot\.gains: dt = 0\.001 s is too coarse"):
+        engine.rollout(m, ringing, pose)
     arm3 = robots.get("arm3")
     m3 = engine.make_model(arm3.load(), jnp.float64, dt=DT)
     p3 = arm3.params(jnp.float64)

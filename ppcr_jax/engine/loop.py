@@ -530,15 +530,31 @@ def rollout(m, params: Params, cfg: Config) -> Rollout:
     return _compiled(m, cfg, batched=False)(params)
 
 
+# The rotation axes' discretisation bound on r = k·π²·dt/(4ρ∞): explicit Euler's stability
+# limit 2 itself, not the position's factor-2 margin (``theorem1.DISCRETISATION_LIMIT``):
+# the issue's feasibility gains (k = 1 rad/s, ρ∞ = 2 mrad) give r = 1.23 at 1 kHz and
+# run well; k = 2 rad/s (r = 2.47) rings up on the Panda after a 40 N pulse (max |u|
+# 130 → 855 N·m within 150 periods).
+ROT_DISCRETISATION_LIMIT = 2.0
+
+
+def _check_rot_discretisation(gains, dt) -> None:
+    """``theorem1.check_discretisation`` for ``Params.rot.gains`` (the message names them)."""
+    try:
+        theorem1.check_discretisation(gains.k, gains.rho_inf, dt, ROT_DISCRETISATION_LIMIT)
+    except ValueError as err:
+        raise ValueError(f"Params.rot.gains: {err}") from None
+
+
 def _validate(m, params: Params, cfg: Config) -> None:
     law.validate_gains(params.gains)
     checks.positive("kv", params.kv)
     if cfg.controller == "proposed":
         dt = float(np.asarray(m.opt.timestep)) * cfg.substeps
         theorem1.check_discretisation(params.gains.k, params.gains.rho_inf, dt)
-    # The rotation gains are not held to ``check_discretisation`` here: the issue's
-    # feasibility values (k = 1 rad/s, ρ∞ = 2 mrad) give r = 1.23 at 1 kHz and run well.
     validate_pose(params, cfg, int(m.nv))
+    if cfg.controller == "proposed" and params.rot is not None:
+        _check_rot_discretisation(params.rot.gains, dt)
     nq = int(m.nq)
     if np.shape(params.q0)[-1:] != (nq,):
         raise ValueError(f"q0 must have shape (..., {nq}), got {np.shape(params.q0)}")
