@@ -10,6 +10,7 @@ the deployed controller, against their definitions and against the JAX engines.
 * The position task without posture: the torque with the new keyword arguments at their
   defaults is the torque without them (array_equal), and ``params_arguments`` of a Params
   without ``rot``/``posture`` gives those defaults.
+* The oracle's off-centre wrench against MuJoCo C's mj_applyFT.
 * The oracle against chain and MJX (pose + posture, a 1.5 s push 0.1 m off the hand's
   centre) and the deployed controller against the JAX rollout.
 * Bad input: task "pose" on arm3 (nv = 3 < 6), one clear ValueError.
@@ -216,18 +217,45 @@ def test_pose_on_arm3_is_one_clear_value_error():
         mjc.rollout(rb.load(), rb.params(), 10, task="pose")
 
 
+# ------------------------------------------------------------------ the oracle's wrench
+
+
+def test_oracle_wrench_is_the_force_at_the_point_plus_the_torque():
+    """The oracle's joint torque of an off-centre pulse with a torque, J_pᵀF + J_rᵀτ
+    (τ = r × F + profile·torque, r = R_e·point), equals MuJoCo C's mj_applyFT of F and
+    profile·torque at the world point p_e + r. Fails for r in the world frame instead of
+    the site's, r × F left out or the torque without the pulse's profile."""
+    import jax.numpy as jnp
+
+    from ppcr_jax.core.types import replace
+
+    rb = robots.get("panda")
+    params = replace(rb.params(), **{"impact.amplitude": 40.0})
+    t = float(params.impact.t_off) + 0.004  # on the falling edge (profile ≈ 0.3)
+    f64 = lambda x: jnp.asarray(x, jnp.float64)  # noqa: E731
+    params = params._replace(
+        q0=params.q0 + 0.1,
+        impact=params.impact._replace(point=f64((0.03, -0.02, 0.1)), torque=f64((0.3, -0.2, 0.5))),
+    )
+    P = mjc._np_params(params)
+    plant = mjc._Plant(rb.load(), P, rb.site, 1, 1)
+    _, _, p, J = plant.state()
+    F = mjc._external_force(t, p, P)
+    got = plant._applied(t, J, F)
+    imp = P.impact
+    s = float(imp.steepness)
+    prof = 0.5 * (math.tanh(s * (t - float(imp.t_on))) - math.tanh(s * (t - float(imp.t_off))))
+    assert 0.05 < prof < 0.95 and np.linalg.norm(F) > 2.0
+    m, d = plant.orc.model, plant.orc.data
+    want = np.zeros(m.nv)
+    point = p + plant.R @ imp.point
+    mujoco.mj_applyFT(m, d, F, prof * imp.torque, point, plant.orc.bid, want)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
 # ------------------------------------------------------------------ against the engines
 
 
-def _engines_have_pose() -> bool:
-    from ppcr_jax.engine import controllers
-
-    return hasattr(controllers, "reference_joint_velocity")
-
-
-needs_engines = pytest.mark.skipif(
-    not _engines_have_pose(), reason="the JAX engines have no pose task yet (issue 28, jax part)"
-)
 CASES = ("panda", "lwr4plus")
 PUSH_S = 1.5
 
@@ -260,7 +288,6 @@ def _pose_push(name):
     return su, p, int(round(PUSH_S / su.dt))
 
 
-@needs_engines
 @pytest.mark.parametrize("name", CASES)
 def test_oracle_pose_push_off_centre_equals_chain_and_mjx(name):
     from ppcr_jax import engine
@@ -286,7 +313,6 @@ def _wrench(t, p, R, imp):
     return F, np.cross(R @ np.asarray(imp.point, float), F)
 
 
-@needs_engines
 @pytest.mark.parametrize("name", CASES)
 def test_deployed_pose_controller_equals_the_jax_rollout(name):
     """``deploy.Controller.from_params`` (task "pose" from ``Params.rot``, the posture
