@@ -39,6 +39,9 @@ ENGINE_ATOL = 1e-9
 # The jvp path against today's closed form on arm3 with λ = 0 (J square: q̈_r is then the
 # same quantity computed two ways), relative to max |u|.
 PATH_RTOL = 1e-9
+# The wrench's joint torques against mj_applyFT: sums of products of O(10 N)·O(1 m) in
+# float64, ~1e-14 N·m; a missing r × F or torque term is O(1 N·m).
+WRENCH_ATOL = 1e-11
 DT = 1e-3  # control period of every rollout here [s]
 ANGLES = (0.0, 1e-9, 1e-6, 9.9e-5, 1.01e-4, 1e-3, 0.049, 0.051, 0.3, 1.0, 2.0, 3.0)  # [rad]
 
@@ -149,6 +152,47 @@ def pose_params(r, k_n=1.0, rot=None, dtype=jnp.float64, **impact):
     if impact:
         p = p._replace(impact=p.impact._replace(**impact))
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), p)
+
+
+@pytest.mark.parametrize("eng_name", ["chain", "mjx"])
+def test_site_pose_and_wrench_match_mujoco_c(panda, eng_name):
+    """R_e (site_xmat), J_p, J_r (mj_jacSite) at random states, and the joint torque of a
+    force 0.1 m off the hand plus a torque (``Impact.point``/``torque``) against
+    mj_applyFT at the world point p_e + R_e·point."""
+    r, m = panda
+    cfg = types.Config(n_steps=1, task="pose", engine=eng_name, site=r.site)
+    eng = backends.make(m, cfg)
+    params = pose_params(r, **_pulse(t_on=0.0, t_off=1.0))
+    t = jnp.asarray(0.4)
+
+    @jax.jit
+    def pose(q):
+        d = eng.stages(*eng.state(q, jnp.zeros_like(q)))
+        p, R, Jp, Jr = eng.site_pose(d)
+        F = engine.loop.external_force(t, p, params)
+        return p, R, Jp, Jr, F, engine.loop._applied(eng, d, t, F, Jp, params)
+
+    mj = r.load()
+    dm = mujoco.MjData(mj)
+    sid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_SITE, r.site)
+    rng = np.random.default_rng(7)
+    for _ in range(3):
+        q = np.asarray(r.q0) + 0.3 * rng.normal(size=mj.nv)
+        p, R, Jp, Jr, F, qfrc = (np.asarray(a) for a in pose(jnp.asarray(q)))
+        dm.qpos[:] = q
+        mujoco.mj_forward(mj, dm)
+        jacp, jacr = np.zeros((3, mj.nv)), np.zeros((3, mj.nv))
+        mujoco.mj_jacSite(mj, dm, jacp, jacr, sid)
+        R_c = dm.site_xmat[sid].reshape(3, 3)
+        for a, b in ((p, dm.site_xpos[sid]), (R, R_c), (Jp, jacp), (Jr, jacr)):
+            np.testing.assert_allclose(a, b, rtol=0, atol=SO3_ATOL)
+        prof = float(np.asarray(engine.loop.pulse(t, 1.0, 0.0, 1.0, params.impact.steepness)))
+        point = dm.site_xpos[sid] + R_c @ np.asarray(params.impact.point)
+        out = np.zeros(mj.nv)
+        torque = prof * np.asarray(params.impact.torque)
+        body = mj.site_bodyid[sid]
+        mujoco.mj_applyFT(mj, dm, F, torque, point, body, out)
+        np.testing.assert_allclose(qfrc, out, rtol=0, atol=WRENCH_ATOL)
 
 
 @pytest.mark.parametrize("eng_name", ["chain", "mjx"])
