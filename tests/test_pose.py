@@ -154,12 +154,24 @@ def pose_params(r, k_n=1.0, rot=None, dtype=jnp.float64, **impact):
     return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype), p)
 
 
+# A site frame rotated against its body (unit quaternion, w x y z): exercises the site's
+# own rotation offset (the built-in arms' sites have none).
+SITE_QUAT = np.array([0.9, 0.3, -0.2, 0.25]) / np.linalg.norm([0.9, 0.3, -0.2, 0.25])
+
+
+@pytest.mark.parametrize("rotated", [False, True], ids=["site", "rotated-site"])
 @pytest.mark.parametrize("eng_name", ["chain", "mjx"])
-def test_site_pose_and_wrench_match_mujoco_c(panda, eng_name):
+def test_site_pose_and_wrench_match_mujoco_c(panda, eng_name, rotated):
     """R_e (site_xmat), J_p, J_r (mj_jacSite) at random states, and the joint torque of a
     force 0.1 m off the hand plus a torque (``Impact.point``/``torque``) against
-    mj_applyFT at the world point p_e + R_e·point."""
+    mj_applyFT at the world point p_e + R_e·point; also with a rotated site frame."""
     r, m = panda
+    mj = r.load()
+    sid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_SITE, r.site)
+    if rotated:
+        mj.site_quat[sid] = SITE_QUAT
+        mj.site_sameframe[sid] = 0  # else MuJoCo C copies the body frame (the compiled flag)
+        m = engine.make_model(mj, jnp.float64, dt=DT)
     cfg = types.Config(n_steps=1, task="pose", engine=eng_name, site=r.site)
     eng = backends.make(m, cfg)
     params = pose_params(r, **_pulse(t_on=0.0, t_off=1.0))
@@ -172,9 +184,7 @@ def test_site_pose_and_wrench_match_mujoco_c(panda, eng_name):
         F = engine.loop.external_force(t, p, params)
         return p, R, Jp, Jr, F, engine.loop._applied(eng, d, t, F, Jp, params)
 
-    mj = r.load()
     dm = mujoco.MjData(mj)
-    sid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_SITE, r.site)
     rng = np.random.default_rng(7)
     for _ in range(3):
         q = np.asarray(r.q0) + 0.3 * rng.normal(size=mj.nv)
