@@ -348,3 +348,27 @@ def test_deployed_pose_controller_equals_the_jax_rollout(name):
         mujoco.mj_step(m, d)
     np.testing.assert_allclose(pos, np.asarray(obs.p), rtol=0, atol=DEPLOY_TOL)
     np.testing.assert_allclose(e, np.asarray(obs.e), rtol=0, atol=DEPLOY_TOL)
+
+
+def test_oracle_pose_with_the_retract_strategy_equals_chain():
+    """Remark 5's timer on all six axes (reaction mode: any |ξ_i| ≥ 1, ‖e‖² over m and
+    rad, as the engines'): the Panda's off-centre push on a moving path (0.1 m in x,
+    0.05 m in z over 2 s), "retract", 2.5 s, against the chain engine. Fails for a timer
+    that reads the position axes only (the stop comes later)."""
+    import jax.numpy as jnp
+
+    from ppcr_jax import engine
+    from ppcr_jax.core import strategy as strategy_core
+    from ppcr_jax.core.types import Config
+
+    su, p, _ = _pose_push("panda")
+    rb, n = su.robot, 2500
+    leaves = {k: jnp.asarray(v, jnp.float64) for k, v in strategy_core.DEFAULTS.items()}
+    task = p.task._replace(pf=p.task.p0 + jnp.asarray([0.1, 0.0, 0.05]), duration=2.0)
+    p = p._replace(task=task, strategy=strategy_core.Strategy(**leaves))
+    kw = dict(site=rb.site, feedforward=su.feedforward, task="pose", strategy="retract")
+    ref = mjc.rollout(rb.load(), p, n, **kw)
+    obs = engine.rollout(su.m, p, Config(n_steps=n, engine="chain", **kw)).obs
+    assert np.abs(ref["pd"][-1] - ref["pd"][0]).max() < 0.05  # stopped and retracted
+    np.testing.assert_allclose(np.asarray(obs.p), ref["p"], rtol=0, atol=ORACLE_TOL)
+    np.testing.assert_allclose(np.asarray(obs.e), ref["e"], rtol=0, atol=ORACLE_TOL)

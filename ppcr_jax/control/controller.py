@@ -351,10 +351,14 @@ class NumpyController:
         return pos, vel, acc
 
     def _timer(self, t):
-        """Remark 5's timer after the period at t (e, ξ of this period)."""
-        e, dt = self.e, self.dt
+        """Remark 5's timer after the period at t (e, ξ of this period; for "pose" all six
+        axes: reaction mode is any |ξ_i| ≥ 1, ‖e‖² sums m² and rad², as the engines')."""
+        e, xi, dt = self.e, self.xi, self.dt
         e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-        react = max(abs(self.xi[0]), abs(self.xi[1]), abs(self.xi[2])) >= 1.0
+        react = max(abs(xi[0]), abs(xi[1]), abs(xi[2])) >= 1.0
+        if self.pose:
+            e2 += e[3] * e[3] + e[4] * e[4] + e[5] * e[5]
+            react = react or max(abs(xi[3]), abs(xi[4]), abs(xi[5])) >= 1.0
         self.n_react = self.n_react + 1 if (react and e2 >= self.e2_prev) else 0
         self.e2_prev = e2
         if self.t_stop == math.inf and self.n_react * dt >= self.t_p - 0.5 * dt:
