@@ -207,8 +207,9 @@ def test_site_pose_and_wrench_match_mujoco_c(panda, eng_name, rotated):
 
 @pytest.mark.parametrize("eng_name", ["chain", "mjx"])
 def test_qr_ddot_is_the_total_derivative(panda, eng_name):
-    """q̈_r by ``jax.jvp`` equals the central difference of q̇_r(q + h q̇, t + h) at a state
-    off the task (|φ| ≈ 0.1 rad, |e_p| of cm), pose + posture (k_n = 1 /s)."""
+    """The controller's u (28), whose q̈_r is ``jax.jvp``'s, equals u with q̈_r the central
+    difference of q̇_r(q + h q̇, t + h) at a state off the task (|φ| ≈ 0.1 rad, |e_p| of
+    cm), pose + posture (k_n = 1 /s)."""
     r, m = panda
     big = dict(k=0.1, k_s=2.0, rho0=1.0, rho_inf=0.002, l=5.0)  # |ξ| < 1 there: h smooth
     params = pose_params(r, rot=big)
@@ -223,21 +224,27 @@ def test_qr_ddot_is_the_total_derivative(panda, eng_name):
     @jax.jit
     def both(q, qd, t):
         d = eng.stages(*eng.state(q, qd))
+        p, J = eng.site(d)
+        M = eng.mass(d)
         st = controllers.State(
-            t=t, p=None, J=None, M=None, L=None, bias=None, q=q, qd=qd, t_contact=jnp.inf
+            t=t, p=p, J=J, M=M, L=None, bias=eng.bias(d), q=q, qd=qd, t_contact=jnp.inf
         )
 
         def f(q_, t_):
             return controllers.reference_joint_velocity(eng, d, st, params, cfg, q_, t_)
 
-        qr, qr_dot, (e, _) = jax.jvp(f, (q, t), (qd, jnp.ones_like(t)), has_aux=True)
+        qr, (e, _) = f(q, t)
         fd = (f(q + H_FD * qd, t + H_FD)[0] - f(q - H_FD * qd, t - H_FD)[0]) / (2 * H_FD)
-        return qr_dot, fd, e
+        # (28) with the central-difference q̈_r, against the controller's own u
+        u_fd = -params.kv * (qd - qr) + eng.gravity(d) + M @ fd + eng.coriolis_times(d, qr)
+        u, e_ctrl, _, _ = controllers.REGISTRY["proposed"](eng, d, st, params, cfg)
+        return u, u_fd, e, e_ctrl
 
-    qr_dot, fd, e = (np.asarray(a) for a in both(q, qd, t))
+    u, u_fd, e, e_ctrl = (np.asarray(a) for a in both(q, qd, t))
     assert e.shape == (6,) and 0.02 < np.linalg.norm(e[3:]) < 0.5, e
-    scale = np.max(np.abs(qr_dot))
-    np.testing.assert_allclose(qr_dot, fd, rtol=0, atol=FD_RTOL * max(scale, 1.0))
+    np.testing.assert_array_equal(e_ctrl, e)
+    scale = np.max(np.abs(u))
+    np.testing.assert_allclose(u, u_fd, rtol=0, atol=FD_RTOL * max(scale, 1.0))
 
 
 def test_jvp_path_equals_closed_form_on_square_arm():
