@@ -28,12 +28,13 @@ from ppcr_jax import robots
 from ppcr_jax.control import NumpyController, params_arguments, so3
 from ppcr_jax.oracle import mjc
 
-# Central differences of q̇_r with step H: truncation ~H²·|d³q̇_r| (large: ρ_p ≈ 1.5 mm
-# at these states; measured 1e-8 of |q̈_r| at H = 1e-6, 1e-6 at 1e-5) and round-off
-# ~1e-16·|q̇_r|/H ≈ 1e-10; a missing term of the exact derivative (the damped pinv's
-# derivative, J̇_l, the posture's −k_n q̇) moves q̈_r by ≥ 1e-3 of it.
-FD_STEP = 1e-6
-FD_REL_TOL = 1e-7
+# Central differences of q̇_r, Richardson-extrapolated from steps H and H/2 (a plain one
+# has truncation ~H²·|d³q̇_r|, large here: ρ_p ≈ 1.5 mm, and the UR5 state is near a
+# wrist singularity: 3e-5 of |q̈_r| at H = 1e-5); measured ≤ 3e-10 of |q̈_r| at
+# H = 1e-5 (round-off ~1e-16·|q̇_r|/H). A missing term of the exact derivative (the
+# damped pinv's derivative, J̇_l, the posture's −k_n q̇) moves q̈_r by ≥ 6e-3 of it.
+FD_STEP = 1e-5
+FD_REL_TOL = 1e-8
 # The log map against MuJoCo's quaternion route: both float64, accurate to a few ulp of θ.
 LOG_TOL_RAD = 1e-12
 # J_l by a central difference of exp (step 1e-5 rad: truncation ~1e-10).
@@ -114,13 +115,19 @@ def _qr(ctrl, t, q, dq):
     return ctrl.qr.copy()
 
 
+def _central(ctrl, t, q, dq, h):
+    """(q̇_r(q + hq̇, t + h) − q̇_r(q − hq̇, t − h))/2h."""
+    return (_qr(ctrl, t + h, q + h * dq, dq) - _qr(ctrl, t - h, q - h * dq, dq)) / (2 * h)
+
+
 @pytest.mark.parametrize(
-    "name,pose", [("panda", True), ("lwr4plus", True), ("panda", False)], ids=str
+    "name,pose", [("panda", True), ("lwr4plus", True), ("ur5", True), ("panda", False)], ids=str
 )
 def test_qrdd_is_the_total_derivative_of_qr(name, pose):
-    """q̈_r against (q̇_r(q + Hq̇, t + H) − q̇_r(q − Hq̇, t − H))/2H of the controller's own
-    q̇_r, with the posture term (pose=False: the position task with posture). Fails for
-    the paper's J⁺(v̇_r − J̇q̇_r), a J̇_l left out, or ż = −k_n q̇ left out."""
+    """q̈_r against the central difference of the controller's own q̇_r along (q̇, 1)
+    (``_central``, Richardson-extrapolated), with the posture term (pose=False: the
+    position task with posture); the UR5: a square 6×6 J. Fails for the paper's
+    J⁺(v̇_r − J̇q̇_r), a J̇_l left out, or ż = −k_n q̇ left out."""
     ctrl, q, dq, t = _controller_at_a_state(name, pose=pose)
     ctrl.step(t, q, dq)
     qrdd = ctrl.qrdd.copy()
@@ -129,8 +136,8 @@ def test_qrdd_is_the_total_derivative_of_qr(name, pose):
     assert 0.1 < xi.min() and xi.max() < 0.9  # inside every funnel, h' ≠ 0
     if pose:
         assert 1e-3 < np.linalg.norm(ctrl.e[3:]) < 1e-2  # φ as set: ≈ 4.6 mrad
-    fd = _qr(ctrl, t + FD_STEP, q + FD_STEP * dq, dq) - _qr(ctrl, t - FD_STEP, q - FD_STEP * dq, dq)
-    fd /= 2 * FD_STEP
+    h = FD_STEP
+    fd = (4.0 * _central(ctrl, t, q, dq, h / 2) - _central(ctrl, t, q, dq, h)) / 3.0
     scale = np.abs(qrdd).max()
     assert scale > 0.1
     np.testing.assert_allclose(qrdd, fd, rtol=0, atol=FD_REL_TOL * scale)
