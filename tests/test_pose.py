@@ -32,6 +32,9 @@ H_FD = 1e-6
 FD_RTOL = 1e-7
 # J_l·J_l⁻¹ = I in float64 (series and closed forms each to ~1e-16 relative).
 INV_ATOL = 1e-13
+# Task rates at s_q = 0 against (27): J J⁺ = I₆ to the round-off of a 6 × 6 Cholesky solve
+# at cond(JJᵀ) ~ 1e2 (~1e-13 relative of rates ~0.1); a missing J_l is ~5e-3 off.
+RATE_ATOL = 1e-11
 # Chain vs MJX (float64, ≤ 300 periods, the same arithmetic up to round-off): the
 # issue's bar 1e-9 m / rad (a modelling difference — a missing J_rᵀτ, the site's rotation
 # offset — is ≥ 1e-6).
@@ -245,6 +248,38 @@ def test_qr_ddot_is_the_total_derivative(panda, eng_name):
     np.testing.assert_array_equal(e_ctrl, e)
     scale = np.max(np.abs(u))
     np.testing.assert_allclose(u, u_fd, rtol=0, atol=FD_RTOL * max(scale, 1.0))
+
+
+def test_reference_twist_makes_each_axis_the_scalar_system(panda):
+    """With λ = 0 (J J⁺ = I₆ on the Panda's full-rank 6 × 7 J) and s_q = 0 (q̇ = q̇_r):
+    ṗ_e = J_p q̇_r = ν_r,p and φ̇ = J_l(φ)⁻¹ J_r q̇_r = ν_r,o (27) per axis (DESIGN.md §11),
+    the posture term invisible to the task; at |φ| ≈ 0.1 rad, where J_l ≠ I by ~5 %."""
+    r, m = panda
+    big = dict(k=0.1, k_s=2.0, rho0=1.0, rho_inf=0.002, l=5.0)
+    params = pose_params(r, rot=big)._replace(gains=law.Gains(**big), damping=jnp.asarray(0.0))
+    cfg = types.Config(n_steps=1, task="pose", engine="chain", site=r.site)
+    eng = backends.make(m, cfg)
+    rng = np.random.default_rng(5)
+    q = jnp.asarray(np.asarray(r.q0) + 0.05 * rng.normal(size=m.nv))
+    t = jnp.asarray(0.3)
+
+    @jax.jit
+    def rates(q, t):
+        d = eng.stages(*eng.state(q, jnp.zeros_like(q)))
+        st = controllers.State(
+            t=t, p=None, J=None, M=None, L=None, bias=None, q=q, qd=q, t_contact=jnp.inf
+        )
+        qr, (e, _) = controllers.reference_joint_velocity(eng, d, st, params, cfg, q, t)
+        _, _, Jp, Jr = eng.site_pose(d)
+        phi_dot = so3.left_jacobian_inv(e[3:]) @ (Jr @ qr)
+        _, pd_dot, _ = controllers.desired(t, params, cfg, st)
+        nu_p = law.reference_velocity(t, e[:3], pd_dot, params.gains, cfg.kind)
+        nu_o = law.scalar_control(t, e[3:], params.rot.gains, cfg.kind)
+        return Jp @ qr, nu_p, phi_dot, nu_o
+
+    pdot, nu_p, phi_dot, nu_o = (np.asarray(a) for a in rates(q, t))
+    np.testing.assert_allclose(pdot, nu_p, rtol=0, atol=RATE_ATOL)
+    np.testing.assert_allclose(phi_dot, nu_o, rtol=0, atol=RATE_ATOL)
 
 
 def test_jvp_path_equals_closed_form_on_square_arm():
