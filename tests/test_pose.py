@@ -21,6 +21,7 @@ import pytest
 
 from ppcr_jax import engine, robots
 from ppcr_jax.core import law, so3, types
+from ppcr_jax.core import plant as plant_core
 from ppcr_jax.engine import backends, controllers
 
 # float64 log/exp against MuJoCo C's quaternion route: both are a few ulp of θ (the atan2
@@ -326,6 +327,25 @@ def test_pose_rollout_chain_equals_mjx(robot, panda):
     for field in ("q", "e", "xi"):
         np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=0, atol=ENGINE_ATOL)
     assert np.max(np.abs(a.e[:, 3:])) > 1e-4  # the off-centre push rotated the hand
+
+
+# The MJX variant compiles two more 7-DOF programs (~30 s): slow.
+@pytest.mark.parametrize("eng_name", ["chain", pytest.param("mjx", marks=pytest.mark.slow)])
+def test_pose_with_a_payload_plant(panda, eng_name):
+    """The perturbed-plant loop runs the pose law (its controller engine's kinematics): an
+    ideal ``Plant`` gives the ideal loop's rollout; a 1 kg payload the controller does not
+    know changes the hand's rotation, the torques stay finite."""
+    r, m = panda
+    params = pose_params(r, **_pulse())
+    cfg = types.Config(n_steps=POSE_STEPS, task="pose", engine=eng_name, site=r.site)
+    a = engine.rollout(m, params, cfg)
+    ideal = params._replace(plant=plant_core.ideal(m.nv, jnp.float64))
+    b = engine.rollout(m, ideal, cfg)
+    np.testing.assert_allclose(np.asarray(b.obs.q), np.asarray(a.obs.q), rtol=0, atol=ENGINE_ATOL)
+    heavy = ideal._replace(plant=ideal.plant._replace(payload_mass=jnp.asarray(1.0)))
+    c = engine.rollout(m, heavy, cfg)
+    assert np.all(np.isfinite(np.asarray(c.obs.u)))
+    assert np.max(np.abs(np.asarray(c.obs.e[:, 3:]) - np.asarray(a.obs.e[:, 3:]))) > 1e-6
 
 
 def test_rot_gains_vmap_and_no_recompile(panda):
