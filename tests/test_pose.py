@@ -348,6 +348,35 @@ def test_pose_with_a_payload_plant(panda, eng_name):
     assert np.max(np.abs(np.asarray(c.obs.e[:, 3:]) - np.asarray(a.obs.e[:, 3:]))) > 1e-6
 
 
+# The hand's rotation at the end of a UR5 rollout after a 20 N off-centre pulse [deg].
+UR5_END_ROT_DEG = 1e-3
+
+
+@pytest.mark.parametrize("wrist", [None, 0.0], ids=["ready", "wrist-singular"])
+def test_ur5_square_jacobian_holds_the_pose(wrist):
+    """UR5 (6 joints: J is 6 × 6, the damped inverse): the pose task at its ready pose and
+    started at the wrist singularity (q5 = 0, joints 4 and 6 aligned), a 20 N pulse 0.1 m
+    off the hand: finite torques, not diverged, the rotation back at the end."""
+    r = robots.get("ur5")
+    m = engine.make_model(r.load(), jnp.float64, dt=DT)
+    q0 = np.asarray(r.q0, float).copy()
+    if wrist is not None:
+        q0[4] = wrist
+    params = pose_params(r, **_pulse(amplitude=20.0))
+    hold = jnp.asarray(r.hold_point(q0))
+    params = params._replace(
+        q0=jnp.asarray(q0),
+        task=params.task._replace(p0=hold, pf=hold),
+        rot=params.rot._replace(rd=jnp.asarray(_site_rotation(r, q0))),
+        posture=params.posture._replace(q_n=jnp.asarray(q0)),
+    )
+    cfg = types.Config(n_steps=2 * POSE_STEPS, task="pose", engine="chain", site=r.site)
+    out = engine.rollout(m, params, cfg)
+    assert np.all(np.isfinite(np.asarray(out.obs.u))) and not bool(out.summary.diverged)
+    end = float(np.degrees(np.linalg.norm(np.asarray(out.obs.e[-1, 3:]))))
+    assert end <= UR5_END_ROT_DEG, end
+
+
 def test_rot_gains_vmap_and_no_recompile(panda):
     r, m = panda
     cfg = types.Config(n_steps=POSE_STEPS, task="pose", engine="chain", site=r.site)
