@@ -108,6 +108,27 @@ def test_left_jacobian_is_the_derivative_of_the_log():
         np.testing.assert_allclose(prod, np.eye(3), rtol=0, atol=INV_ATOL)
 
 
+# float32 against float64 at the same rotation: a few float32 ulp of O(1) values.
+F32_ATOL = 2e-6
+
+
+def test_so3_float32():
+    rng = np.random.default_rng(3)
+    fns = (so3.exp, so3.left_jacobian, so3.left_jacobian_inv)
+    for th in ANGLES:
+        phi = th * _axis(rng)
+        for f in fns:
+            lo = np.asarray(jax.jit(f)(jnp.asarray(phi, jnp.float32)))
+            assert lo.dtype == np.float32
+            np.testing.assert_allclose(lo, np.asarray(f(jnp.asarray(phi))), rtol=0, atol=F32_ATOL)
+        R = _mjc_rotation(phi)
+        lo = np.asarray(jax.jit(so3.log)(jnp.asarray(R, jnp.float32)))
+        assert lo.dtype == np.float32
+        np.testing.assert_allclose(lo, phi, rtol=0, atol=F32_ATOL)
+        jac = jax.jacfwd(so3.left_jacobian)(jnp.asarray(phi, jnp.float32))
+        assert np.all(np.isfinite(np.asarray(jac)))
+
+
 def test_so3_derivatives_are_finite_at_zero():
     z = jnp.zeros(3)
     for f in (so3.left_jacobian, so3.left_jacobian_inv, so3.exp):
