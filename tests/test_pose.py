@@ -47,6 +47,10 @@ PATH_RTOL = 1e-9
 # float64, ~1e-14 N·m; a missing r × F or torque term is O(1 N·m).
 WRENCH_ATOL = 1e-11
 DT = 1e-3  # control period of every rollout here [s]
+# k of the rotation axes [rad/s]: the issue's feasibility value 1 rad/s with ρ∞ = 2 mrad
+# has r = kπ²dt/(4ρ∞) = 1.23 at 1 kHz, above theorem1.DISCRETISATION_LIMIT = 1 (and rings:
+# a period-2 limit cycle after a 14 N pulse); 0.8 rad/s (r = 0.99) is refused by nothing.
+ROT_K = 0.8
 ANGLES = (0.0, 1e-9, 1e-6, 9.9e-5, 1.01e-4, 1e-3, 0.049, 0.051, 0.3, 1.0, 2.0, 3.0)  # [rad]
 
 
@@ -165,10 +169,11 @@ def _site_rotation(r, q):
 
 def pose_params(r, k_n=1.0, rot=None, dtype=jnp.float64, **impact):
     """The robot's Params with the pose task's rotation gains (the issue's feasibility
-    values unless ``rot`` is given), R_d = R_e(q0) and the posture q_n = q0 with ``k_n``."""
+    values but k = ROT_K, unless ``rot`` is given), R_d = R_e(q0) and the posture q_n = q0
+    with ``k_n``."""
     p = r.params(dtype)
     g = p.gains
-    rot = rot or dict(k=1.0, k_s=6.0, rho0=0.02, rho_inf=0.002, l=float(g.l))
+    rot = rot or dict(k=ROT_K, k_s=6.0, rho0=0.02, rho_inf=0.002, l=float(g.l))
     q0 = np.asarray(r.q0, float)
     p = p._replace(
         rot=types.Rotation(gains=law.Gains(**rot), rd=_site_rotation(r, q0)),
@@ -402,7 +407,7 @@ def test_rot_gains_vmap_and_no_recompile(panda):
     r, m = panda
     cfg = types.Config(n_steps=POSE_STEPS, task="pose", engine="chain", site=r.site)
     params = pose_params(r, **_pulse())
-    ks = np.array([1.0, 0.5])
+    ks = np.array([ROT_K, 0.5])
     batch = types.replace(
         types.broadcast(params, 2), **{"rot.gains.k": ks, "posture.k_n": np.array([1.0, 0.5])}
     )
@@ -418,7 +423,7 @@ def test_rot_gains_vmap_and_no_recompile(panda):
     other = types.replace(
         batch,
         **{
-            "rot.gains.k": np.array([0.7, 1.2]),
+            "rot.gains.k": np.array([0.7, 0.6]),
             "rot.gains.rho_inf": np.full(2, 3e-3),
             "posture.k_n": np.array([2.0, 0.0]),
             "rot.rd": np.broadcast_to(np.eye(3), (2, 3, 3)),
@@ -444,7 +449,7 @@ def test_bad_input_is_refused(panda):
     bad_kn = pose_params(r, k_n=-1.0)
     with pytest.raises(ValueError, match=r"Params\.posture\.k_n must be >= 0"):
         engine.rollout(m, bad_kn, pose)
-    ringing = pose_params(r, rot=dict(k=2.0, k_s=6.0, rho0=0.02, rho_inf=0.002, l=1.0))
+    ringing = pose_params(r, rot=dict(k=1.0, k_s=6.0, rho0=0.02, rho_inf=0.002, l=1.0))
     with pytest.raises(ValueError, match=r"Params\.rot\.gains: dt = 0\.001 s is too coarse"):
         engine.rollout(m, ringing, pose)
     arm3 = robots.get("arm3")
@@ -460,6 +465,10 @@ def test_bad_input_is_refused(panda):
 DEMO_FORCES = (5.0, 14.0, 40.0, 60.0)  # [N], 0.3 s pulses along x at the hand
 # The issue's acceptance: the hand's rotation 1 s after the pulse [deg].
 DEMO_MAX_ROT_DEG = 0.05
+# No ringing 1 s after the pulse: max |q̇| over the last 0.2 s [rad/s]. A ringing loop
+# (r > 1) keeps ~0.5 rad/s; a settled one ~1e-5 after 5/14 N, and ~2e-2 after 40/60 N,
+# where the position is still on its slow compliant return (as with the position task).
+DEMO_REST_QD = 0.1
 
 
 def _rotation_after(r, q, rd):
@@ -469,6 +478,9 @@ def _rotation_after(r, q, rd):
 
 @pytest.mark.slow
 def test_demonstration_pose_keeps_the_tool_orientation(panda, capsys):
+    """The Panda's nominal gains, rotation gains k = ROT_K, k_s = 6 /s, ρ0 = 20 mrad, ρ∞ =
+    2 mrad, l as the position's, posture k_n = 1 /s to q0, R_d = R_e(q0): after 0.3 s pulses
+    of DEMO_FORCES along x, the hand's rotation 1 s after the pulse, position vs pose."""
     r, m = panda
     t_on = float(r.stiffness.t_on)
     t_off = t_on + 0.3
@@ -477,13 +489,22 @@ def test_demonstration_pose_keeps_the_tool_orientation(panda, capsys):
     rd = np.asarray(params.rot.rd)
     batch = types.replace(types.broadcast(params, 4), **{"impact.amplitude": np.array(DEMO_FORCES)})
     plain = batch._replace(rot=None, posture=None)
-    report = {}
+    report, peak, rest = {}, {}, {}
     for task, p in (("position", plain), ("pose", batch)):
         cfg = types.Config(n_steps=n, task=task, site=r.site, engine="chain", record="full")
-        q_end = np.asarray(engine.rollout_batch(m, p, cfg).obs.q[:, -1])
-        report[task] = [_rotation_after(r, q_end[i], rd) for i in range(4)]
+        obs = engine.rollout_batch(m, p, cfg).obs
+        q = np.asarray(obs.q)
+        report[task] = [_rotation_after(r, q[i, -1], rd) for i in range(4)]
+        peak[task] = [
+            max(_rotation_after(r, q[i, k], rd) for k in range(0, n, 10)) for i in range(4)
+        ]
+        rest[task] = np.abs(np.asarray(obs.qd)[:, -int(0.2 / DT) :]).max(axis=(1, 2))
     with capsys.disabled():
         for task, vals in report.items():
-            txt = ", ".join(f"{f:g} N: {v:.3f} deg" for f, v in zip(DEMO_FORCES, vals, strict=True))
+            txt = ", ".join(
+                f"{f:g} N: {v:.4f} deg (peak {pk:.2f}, |qd| {qd:.1e} rad/s)"
+                for f, v, pk, qd in zip(DEMO_FORCES, vals, peak[task], rest[task], strict=True)
+            )
             print(f"\n[issue 28 demo] {task}: hand rotation 1 s after the pulse: {txt}")
     assert max(report["pose"]) <= DEMO_MAX_ROT_DEG
+    assert np.max(rest["pose"]) <= DEMO_REST_QD

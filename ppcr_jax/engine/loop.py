@@ -530,18 +530,13 @@ def rollout(m, params: Params, cfg: Config) -> Rollout:
     return _compiled(m, cfg, batched=False)(params)
 
 
-# The rotation axes' discretisation bound on r = k·π²·dt/(4ρ∞): explicit Euler's stability
-# limit 2 itself, not the position's factor-2 margin (``theorem1.DISCRETISATION_LIMIT``):
-# the issue's feasibility gains (k = 1 rad/s, ρ∞ = 2 mrad) give r = 1.23 at 1 kHz and
-# run well; k = 2 rad/s (r = 2.47) rings up on the Panda after a 40 N pulse (max |u|
-# 130 → 855 N·m within 150 periods).
-ROT_DISCRETISATION_LIMIT = 2.0
-
-
 def _check_rot_discretisation(gains, dt) -> None:
-    """``theorem1.check_discretisation`` for ``Params.rot.gains`` (the message names them)."""
+    """``theorem1.check_discretisation`` for ``Params.rot.gains`` (the message names them):
+    the rotation axes are the same sampled scalar loop. Measured on the Panda after a 14 N
+    pulse: k = 1 rad/s, ρ∞ = 2 mrad at 1 kHz (r = 1.23) settles into a period-2 limit cycle
+    (|q̇| 0.5 rad/s, |u| 200 N·m for good); r = 0.99 and r = 0.62 come to rest."""
     try:
-        theorem1.check_discretisation(gains.k, gains.rho_inf, dt, ROT_DISCRETISATION_LIMIT)
+        theorem1.check_discretisation(gains.k, gains.rho_inf, dt)
     except ValueError as err:
         raise ValueError(f"Params.rot.gains: {err}") from None
 
