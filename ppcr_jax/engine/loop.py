@@ -7,6 +7,13 @@ state, and the same pass is then finished (``model.finish``). There is no second
 pass per step. The engine (``cfg.engine``: MJX or the structure-of-arrays ``chain``) is
 chosen at trace time through ``backends.make``; both give the same rollout (oracle tests).
 Functions here are unbatched; ``rollout_batch`` vmaps over ``Params``.
+
+The external force F acts at the site (J_pᵀF); with ``Impact.point``/``Impact.torque``
+(issue 28) the impact's wrench is F and τ = r × F_impact + profile·torque, r = R_e·point,
+applied as J_pᵀF + J_rᵀτ (``_applied``); with both None the program is today's. For
+``Config.task == "pose"`` the controller's e, ξ, ρ (and ``Obs.e/xi/rho``) have 6 entries
+[x, y, z, rx, ry, rz]; the ``Summary``'s axis metrics and max_abs_e_all read the position
+axes [m], max_abs_xi_all and the reaction mode all six.
 """
 
 from __future__ import annotations
