@@ -418,9 +418,16 @@ class NumpyController:
     def _general(self, t, dq, pos, vel, acc):
         """Law (27)-(28) with the pose task and/or the posture term: q̇_r and its exact
         q̈_r by ``control.pose.Reference``, then the same torque as ``_proposed``'s."""
-        m, d, ref = self.m, self.d, self.ref
+        ref = self.ref
         ref.compute(self, t, dq, pos, vel, acc)
         self.rho = ref.rho
+        return self._torque(dq)
+
+    def _torque(self, dq):
+        """(28) from q̇_r and q̈_r: u = −K_v s_q + g_scale·G, plus ("full") M q̈_r and
+        C(q, q̇)q̇_r, the latter by RNE polarisation ¼(b(q̇ + q̇_r) − b(q̇ − q̇_r)) (each RNE
+        call sets its own velocity, so the order of the calls changes no number)."""
+        m, d = self.m, self.d
         self._rne(self.zero, self.G)
         u = self.u
         u[:] = -self.kv * (dq - self.qr) + self.g_scale * self.G
@@ -471,25 +478,14 @@ class NumpyController:
         A[2, 2] += self.lam2
         cho_solve3(A, J, self.JpT, self.b1, self.b2)
         np.matmul(self.Jp, self.vr, out=self.qr)
-        # G and the feed-forward terms
-        self._rne(self.zero, self.G)
-        u = self.u
-        u[:] = -self.kv * (dq - self.qr) + self.g_scale * self.G
-        if self.full:
+        if self.full:  # q̈_r = J⁺(v̇_r − J̇q̇_r), J̇ at the measured q̇
             d.qvel[:] = dq
             mujoco.mj_comVel(m, d)
             mujoco.mj_jacDot(m, d, self.Jd, None, d.site_xpos[self.sid], m.site_bodyid[self.sid])
             np.matmul(self.Jd, self.qr, out=self.tmp3)
             np.subtract(self.vrd, self.tmp3, out=self.tmp3)
             np.matmul(self.Jp, self.tmp3, out=self.qrdd)
-            mujoco.mj_fullM(m, d, self.M)
-            np.add(dq, self.qr, out=self.w)
-            self._rne(self.w, self.b1)
-            np.subtract(dq, self.qr, out=self.w)
-            self._rne(self.w, self.b2)
-            u += self.M @ self.qrdd
-            u += 0.25 * (self.b1 - self.b2)
-        return u
+        return self._torque(dq)
 
     def _stiffness(self, t, f_ext):
         """K_p [N/m] at t: kp_high, or (switched) kp_low from ``switch_delay_s`` after the
