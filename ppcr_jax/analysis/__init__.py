@@ -5,8 +5,11 @@
 ``stiffness``  ``setup`` (robot × scenario → model, Params, defaults), ``check_gains``
                (discretisation and inner-loop limits), ``stiffness_curve``,
                ``curve_from_summary``, ``refine_threshold``
+``rotation_metrics``  the hand's rotation angle over a rollout (pose task: from e; any
+               task: from q by MuJoCo C kinematics) and its max / after-pulse / end values
 """
 
+from .rotation_metrics import rotation_angles, rotation_summary
 from .stiffness import (
     REACTION_MIN_FORCE_N,
     Setup,
@@ -27,6 +30,8 @@ __all__ = [
     "loop_limits",
     "curve_from_summary",
     "refine_threshold",
+    "rotation_angles",
+    "rotation_summary",
     "setup",
     "stiffness_curve",
 ]

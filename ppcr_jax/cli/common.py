@@ -13,7 +13,9 @@ __all__ = [
     "warn_loop_limits",
     "add_robot_args",
     "add_strategy_args",
+    "add_task_args",
     "apply_gains",
+    "apply_task",
     "check_engine",
     "dumps",
     "engine_name",
@@ -23,6 +25,8 @@ __all__ = [
     "plant_defaults",
     "resolve_robot",
     "strategy_from_args",
+    "task_dict",
+    "task_from_args",
 ]
 
 KV_HELP = (
@@ -327,3 +331,134 @@ def warn_loop_limits(lim: dict | None, who: str, whose: str) -> None:
         f"{lim['discretisation_limit']:.3g}): the delayed plants may ring or diverge "
         "(ppcr tune --plant enforces these limits)\n"
     )
+
+
+# The rotation gain flags of ``--task pose``: argparse dest -> (flag, law.Gains field, unit).
+ROT_FLAGS = {
+    "k_rot": ("--k-rot", "k", "rad/s"),
+    "ks_rot": ("--ks-rot", "k_s", "1/s"),
+    "rho0_rot": ("--rho0-rot", "rho0", "rad"),
+    "rho_inf_rot": ("--rho-inf-rot", "rho_inf", "rad"),
+    "l_rot": ("--l-rot", "l", "1/s"),
+}
+
+
+def add_task_args(p: argparse.ArgumentParser) -> None:
+    """``--task position|pose``, the rotation gain flags (``--k-rot --ks-rot --rho0-rot
+    --rho-inf-rot --l-rot``, pose only) and ``--posture K_N`` (either task)."""
+    g = p.add_argument_group(
+        "task (issue 28): position = the paper's 3-D law; pose = position and orientation "
+        "(one funnel per rotation axis, R_d = the hand's orientation at q0)"
+    )
+    g.add_argument(
+        "--task",
+        default=None,
+        help="position (default) | pose (arms with >= 6 joints; rotation gains default to "
+        "robots.pose_defaults.rot_gains: rho0 20 mrad, rho_inf 2 mrad, k_s 6 /s, l the "
+        "position's, k the largest 0.05 rad/s step within theorem1's discretisation limit)",
+    )
+    for dest, (flag, field, unit) in ROT_FLAGS.items():
+        g.add_argument(
+            flag,
+            dest=dest,
+            type=float,
+            default=None,
+            help=f"{field} of the rotation axes [{unit}] (--task pose)",
+        )
+    g.add_argument(
+        "--posture",
+        metavar="K_N",
+        type=float,
+        default=None,
+        help="the null-space posture term q_r' += (I - J+J) k_n (q0 - q), k_n [1/s] >= 0 "
+        "(either task; default none)",
+    )
+
+
+def task_from_args(args) -> str:
+    """The ``--task`` name ("position" | "pose"); ``ValueError`` for an unknown one, a
+    rotation gain flag without ``--task pose`` or a ``--posture`` that is not a finite
+    k_n ≥ 0 (checked before anything is built)."""
+    import math
+
+    from ..names import TASKS
+
+    k_n = getattr(args, "posture", None)
+    if k_n is not None and not (math.isfinite(k_n) and k_n >= 0):
+        raise ValueError(f"--posture must be a finite k_n >= 0 [1/s], got {k_n}")
+    task = getattr(args, "task", None) or "position"
+    if task not in TASKS:
+        raise ValueError(f"--task must be one of {', '.join(TASKS)}, got {task!r}")
+    if task != "pose":
+        for dest, (flag, _, _) in ROT_FLAGS.items():
+            if getattr(args, dest, None) is not None:
+                raise ValueError(f"{flag} goes with --task pose (rotation gains)")
+    return task
+
+
+def apply_task(params, args, robot, dt: float):
+    """(``params`` with ``Params.rot`` and ``Params.posture`` from the task flags, the task
+    name for ``Config.task``). Pose: the rotation gains of ``robots.pose_defaults.rot_gains(
+    robot, dt)`` overridden by the flags given, R_d = the hand's orientation at q0 (MuJoCo
+    C ``mj_kinematics``); ``--posture K_N``: k_n toward the robot's q0. ``ValueError``
+    naming the flag: pose on an arm with < 6 joints, ρ0 of a rotation axis not above
+    |e_o,i(0)| (the initial orientation error, 0 when R_d = R_e(q0)), ``--posture`` < 0 or
+    not finite, rotation gains that ``law.validate_gains`` refuses."""
+    import math
+
+    import jax.numpy as jnp
+    import numpy as np
+
+    from .. import robots
+    from ..control import so3 as so3_np
+    from ..core import law
+    from ..core.types import Posture, Rotation
+    from ..robots import pose_defaults
+
+    task = task_from_args(args)
+    rb = robots.get(robot)
+    dtype = jnp.asarray(params.gains.k).dtype
+    q0 = np.asarray(params.q0, dtype=float)
+    k_n = getattr(args, "posture", None)
+    if k_n is not None:
+        qn = jnp.asarray(q0, dtype)
+        params = params._replace(posture=Posture(k_n=jnp.asarray(k_n, dtype), q_n=qn))
+    if task != "pose":
+        return params, task
+    nv = len(rb.kv_pattern)
+    if nv < 6:
+        raise ValueError(
+            f"--task pose needs an arm with at least 6 joints (a 6-D task; rank J < 6 "
+            f"otherwise): {rb.name} has {nv}; use --task position"
+        )
+    g = pose_defaults.rot_gains(rb, dt)
+    for dest, (flag, field, _) in ROT_FLAGS.items():
+        v = getattr(args, dest, None)
+        if v is not None:
+            if not math.isfinite(v):
+                raise ValueError(f"{flag} must be finite, got {v}")
+            g[field] = v
+    rd = pose_defaults.site_rotation(rb, q0)
+    e0 = np.abs(so3_np.log_map(pose_defaults.site_rotation(rb, q0) @ rd.T))
+    if not np.all(g["rho0"] > e0):
+        raise ValueError(
+            f"--rho0-rot must be above the initial orientation error |e_o(0)| = "
+            f"{e0.max():.3g} rad, got {g['rho0']:g} rad"
+        )
+    gains = law.Gains(**{f: jnp.asarray(g[f], dtype) for f in law.Gains._fields})
+    try:
+        law.validate_gains(gains)
+    except ValueError as exc:
+        raise ValueError(f"rotation gains (--k-rot ... --l-rot): {exc}") from None
+    return params._replace(rot=Rotation(gains=gains, rd=jnp.asarray(rd, dtype))), task
+
+
+def task_dict(params, task: str) -> dict:
+    """The task, rotation gains and posture of ``params`` for the JSON outputs."""
+    out = {"task": task}
+    if params.rot is not None:
+        g = params.rot.gains
+        out["rot_gains"] = {f: float(getattr(g, f)) for f in g._fields}
+    if params.posture is not None:
+        out["posture_k_n"] = float(params.posture.k_n)
+    return out

@@ -12,7 +12,9 @@ from .common import (
     add_plant_arg,
     add_robot_args,
     add_strategy_args,
+    add_task_args,
     apply_gains,
+    apply_task,
     dumps,
     engine_name,
     engine_ran,
@@ -20,6 +22,8 @@ from .common import (
     plant_defaults,
     resolve_robot,
     strategy_from_args,
+    task_dict,
+    task_from_args,
     warn_loop_limits,
 )
 
@@ -72,6 +76,27 @@ def add_parser(sub) -> None:
     )
     add_strategy_args(s)
     add_engine_arg(s)
+    add_task_args(s)
+    w = s.add_argument_group("where the pulse acts (Impact.point / Impact.torque)")
+    w.add_argument(
+        "--point",
+        metavar="X,Y,Z",
+        default=None,
+        help="application point as an offset from the hand site in the SITE frame [m] "
+        "(a tool tip; default the site itself)",
+    )
+    w.add_argument(
+        "--torque",
+        metavar="TX,TY,TZ",
+        default=None,
+        help="a torque [N m] (world frame) with the pulse's profile, on top of the force",
+    )
+    w.add_argument(
+        "--rotation",
+        action="store_true",
+        help="also the hand's rotation per force (max, 1 s after the pulse, end) [deg]; "
+        "always on with --task pose",
+    )
     c = s.add_argument_group(
         "clamping (instead of the pulse sweep): a body region clamped on the path while the "
         "path goes on through it (scenario clamping; the ISO/TS 15066 limits)"
@@ -107,6 +132,7 @@ def cmd_stiffness(args) -> int:
     from ..core import checks
     from ..core.types import AXES
 
+    task_from_args(args)  # the task flags, before anything is built
     if args.gains is not None:
         _apply_gains_file(args)
     if args.region is not None or args.speed is not None or args.through is not None:
@@ -130,6 +156,8 @@ def cmd_stiffness(args) -> int:
     duration = args.duration or su.duration
     feedforward = args.feedforward or su.feedforward
     params = apply_gains(su.params, args, rb)
+    params, task = apply_task(params, args, rb, args.dt)
+    params = apply_wrench(params, args)
     t_off = float(params.impact.t_off)
     if not duration > t_off:
         raise ValueError(
@@ -137,6 +165,7 @@ def cmd_stiffness(args) -> int:
             f"{rb.name}), got {duration:g} s"
         )
     analysis.check_gains(rb, params, args.dt)
+    _check_rot_gains(params, args.dt)
     spec = None
     if args.plant is not None:
         if args.plot:
@@ -147,11 +176,7 @@ def cmd_stiffness(args) -> int:
     strategy, sp = strategy_from_args(args, dtype)
     if sp is not None:
         params = params._replace(strategy=sp)
-    res = analysis.stiffness_curve(
-        su.m,
-        params,
-        forces,
-        axis,
+    kw = dict(
         site=rb.site,
         duration=duration,
         feedforward=feedforward,
@@ -160,6 +185,13 @@ def cmd_stiffness(args) -> int:
         strategy=strategy,
         engine=engine_name(su.m, args.engine),
     )
+    if task == "position":
+        res = analysis.stiffness_curve(su.m, params, forces, axis, **kw)
+    else:
+        res = _pose_curve(su.m, params, forces, axis, **kw)
+    rot_rows = None
+    if task == "pose" or args.rotation:
+        rot_rows = _rotation_rows(su, params, forces, axis, task, **kw)
     n_div = int(np.sum(res.diverged))
     if n_div:
         sys.stderr.write(
@@ -185,7 +217,13 @@ def cmd_stiffness(args) -> int:
         "engine": engine_ran(su.m, engine_name(su.m, args.engine)),
         "plant": None if spec is None else spec.describe() + " (the centre of each range)",
         "strategy": _strategy_dict(strategy, sp),
+        **task_dict(params, task),
+        "point_m": _vec(params.impact.point),
+        "torque_Nm": _vec(params.impact.torque),
     }
+    if rot_rows is not None:
+        for row, extra in zip(out["rows"], rot_rows, strict=True):
+            row.update(extra)
     if spec is not None:
         # The simulated (centre) plant's delay: the limits its sampled loop must respect.
         lim = analysis.loop_limits(rb, params, args.dt, int(np.asarray(params.plant.delay)))
@@ -198,6 +236,130 @@ def cmd_stiffness(args) -> int:
     else:
         _print(out, res)
     return 0
+
+
+def _vec(x):
+    import numpy as np
+
+    return None if x is None else np.asarray(x, dtype=float).tolist()
+
+
+def apply_wrench(params, args):
+    """``params`` with ``--point X,Y,Z`` [m] (Impact.point, site frame) and ``--torque
+    TX,TY,TZ`` [N·m] (Impact.torque) where given; ``ValueError`` naming the flag."""
+    import jax.numpy as jnp
+
+    from ..scenarios.base import parse_vector
+
+    dtype = jnp.asarray(params.impact.amplitude).dtype
+    imp = params.impact
+    for flag in ("point", "torque"):
+        text = getattr(args, flag, None)
+        if text is not None:
+            vec = jnp.asarray(parse_vector(text, f"--{flag}"), dtype)
+            imp = imp._replace(**{flag: vec})
+    return params._replace(impact=imp)
+
+
+def _check_rot_gains(params, dt: float) -> None:
+    """The rotation axes' discretisation limit (theorem1), named by their flags."""
+    from ..core import theorem1
+
+    if params.rot is None:
+        return
+    g = params.rot.gains
+    try:
+        theorem1.check_discretisation(g.k, g.rho_inf, dt)
+    except ValueError as exc:
+        raise ValueError(f"rotation gains (--k-rot, --rho-inf-rot): {exc}") from None
+
+
+def _pose_curve(m, params, forces, axis, **kw):
+    """``analysis.stiffness_curve``'s curve and threshold for ``Config.task = "pose"`` (its
+    own batch and bisection; the mode from the force axis or any of the six axes)."""
+    import numpy as np
+
+    from .. import analysis
+    from ..core.types import AXES, Config, broadcast, replace
+    from ..engine import rollout_batch
+
+    dt = float(np.asarray(m.opt.timestep))
+    mode_axes = kw.pop("mode_axes")
+    cfg = Config(
+        n_steps=int(round(kw.pop("duration") / dt)),
+        record="summary",
+        task="pose",
+        **kw,
+    )
+    batch = broadcast(replace(params, **{"impact.direction": AXES[axis]}), len(forces))
+
+    def run(f):
+        return rollout_batch(m, replace(batch, **{"impact.amplitude": f}), cfg).summary
+
+    s = run(forces)
+    res = analysis.curve_from_summary(
+        forces, s.max_abs_xi, s.max_abs_xi_all, s.max_abs_e, s.diverged, mode_axes
+    )
+
+    def evaluate(f):
+        s = run(f)
+        xi = s.max_abs_xi if mode_axes == "axis" else s.max_abs_xi_all
+        return np.asarray(xi), np.asarray(s.diverged)
+
+    return analysis.refine_threshold(res, evaluate, batch=len(forces), tol=0.1)
+
+
+# "1 s after the pulse": the rotation rollouts run at least this long past t_off [s].
+ROT_AFTER_S = 1.0
+
+
+def _rotation_rows(su, params, forces, axis, task, **kw) -> list[dict]:
+    """Per force, the hand's rotation (``analysis.rotation_metrics``): rot_max_deg,
+    rot_after_deg (ROT_AFTER_S after the pulse; the run is extended to reach it),
+    rot_end_deg (at the stiffness run's horizon), and for the pose task the rotation
+    axes' max |ξ| (max_abs_xi_rot). R_d: the pose task's own, else R_e(q0)."""
+    import numpy as np
+
+    from ..analysis import rotation_metrics as rm
+    from ..core.types import AXES, Config, broadcast, replace
+    from ..engine import rollout_batch
+    from ..robots import pose_defaults
+
+    kw.pop("mode_axes")
+    duration = kw.pop("duration")
+    t_after = float(np.max(np.asarray(params.impact.t_off))) + ROT_AFTER_S
+    horizon = max(duration, t_after + su.dt)
+    n = int(round(horizon / su.dt))
+    cfg = Config(n_steps=n, record="full", task=task, **kw)
+    batch = replace(
+        broadcast(replace(params, **{"impact.direction": AXES[axis]}), len(forces)),
+        **{"impact.amplitude": np.asarray(forces, dtype=float)},
+    )
+    obs = rollout_batch(su.m, batch, cfg).obs
+    t = np.asarray(obs.t)[0]
+    n_end = min(n, int(round(duration / su.dt))) - 1
+    if task == "pose":
+        theta = rm.rotation_angles(obs_e=np.asarray(obs.e))
+        xi_rot = np.abs(np.asarray(obs.xi)[..., 3:]).max(axis=(1, 2))
+    else:
+        rd = pose_defaults.site_rotation(su.robot, np.asarray(params.q0, dtype=float))
+        q = np.asarray(obs.q)
+        theta = rm.rotation_angles(model=su.robot.load(), site=su.robot.site, q=q, rd=rd)
+        xi_rot = None
+    summ = rm.rotation_summary(theta, t, t_after)
+    end = np.degrees(theta[:, n_end])
+    rows = []
+    for i in range(len(forces)):
+        row = {
+            "rot_max_deg": summ["max_deg"][i],
+            "rot_after_deg": summ["after_deg"][i],
+            "rot_after_t_s": summ["t_after_s"],
+            "rot_end_deg": float(end[i]),
+        }
+        if xi_rot is not None:
+            row["max_abs_xi_rot"] = float(xi_rot[i])
+        rows.append(row)
+    return rows
 
 
 def _strategy_dict(name, sp):
@@ -223,6 +385,11 @@ def _cmd_clamping(args) -> int:
     for flag in ("forces", "duration", "plant"):
         if getattr(args, flag) is not None:
             raise ValueError(f"--{flag} goes without --region (the clamping has its own horizon)")
+    for flag in ("task", "posture", "point", "torque"):
+        if getattr(args, flag) not in (None, "position"):
+            raise ValueError(f"--{flag} goes without --region (the clamping: position task)")
+    if args.rotation:
+        raise ValueError("--rotation goes without --region")
     if args.region is None:
         raise ValueError("--speed/--through go with --region (the clamping scenario)")
     reg = iso15066.region(args.region)
@@ -436,6 +603,8 @@ def _print(out: dict, res) -> None:
             f"{r['max_abs_e_m']:11.3e} {r['K_N_per_m']:10.1f}  {r['mode']}{flag}"
         )
     print("(max|xi|, max|e|: on the force axis after onset; max|xi_i|: any axis, whole run)")
+    if "rot_max_deg" in out["rows"][0]:
+        _print_rotation(out)
     print(
         f"threshold: {res.threshold_N:.2f} N (bracket {res.threshold_bracket[0]:.2f}"
         f"-{res.threshold_bracket[1]:.2f} N)"
@@ -446,3 +615,21 @@ def _print(out: dict, res) -> None:
     )
     for p in out.get("figures", []):
         print(f"wrote {p}")
+
+
+def _print_rotation(out: dict) -> None:
+    """The hand's rotation rows (``_rotation_rows``)."""
+    pose = out["task"] == "pose"
+    t_after = out["rows"][0]["rot_after_t_s"]
+    print(
+        f"hand rotation ({out['task']} task): {'F_E [N]':>8} {'max [deg]':>10} "
+        f"{'at ' + format(t_after, 'g') + ' s':>11} {'end [deg]':>10}"
+        + (f" {'max|xi_rot|':>12}" if pose else "")
+    )
+    for r in out["rows"]:
+        print(
+            f"{'':>{len(out['task']) + 21}}{r['F_N']:8.2f} {r['rot_max_deg']:10.4f} "
+            f"{r['rot_after_deg']:11.4f} {r['rot_end_deg']:10.4f}"
+            + (f" {r['max_abs_xi_rot']:12.3f}" if pose else "")
+        )
+    print(f"(at {t_after:g} s: {ROT_AFTER_S:g} s after the pulse; R_d = the hand at q0)")

@@ -18,7 +18,16 @@ from ..core.types import MODE_AXES, Params
 from ..robots import Robot
 from ..robots import get as get_robot
 
-__all__ = ["Scenario", "get", "names", "params", "register", "unregister"]
+__all__ = [
+    "Scenario",
+    "get",
+    "names",
+    "params",
+    "parse_vector",
+    "register",
+    "unregister",
+    "with_wrench",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,13 +79,18 @@ names = _REGISTRY.names
 get = _REGISTRY.get
 
 
-def params(scenario, robot, dtype=None, *, t_on=None, t_off=None) -> Params:
+def params(
+    scenario, robot, dtype=None, *, t_on=None, t_off=None, point=None, torque=None
+) -> Params:
     """``Params`` of ``scenario`` on ``robot`` (names or objects), checked for support;
-    ``t_on``/``t_off`` [s] override the pulse timing of scenarios with a force."""
+    ``t_on``/``t_off`` [s] override the pulse timing of scenarios with a force, ``point``
+    (3,) [m] (site frame) and ``torque`` (3,) [N·m] set where it acts (``with_wrench``)."""
     sc = get(scenario)
     rb = sc.check(robot)
     if (t_on is not None or t_off is not None) and not sc.force:
         raise ValueError(f"scenario {sc.name!r} has no force pulse; t_on/t_off do not apply")
+    if (point is not None or torque is not None) and not sc.force:
+        raise ValueError(f"scenario {sc.name!r} has no force pulse; point/torque do not apply")
     if t_on is not None and t_off is not None and not 0 <= t_on < t_off:
         raise ValueError(f"pulse timing must satisfy 0 <= t_on < t_off, got {t_on:g}, {t_off:g}")
     p = sc.build(rb, dtype, t_on, t_off)
@@ -85,7 +99,42 @@ def params(scenario, robot, dtype=None, *, t_on=None, t_off=None) -> Params:
         raise ValueError(
             f"scenario {sc.name!r}: mode_axes must be one of {MODE_AXES}, got {mode!r}"
         )
-    return p
+    return with_wrench(p, point=point, torque=torque)
+
+
+def with_wrench(p: Params, point=None, torque=None) -> Params:
+    """``p`` with the pulse applied at ``point`` (3,) [m], an offset from the hand site in
+    the SITE frame (a tool tip: the plant then gets the torque r × F too), and with a
+    ``torque`` (3,) [N·m] (world frame) of the pulse's profile (``Impact.point``,
+    ``Impact.torque``); None leaves a field as it is. ``ValueError`` for a bad shape or a
+    non-finite entry."""
+    dtype = np.asarray(p.impact.amplitude).dtype
+    upd = {}
+    for name, val in (("point", point), ("torque", torque)):
+        if val is None:
+            continue
+        v = np.asarray(val, dtype=float)
+        if v.shape != (3,) or not np.all(np.isfinite(v)):
+            raise ValueError(f"{name} must be 3 finite numbers, got {val!r}")
+        upd[name] = _as_leaf(v, dtype)
+    return p._replace(impact=p.impact._replace(**upd)) if upd else p
+
+
+def _as_leaf(v, dtype):
+    import jax.numpy as jnp
+
+    return jnp.asarray(v, dtype)
+
+
+def parse_vector(text: str, flag: str) -> np.ndarray:
+    """``X,Y,Z`` → (3,) floats; ``ValueError`` naming ``flag`` otherwise."""
+    try:
+        v = np.array([float(x) for x in str(text).split(",") if x.strip()])
+    except ValueError:
+        raise ValueError(f"{flag} must be three comma-separated numbers, got {text!r}") from None
+    if v.shape != (3,) or not np.all(np.isfinite(v)):
+        raise ValueError(f"{flag} must be three finite comma-separated numbers, got {text!r}")
+    return v
 
 
 def pulse_end(params: Params, summary=None):

@@ -13,8 +13,10 @@ from .base import Scenario, pulse_end
 from .pulse import build as _pulse
 
 
-def build(robot, dtype, t_on=None, t_off=None):
-    p = _pulse(robot, dtype, t_on, t_off)
+def build(robot, dtype, t_on=None, t_off=None, point=None, torque=None):
+    """The pulse scenario's Params (with ``point`` [m] / ``torque`` [N·m], as there)
+    holding p_e(q0)."""
+    p = _pulse(robot, dtype, t_on, t_off, point, torque)
     p0, pf, _ = robot.task
     if p0 is not None and (pf is None or np.allclose(p0, pf)):
         return p  # the nominal task already holds a point from q0
