@@ -7,8 +7,11 @@
                ``curve_from_summary``, ``refine_threshold``
 ``rotation_metrics``  the hand's rotation angle over a rollout (pose task: from e; any
                task: from q by MuJoCo C kinematics) and its max / after-pulse / end values
+``rotation``   Theorem 1 on the rotation axes: ``torque_bound``, the torque-pulse curve
+               ``torque_curve`` (torque threshold, K_rot = τ/max|θ|), ``torque_pulse``
 """
 
+from .rotation import TorqueResult, torque_curve
 from .rotation_metrics import rotation_angles, rotation_summary
 from .stiffness import (
     REACTION_MIN_FORCE_N,
@@ -26,6 +29,7 @@ __all__ = [
     "REACTION_MIN_FORCE_N",
     "Setup",
     "StiffnessResult",
+    "TorqueResult",
     "check_gains",
     "loop_limits",
     "curve_from_summary",
@@ -34,4 +38,5 @@ __all__ = [
     "rotation_summary",
     "setup",
     "stiffness_curve",
+    "torque_curve",
 ]

@@ -12,6 +12,16 @@ Discretisation (not in the paper, but what a sampled controller must respect):
 - inner loop: the torque −K_v s_q is computed from the velocity at the start of the period,
   so the joint-velocity loop is explicit in K_v: dt·λ_max(M⁻¹K_v) ≤ ``INNER_LOOP_LIMIT``
   (``inner_loop_ratio``), or the arm chatters and diverges.
+
+Rotation axes (issue 28, task "pose"): the task error dynamics ė = ν_r + J s_q (s_q = q̇ − q̇_r)
+carry the disturbance d = J s_q; under a constant external wrench w = [F; τ] at the site the
+inner loop M ṡ_q + (C + K_v) s_q = Jᵀw settles at s_q = K_v⁻¹Jᵀw (the paper's (38)-(40)),
+so Δ ≈ |J K_v⁻¹ Jᵀ w| per axis (``wrench_disturbance``). For a torque τ·a about the hand
+(w = [0; τ·a]) its rotation rows are Δ_rot = τ·|J_r K_v⁻¹ J_rᵀ a| [rad/s]
+(``torque_disturbance``; ė_o = J_l(e_o)⁻¹ J_r s_q and J_l = I at e_o = 0), and Theorem 1
+holds on every rotation axis while Δ_rot,i < h_M·k_rot,i: τ < τ_bound
+(``torque_bound``, the torque analogue of the force threshold bound). All four are pure jnp
+and differentiable in (J, K_v, gains).
 """
 
 from __future__ import annotations
@@ -35,6 +45,10 @@ __all__ = [
     "remark2_rho0_min",
     "remark3_return_time",
     "sampled_loop_limits",
+    "torque_bound",
+    "torque_bounds",
+    "torque_disturbance",
+    "wrench_disturbance",
 ]
 
 # Largest admissible k·π²·dt/(4ρ∞): explicit Euler on the outer loop's slope kπ²/(4ρ) is
@@ -230,3 +244,55 @@ def check_inner_loop(kv, M, dt, limit: float = INNER_LOOP_LIMIT) -> None:
             f"{np.array2string(ok, precision=4, separator=', ')} (a scale <= "
             f"{limit / r:.3g} times this one) or a smaller dt"
         )
+
+
+def wrench_disturbance(J, kv, wrench):
+    """Δ = J K_v⁻¹ Jᵀ w (6,): the steady-state task disturbance d = J s_q of a wrench at the site.
+
+    Args: J (6, nv) [J_p; J_r] (rows [m/rad; –]); kv (nv,) the diagonal of K_v
+    [N·m·s/rad]; wrench w = [F; τ] (6,) [N; N·m].
+    Returns: (6,) [m/s; rad/s] — position rows ṗ, rotation rows ω of the disturbance.
+    """
+    return jnp.matmul(J, jnp.matmul(jnp.swapaxes(J, -1, -2), wrench) / kv)
+
+
+def torque_disturbance(Jr, kv, axis):
+    """δ_rot = J_r K_v⁻¹ J_rᵀ a (3,) [rad/s per N·m]: Δ_rot of a unit torque about unit ``axis``.
+
+    Args: Jr (3, nv) the rotational Jacobian of the site [–]; kv (nv,) [N·m·s/rad];
+    axis (3,) unit, world frame. The torque τ·a gives Δ_rot = τ·|δ_rot| per rotation axis.
+    """
+    return jnp.matmul(Jr, jnp.matmul(jnp.swapaxes(Jr, -1, -2), axis) / kv)
+
+
+def _ks_capacity(k, k_s, rho_inf, kind: str):
+    """The largest disturbance an axis absorbs: h_M·k (17), or with k_s, ρ∞ given the bound
+    that keeps the −k_s·ξ term of (16), k·b(k_s·ρ∞/k) with b(a) = max_ζ∈[0,1] h(ζ) + a·ζ
+    (sine: ζ* = arccos(−4a/π²)/π, clipped a hair inside [−1, 1]; never below h_M·k)."""
+    if k_s is None:
+        return h_max(kind) * k
+    if _check_kind(kind) != "sine":
+        raise ValueError(f"the k_s form of the bound is for the sine only, got kind={kind!r}")
+    a = k_s * rho_inf / k
+    z = jnp.arccos(jnp.clip(-4.0 * a / jnp.pi**2, -1.0 + 1e-9, 1.0)) / jnp.pi
+    return k * (h(z, kind) + a * z)
+
+
+def torque_bounds(Jr, kv, axis, k, k_s=None, rho_inf=None, kind: str = "sine"):
+    """Theorem 1 per rotation axis i: τ_i = cap_i / |δ_rot,i| (3,) [N·m], the torque about
+    ``axis`` at which Δ_rot,i reaches the axis's capacity (h_M·k_i = πk_i/4 for the sine; with
+    ``k_s`` and ``rho_inf``: k·b(k_s·ρ∞/k), see ``_ks_capacity``); inf where δ_rot,i = 0.
+
+    Args: Jr (3, nv); kv (nv,) [N·m·s/rad]; axis (3,) unit (world frame); k [rad/s],
+    k_s [1/s], rho_inf [rad] of the rotation gains (scalars or (3,)).
+    """
+    d = jnp.abs(torque_disturbance(Jr, kv, axis))
+    cap = _ks_capacity(k, k_s, rho_inf, kind) * jnp.ones_like(d)
+    pos = d > 0
+    return jnp.where(pos, cap / jnp.where(pos, d, 1.0), jnp.inf)
+
+
+def torque_bound(Jr, kv, axis, k, k_s=None, rho_inf=None, kind: str = "sine"):
+    """τ_bound = min_i ``torque_bounds`` () [N·m]: below it every rotation axis has Theorem 1's
+    invariant set (|ξ_i| ≤ ζ2 < 1) under a torque about unit ``axis``."""
+    return jnp.min(torque_bounds(Jr, kv, axis, k, k_s, rho_inf, kind))
