@@ -16,6 +16,7 @@ __all__ = [
     "add_task_args",
     "apply_gains",
     "apply_task",
+    "task_arguments",
     "check_engine",
     "dumps",
     "engine_name",
@@ -396,35 +397,40 @@ def task_from_args(args) -> str:
     return task
 
 
-def apply_task(params, args, robot, dt: float):
-    """(``params`` with ``Params.rot`` and ``Params.posture`` from the task flags, the task
-    name for ``Config.task``). Pose: the rotation gains of ``robots.pose_defaults.rot_gains(
-    robot, dt)`` overridden by the flags given, R_d = the hand's orientation at q0 (MuJoCo
-    C ``mj_kinematics``); ``--posture K_N``: k_n toward the robot's q0. ``ValueError``
-    naming the flag: pose on an arm with < 6 joints, ρ0 of a rotation axis not above
-    |e_o,i(0)| (the initial orientation error, 0 when R_d = R_e(q0)), ``--posture`` < 0 or
-    not finite, rotation gains that ``law.validate_gains`` refuses."""
+def task_arguments(args, robot, dt: float, q0=None) -> dict:
+    """The task flags as the numpy controller's arguments (no JAX): {"task_kind",
+    "rot_gains" ({k [rad/s], ks [1/s], rho0, rho_inf [rad], l [1/s]} or None), "rd"
+    ((3, 3) or None), "k_n" ([1/s] or None), "q_n" ((nv,) or None)}. Pose: the rotation
+    gains of ``robots.pose_defaults.rot_gains(robot, dt)`` overridden by the flags given,
+    R_d = the hand's orientation at ``q0`` (default the robot's; MuJoCo C
+    ``mj_kinematics``); ``--posture K_N``: k_n toward q0. ``ValueError`` naming the flag:
+    those of ``task_from_args``, pose on an arm with < 6 joints, ρ0 of a rotation axis not
+    above |e_o,i(0)| (the initial orientation error; 0 when R_d = R_e(q0)), rotation gains
+    that ``control.pose.rot_gains`` refuses or beyond theorem1's discretisation limit
+    k·π²·dt/(4ρ∞) ≤ 1."""
     import math
 
-    import jax.numpy as jnp
     import numpy as np
 
     from .. import robots
+    from ..control import pose as pose_np
     from ..control import so3 as so3_np
-    from ..core import law
-    from ..core.types import Posture, Rotation
+    from ..core import theorem1
     from ..robots import pose_defaults
 
     task = task_from_args(args)
     rb = robots.get(robot)
-    dtype = jnp.asarray(params.gains.k).dtype
-    q0 = np.asarray(params.q0, dtype=float)
+    q0 = np.asarray(rb.q0 if q0 is None else q0, dtype=float)
     k_n = getattr(args, "posture", None)
-    if k_n is not None:
-        qn = jnp.asarray(q0, dtype)
-        params = params._replace(posture=Posture(k_n=jnp.asarray(k_n, dtype), q_n=qn))
+    out = {
+        "task_kind": task,
+        "rot_gains": None,
+        "rd": None,
+        "k_n": None if k_n is None else float(k_n),
+        "q_n": None if k_n is None else q0.copy(),
+    }
     if task != "pose":
-        return params, task
+        return out
     nv = len(rb.kv_pattern)
     if nv < 6:
         raise ValueError(
@@ -445,12 +451,40 @@ def apply_task(params, args, robot, dt: float):
             f"--rho0-rot must be above the initial orientation error |e_o(0)| = "
             f"{e0.max():.3g} rad, got {g['rho0']:g} rad"
         )
-    gains = law.Gains(**{f: jnp.asarray(g[f], dtype) for f in law.Gains._fields})
+    rot = {"k": g["k"], "ks": g["k_s"], "rho0": g["rho0"], "rho_inf": g["rho_inf"], "l": g["l"]}
     try:
-        law.validate_gains(gains)
+        pose_np.rot_gains(rot)
     except ValueError as exc:
         raise ValueError(f"rotation gains (--k-rot ... --l-rot): {exc}") from None
-    return params._replace(rot=Rotation(gains=gains, rd=jnp.asarray(rd, dtype))), task
+    r = float(theorem1.discretisation_ratio(g["k"], g["rho_inf"], dt))
+    if r > theorem1.DISCRETISATION_LIMIT:
+        raise ValueError(
+            f"--k-rot / --rho-inf-rot: k*pi^2*dt/(4*rho_inf) = {r:.3g} is above theorem1's "
+            f"discretisation limit {theorem1.DISCRETISATION_LIMIT:g} at dt = {dt:g} s (the "
+            f"loop rings): k_rot <= {g['k'] * theorem1.DISCRETISATION_LIMIT / r:.4g} rad/s"
+        )
+    return {**out, "rot_gains": rot, "rd": rd}
+
+
+def apply_task(params, args, robot, dt: float):
+    """(``params`` with ``Params.rot`` and ``Params.posture`` from the task flags
+    (``task_arguments`` at ``params.q0``), the task name for ``Config.task``)."""
+    import jax.numpy as jnp
+
+    from ..core import law
+    from ..core.types import Posture, Rotation
+
+    a = task_arguments(args, robot, dt, q0=params.q0)
+    dtype = jnp.asarray(params.gains.k).dtype
+    if a["k_n"] is not None:
+        post = Posture(k_n=jnp.asarray(a["k_n"], dtype), q_n=jnp.asarray(a["q_n"], dtype))
+        params = params._replace(posture=post)
+    g = a["rot_gains"]
+    if g is not None:
+        fields = {"k": "k", "k_s": "ks", "rho0": "rho0", "rho_inf": "rho_inf", "l": "l"}
+        gains = law.Gains(**{f: jnp.asarray(g[key], dtype) for f, key in fields.items()})
+        params = params._replace(rot=Rotation(gains=gains, rd=jnp.asarray(a["rd"], dtype)))
+    return params, a["task_kind"]
 
 
 def task_dict(params, task: str) -> dict:

@@ -11,7 +11,7 @@ one line and exit 2). The adapter is chosen by the flag, not by the file's robot
 
 from __future__ import annotations
 
-from .common import dumps
+from .common import add_task_args, dumps, task_arguments, task_from_args
 
 
 def add_parser(sub) -> None:
@@ -47,6 +47,7 @@ def add_parser(sub) -> None:
     s.add_argument("--no-pace", action="store_true", help="run as fast as possible")
     s.add_argument("--no-limits", action="store_true", help="no torque / rate limits")
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    add_task_args(s)
     s.set_defaults(func=cmd_deploy)
 
 
@@ -60,7 +61,6 @@ def cmd_deploy(args) -> int:
     from .. import robots
     from ..core import gainsfile
     from ..core.types import AXES
-    from ..deploy import Controller
 
     if args.sim and args.robot_ip:
         raise ValueError("--sim and --robot-ip: a simulated or a real arm, not both")
@@ -70,14 +70,20 @@ def cmd_deploy(args) -> int:
         raise ValueError(f"--duration must be > 0 s, got {args.duration}")
     if not (math.isfinite(args.force) and args.force >= 0):
         raise ValueError(f"--force must be >= 0 N, got {args.force}")
+    task = task_from_args(args)
     if args.robot_ip:
         from ..deploy.franka import _pylibfranka
 
         _pylibfranka()  # one line (ValueError) before anything is built
     d_file = gainsfile.load(args.gains)
     if args.franka or args.robot_ip:
+        if task != "position" or args.posture is not None:
+            raise ValueError("--task pose / --posture go with --sim (not the Franka adapter yet)")
         return _franka(args, d_file)
-    ctrl = Controller.from_gains(args.gains, limits=not args.no_limits, law=args.law)
+    pose_kw = task_arguments(args, d_file["robot"], float(d_file["dt"]))
+    if task == "pose" and args.law != "proposed":
+        raise ValueError(f"--task pose runs --law proposed only, got {args.law!r}")
+    ctrl = _controller(args, d_file, pose_kw)
     rb = robots.get(d_file["robot"])
     st = rb.stiffness
     direction = np.asarray(AXES[d_file.get("axis") or st.axis], float)
@@ -91,6 +97,7 @@ def cmd_deploy(args) -> int:
     lat = np.zeros(n)
     overrun = 0
     e_max = 0.0
+    e_rot_max = 0.0
     faults = 0
     t_next = time.perf_counter()
     for i in range(n):
@@ -108,7 +115,9 @@ def cmd_deploy(args) -> int:
         tau = ctrl.step(t, d.qpos, d.qvel, F)
         lat[i] = (time.perf_counter_ns() - t0) / 1e3
         faults += ctrl.fault is not None
-        e_max = max(e_max, float(np.abs(ctrl.e).max()))
+        e_max = max(e_max, float(np.abs(ctrl.e[:3]).max()))
+        if task == "pose":
+            e_rot_max = max(e_rot_max, float(np.abs(ctrl.e[3:]).max()))
         d.ctrl[:] = tau
         d.qfrc_applied[:] = J.T @ F
         mujoco.mj_step(m, d)
@@ -132,19 +141,58 @@ def cmd_deploy(args) -> int:
         "faults": faults,
         "limits": not args.no_limits,
         "law": args.law,
+        "task": task,
+        "max_abs_e_rot_rad": e_rot_max if task == "pose" else None,
+        "posture_k_n": pose_kw["k_n"],
     }
     if args.json:
         print(dumps(out))
     else:
         lt = out["latency_us"]
         print(
-            f"{rb.name}: {n:,} periods of {ctrl.dt * 1e3:g} ms against a MuJoCo C plant "
+            f"{rb.name} ({task} task): {n:,} periods of {ctrl.dt * 1e3:g} ms against a "
+            "MuJoCo C plant "
             f"({'paced' if not args.no_pace else 'unpaced'}); Controller.step median "
             f"{lt['median']:.1f} us, p99 {lt['p99']:.1f} us, max {lt['max']:.1f} us"
             + (f"; {overrun} overruns" if not args.no_pace else "")
         )
         print(f"max |e_i| {e_max:.3e} m under a {args.force:g} N pulse; {faults} faulted steps")
+        if task == "pose":
+            print(f"max |e_o,i| {e_rot_max:.3e} rad (rotation axes)")
     return 0
+
+
+def _controller(args, d_file, pose_kw):
+    """The file's controller (``Controller.from_gains``); with ``--task pose`` or
+    ``--posture``, the same arguments (the file's gains, K_v, dt, strategy; hold p_e(q0);
+    the robot's feed-forward and λ) plus the pose task's and posture's (``pose_kw``:
+    ``cli.common.task_arguments``)."""
+    from .. import robots
+    from ..deploy import Controller
+
+    lim = not args.no_limits
+    if pose_kw["task_kind"] == "position" and pose_kw["k_n"] is None:
+        return Controller.from_gains(args.gains, limits=lim, law=args.law)
+    rb = robots.get(d_file["robot"])
+    g = d_file["gains"]
+    st = d_file.get("strategy") or {"name": "none"}
+    p = rb.hold_point()
+    return Controller(
+        rb,
+        g,
+        d_file.get("kv_vector") or rb.kv_vector(float(g["kv"])),
+        (p, p, 1.0),
+        float(d_file["dt"]),
+        rb.stiffness.feedforward,
+        float(rb.damping),
+        1.0,
+        lim,
+        st["name"],
+        {k: v for k, v in st.items() if k != "name"},
+        args.law,
+        None,
+        **pose_kw,
+    )
 
 
 def _latency_us(lat) -> dict:

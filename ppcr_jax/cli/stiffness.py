@@ -165,7 +165,6 @@ def cmd_stiffness(args) -> int:
             f"{rb.name}), got {duration:g} s"
         )
     analysis.check_gains(rb, params, args.dt)
-    _check_rot_gains(params, args.dt)
     spec = None
     if args.plant is not None:
         if args.plot:
@@ -259,19 +258,6 @@ def apply_wrench(params, args):
             vec = jnp.asarray(parse_vector(text, f"--{flag}"), dtype)
             imp = imp._replace(**{flag: vec})
     return params._replace(impact=imp)
-
-
-def _check_rot_gains(params, dt: float) -> None:
-    """The rotation axes' discretisation limit (theorem1), named by their flags."""
-    from ..core import theorem1
-
-    if params.rot is None:
-        return
-    g = params.rot.gains
-    try:
-        theorem1.check_discretisation(g.k, g.rho_inf, dt)
-    except ValueError as exc:
-        raise ValueError(f"rotation gains (--k-rot, --rho-inf-rot): {exc}") from None
 
 
 def _pose_curve(m, params, forces, axis, **kw):
