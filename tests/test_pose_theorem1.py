@@ -12,6 +12,7 @@
   period, and within Theorem 1's invariant set |ξ_i| ≤ ζ2 below the bound); above it the
   reaction-mode rotational stiffness K_rot = τ/max|θ| is no smaller than the reaction
   mode's steady state k_s/(aᵀJ_rK_v⁻¹J_rᵀa).
+* ``wrench_disturbance``'s rows for a pure torque.
 
 Panda at 1 kHz, the stage-2 pose gains (k_rot = 0.8 rad/s, k_s,rot = 6 /s, ρ0,rot =
 20 mrad, ρ∞,rot = 2 mrad, posture k_n = 1 /s toward q0, R_d = R_e(q0)), a 0.3 s torque
@@ -177,3 +178,18 @@ def test_torque_bound_gradient_matches_central_differences(panda):
             fd = _fd(fj, flat[j], h)
             scale = max(abs(fd), 1e-3 * abs(float(f(*args))))
             assert abs(np.atleast_1d(gx)[j] - fd) <= GRAD_RTOL * scale, (i, j, gx, fd)
+
+
+def test_wrench_disturbance_rows(panda):
+    """``wrench_disturbance`` of [0; τ·a] has the rotation rows τ·``torque_disturbance`` and
+    the position rows τ·J_p K_v⁻¹ J_rᵀ a (a torque at the hand also moves its centre)."""
+    r, m, p = panda
+    eng = engine.backends.make(m, types.Config(n_steps=1, task="pose", site=r.site))
+    d = eng.stages(*eng.state(p.q0, jnp.zeros_like(p.q0)))
+    _, _, Jp, Jr = eng.site_pose(d)
+    a, tau = jnp.asarray(rotation.hand_axis(p, 0)), 1.7
+    w = jnp.concatenate([jnp.zeros(3), tau * a])
+    out = np.asarray(theorem1.wrench_disturbance(jnp.concatenate([Jp, Jr]), p.kv, w))
+    rot = tau * np.asarray(theorem1.torque_disturbance(Jr, p.kv, a))
+    pos = tau * np.asarray(Jp @ ((Jr.T @ a) / p.kv))
+    np.testing.assert_allclose(out, np.concatenate([pos, rot]), rtol=1e-14, atol=1e-15)
