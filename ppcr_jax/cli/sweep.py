@@ -13,14 +13,17 @@ import json
 import numpy as np
 
 from .common import (
+    ROT_FLAGS,
     STRATEGY_FLAGS,
     add_engine_arg,
     add_plant_arg,
     add_robot_args,
     add_strategy_args,
+    add_task_args,
     check_engine,
     load_plant_spec,
     resolve_robot,
+    task_from_args,
     warn_loop_limits,
 )
 
@@ -76,6 +79,7 @@ def add_parser(subparsers):
     s.add_argument("--plant-seed", type=int, default=0, help="the plant samples' seed (0)")
     add_strategy_args(s, ranges=True)
     add_engine_arg(s)
+    add_task_args(s)
     s.add_argument(
         "--feedforward",
         default=None,
@@ -141,6 +145,27 @@ def _parse_range(text: str, flag: str) -> np.ndarray:
         ) from None
 
 
+def _check_task_wired(spec) -> None:
+    """Refuse a pose task or posture term that the sweep's runner would not run (its base
+    ``Params`` must carry ``Params.rot`` / ``Params.posture``: ``sweep.params.base_params``
+    through ``SweepSpec.task_params``), rather than run the position task silently."""
+    if spec.task == "position" and spec.posture is None:
+        return
+    import jax.numpy as jnp
+
+    from ..sweep import params as sweep_params
+
+    base = sweep_params.base_params(spec, jnp.float64)
+    if (spec.task == "pose" and base.rot is None) or (
+        spec.posture is not None and base.posture is None
+    ):
+        raise ValueError(
+            "--task pose / --posture: this sweep runner does not carry the task yet "
+            "(sweep.params.base_params must apply SweepSpec.task_params, sweep.runner's "
+            "Config task=spec.task)"
+        )
+
+
 def cmd_sweep(args) -> int:
     """``ppcr sweep``. Order matters: XLA_FLAGS (``--devices``), then
     ``jax.distributed.initialize`` (``--coordinator``), then any other JAX use."""
@@ -200,6 +225,9 @@ def cmd_sweep(args) -> int:
             strategy_params[leaf] = float(vals[0])
         else:
             axes[leaf] = vals
+    task = task_from_args(args)
+    rot = {f: getattr(args, d) for d, (_, f, _) in ROT_FLAGS.items()}
+    rot = {f: v for f, v in rot.items() if v is not None}
     spec = SweepSpec(
         robot=resolve_robot(args, args.dt),
         scenario=args.scenario,
@@ -215,7 +243,11 @@ def cmd_sweep(args) -> int:
         strategy=strategy,
         strategy_params=strategy_params or None,
         engine=check_engine(args.engine),
+        task=task,
+        rot_gains=rot or None,
+        posture=args.posture,
     )
+    _check_task_wired(spec)
     limits = spec.loop_limits if spec.max_delay else None
     warn_loop_limits(limits, "the grid's gains", "the plant's")
     res = runner.run(

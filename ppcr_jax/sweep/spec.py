@@ -18,6 +18,9 @@ Swept parameters (``AXIS_NAMES``)::
     t_n         retraction [m]; T_r, its duration [s]; T_n, the nominal-mode time before
                 resuming [s] (``core.strategy``)
 
+Not swept, per spec: the task (``task`` "position" | "pose", issue 28), the rotation axes'
+gains of the pose task (``rot_gains``) and the null-space posture term (``posture``, k_n).
+
 Any registered robot × any registered scenario that supports it (``ppcr_jax.scenarios``:
 pulse, push, wall, partial_gravity, moving_contact). The scenario and robot bring their
 own defaults — the pulse timing, the horizon, the feed-forward variant, how the mode is
@@ -37,6 +40,8 @@ FEEDFORWARDS = ("full", "gravity")  # = core.types.FEEDFORWARDS (no JAX import h
 CONTROLLERS = ("proposed", "impedance", "switched")  # = core.types.CONTROLLERS
 PRECISIONS = ("float64", "float32")
 ENGINES = ("auto", "chain", "mjx")  # = core.types.ENGINES
+TASKS = ("position", "pose")  # = names.TASKS
+ROT_GAIN_FIELDS = ("k", "k_s", "rho0", "rho_inf", "l")  # = law.Gains._fields
 AXES3 = ("x", "y", "z")
 GAIN_AXES = ("k", "ks", "rho0", "rho_inf", "l", "kv")
 STRATEGY_AXES = ("t_p", "t_s", "d_r", "t_r", "t_n")
@@ -173,6 +178,13 @@ class SweepSpec:
         "retract" (``core.strategy``); strategy_params: its leaves that are not swept
         ({"t_p": 0.1, ...}; missing ones take ``core.strategy.DEFAULTS``).
       engine: ``Config.engine``, "auto" | "chain" | "mjx".
+      task: ``Config.task``, "position" (the paper's law) | "pose" (6-D; the proposed
+        law, arms with >= 6 joints; R_d = the hand's orientation at the scenario's q0).
+      rot_gains: the pose task's rotation gains {k [rad/s], k_s [1/s], rho0, rho_inf
+        [rad], l [1/s]} (None: ``robots.pose_defaults.rot_gains(robot, dt)``; missing
+        keys too); None for "position".
+      posture: k_n [1/s] >= 0 of the null-space posture term toward the scenario's q0
+        (either task; None: no term).
     """
 
     robot: str = "arm3"
@@ -190,6 +202,9 @@ class SweepSpec:
     strategy: str = "none"
     strategy_params: Mapping | None = None
     engine: str = "auto"
+    task: str = "position"
+    rot_gains: Mapping | None = None
+    posture: float | None = None
 
     def __post_init__(self):
         from .. import robots, scenarios
@@ -256,6 +271,66 @@ class SweepSpec:
         self._check_plant()
         self._check_gains()
         self._check_strategy(sc, rb)
+        self._check_task(rb)
+
+    def _check_task(self, rb):
+        """``task``, ``rot_gains`` (resolved to the robot's defaults) and ``posture``."""
+        from ..core import theorem1
+        from ..robots import pose_defaults
+
+        if self.task not in TASKS:
+            raise ValueError(f"task must be one of {', '.join(TASKS)}, got {self.task!r}")
+        if self.posture is not None:
+            k_n = self.posture
+            if not isinstance(k_n, int | float) or not math.isfinite(k_n) or k_n < 0:
+                raise ValueError(f"posture must be a finite k_n >= 0 [1/s], got {k_n!r}")
+            object.__setattr__(self, "posture", float(k_n))
+        if self.task == "position":
+            if self.rot_gains is not None:
+                raise ValueError("rot_gains go with task = 'pose'")
+            return
+        if len(rb.kv_pattern) < 6:
+            raise ValueError(
+                f"task = 'pose' needs an arm with at least 6 joints, {rb.name} has "
+                f"{len(rb.kv_pattern)}"
+            )
+        if self.controllers != ("proposed",):
+            raise ValueError("task = 'pose' runs the proposed law only (controller)")
+        given = dict(self.rot_gains or {})
+        bad = sorted(set(given) - set(ROT_GAIN_FIELDS))
+        if bad:
+            raise ValueError(f"rot_gains: unknown {bad[0]!r}; keys {', '.join(ROT_GAIN_FIELDS)}")
+        g = {**pose_defaults.rot_gains(rb, self.dt), **{k: float(v) for k, v in given.items()}}
+        for k, v in g.items():
+            if not math.isfinite(v) or (v < 0 if k == "k_s" else v <= 0):
+                raise ValueError(f"rot_gains: {k} must be {'>= 0' if k == 'k_s' else '> 0'}")
+        if not g["rho0"] > g["rho_inf"]:
+            raise ValueError("rot_gains: rho0 must be > rho_inf [rad]")
+        try:
+            theorem1.check_discretisation(g["k"], g["rho_inf"], self.dt)
+        except ValueError as exc:
+            raise ValueError(f"rot_gains: {exc}") from None
+        object.__setattr__(self, "rot_gains", {k: g[k] for k in ROT_GAIN_FIELDS})
+
+    def task_params(self, base, dtype=None):
+        """``base`` (the scenario's ``Params``) with ``Params.rot`` (task "pose": the
+        rotation gains, R_d = R_e(base.q0)) and ``Params.posture`` (k_n toward base.q0)."""
+        import jax.numpy as jnp
+
+        from ..core import law
+        from ..core.types import Posture, Rotation
+        from ..robots import pose_defaults
+
+        dtype = jnp.asarray(base.gains.k).dtype if dtype is None else dtype
+        q0 = np.asarray(base.q0, dtype=float)
+        if self.posture is not None:
+            post = Posture(k_n=jnp.asarray(self.posture, dtype), q_n=jnp.asarray(q0, dtype))
+            base = base._replace(posture=post)
+        if self.task == "pose":
+            gains = law.Gains(**{f: jnp.asarray(self.rot_gains[f], dtype) for f in ROT_GAIN_FIELDS})
+            rd = jnp.asarray(pose_defaults.site_rotation(self.robot, q0), dtype)
+            base = base._replace(rot=Rotation(gains=gains, rd=rd))
+        return base
 
     def _check_strategy(self, sc, rb):
         from ..core import strategy as strategy_core
@@ -397,7 +472,8 @@ class SweepSpec:
         return int(np.prod(self.shape, dtype=np.int64))
 
     def to_dict(self) -> dict:
-        """JSON-able dict; ``axes`` as an ordered list of [name, values]."""
+        """JSON-able dict; ``axes`` as an ordered list of [name, values]; ``task``,
+        ``rot_gains``, ``posture`` only for a pose task or a posture term."""
         return {
             "robot": self.robot,
             "controller": self.controller,
@@ -414,7 +490,16 @@ class SweepSpec:
             "engine": self.engine,
             "strategy": self.strategy,
             "strategy_params": None if self.strategy_params is None else dict(self.strategy_params),
+            **self._task_dict(),
         }
+
+    def _task_dict(self) -> dict:
+        """The task's keys of ``to_dict``, only where they differ from the paper's position
+        task without posture (so a position-task spec records what it did before them)."""
+        if self.task == "position" and self.posture is None:
+            return {}
+        rot = None if self.rot_gains is None else dict(self.rot_gains)
+        return {"task": self.task, "rot_gains": rot, "posture": self.posture}
 
     @classmethod
     def from_dict(cls, d: dict, validate: bool = True) -> SweepSpec:
