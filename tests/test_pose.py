@@ -279,7 +279,7 @@ def test_qr_ddot_is_the_total_derivative(panda, eng_name):
 
 def test_reference_twist_makes_each_axis_the_scalar_system(panda):
     """With λ = 0 (J J⁺ = I₆ on the Panda's full-rank 6 × 7 J) and s_q = 0 (q̇ = q̇_r):
-    ṗ_e = J_p q̇_r = ν_r,p and φ̇ = J_l(φ)⁻¹ J_r q̇_r = ν_r,o (27) per axis (DESIGN.md §11),
+    ṗ_e = J_p q̇_r = ν_r,p and φ̇ = J_l(φ)⁻¹ J_r q̇_r = ν_r,o (27) per axis (docs/pose.md),
     the posture term invisible to the task; at |φ| ≈ 0.1 rad, where J_l ≠ I by ~5 %."""
     r, m = panda
     big = dict(k=0.1, k_s=2.0, rho0=1.0, rho_inf=0.002, l=5.0)

@@ -5,7 +5,7 @@ differentiable everywhere the pose task evaluates them, θ = 0 included (each cl
 that is 0/0 at θ = 0 is replaced by its series below a switch angle through ``jnp.where``
 with a safe argument, so that forward- and reverse-mode derivatives stay finite).
 
-Symbols (world frame; DESIGN.md §11, issue 28):
+Symbols (world frame; docs/pose.md, issue 28):
 
 [φ]×        the skew matrix of φ ∈ ℝ³ (``hat``), with ([φ]×)∨ = φ (``vee``).
 exp(φ)      = I + (sin θ/θ)[φ]× + ((1 − cos θ)/θ²)[φ]×², θ = |φ| (Rodrigues; ``exp``).

@@ -10,7 +10,7 @@ controllers.
                u = −K_v s_q + M q̈_r + C(q, q̇) q̇_r + G ("full") or −K_v s_q + G ("gravity").
                Task "position" without ``Params.posture``: the paper's
                q̈_r = J⁺(v̇_r − J̇q̇_r) (today's program, bit for bit).
-               Task "pose" and/or a posture term (issue 28, DESIGN.md §11):
+               Task "pose" and/or a posture term (issue 28, docs/pose.md):
                e = [p_e − p_d; φ], φ = log(R_e R_dᵀ)∨ [rad] (``core.so3``), one funnel per
                axis (``Params.gains`` on x, y, z; ``Params.rot.gains`` on the rotation
                vector), w = [ν_r,p; J_l(φ)ν_r,o] with ν_r per axis from (27) (ω_d = 0), so
@@ -136,7 +136,7 @@ def reference_joint_velocity(eng, d, st: State, params: Params, cfg: Config, q, 
 
 def _proposed_jvp(eng, d, st: State, params: Params, cfg: Config):
     """Law (27)-(28) for the pose task and/or the posture term: q̈_r is the exact total
-    derivative of q̇_r(q, t) along (q̇, 1), by ``jax.jvp`` (DESIGN.md §11)."""
+    derivative of q̇_r(q, t) along (q̇, 1), by ``jax.jvp`` (docs/pose.md)."""
 
     def qr_fn(q, t):
         return reference_joint_velocity(eng, d, st, params, cfg, q, t)

@@ -3,7 +3,7 @@
 
 The law's model is the nominal robot, so the plant's model error (an unknown payload's
 weight, link-mass errors, friction) is a joint disturbance τ_d — the same channel as an
-impact (``DESIGN.md`` §9). Theorem 1 then needs Δ = F·δ(K_v) + Δ_model < h_M·k with
+impact (docs/plants.md). Theorem 1 then needs Δ = F·δ(K_v) + Δ_model < h_M·k with
 Δ_model = max_t |nᵀ J K_v⁻¹ τ_d| (the static model, worst sign per joint), i.e. the model
 error takes Δ_model/δ newtons of the threshold (``model_error``). ``shaped`` moves the K_v
 pattern towards diag(M) where that lowers this share.
