@@ -157,6 +157,8 @@ def cmd_stiffness(args) -> int:
     feedforward = args.feedforward or su.feedforward
     params = apply_gains(su.params, args, rb)
     params, task = apply_task(params, args, rb, args.dt)
+    if task == "pose" and args.plot:
+        raise ValueError("--plot goes with --task position (Figs. 4-6 show the position axes)")
     params = apply_wrench(params, args)
     t_off = float(params.impact.t_off)
     if not duration > t_off:
