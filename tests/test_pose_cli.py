@@ -162,3 +162,30 @@ def test_stiffness_pose_keeps_the_hand_orientation(capsys):
     for r in rows["position"]:
         assert r["rot_after_deg"] > MIN_ROT_BEFORE_DEG, r
         assert "max_abs_xi_rot" not in r
+
+
+def test_task_flags_give_the_same_controller_arguments_both_ways():
+    """``cli.common.task_arguments`` (numpy, what ``ppcr deploy`` passes) equals what
+    ``control.params_arguments`` reads from ``apply_task``'s Params (what the JAX side
+    runs): task kind, rotation gains, R_d = R_e(q0), posture."""
+    import argparse
+
+    from ppcr_jax.cli import common
+    from ppcr_jax.control import params_arguments
+
+    p = argparse.ArgumentParser()
+    common.add_task_args(p)
+    args = p.parse_args(["--task", "pose", "--k-rot", "0.5", "--posture", "2"])
+    rb = robots.get("lwr4plus")
+    numpy_side = common.task_arguments(args, rb.name, 1e-3)
+    params, task = common.apply_task(rb.params(), args, rb.name, 1e-3)
+    jax_side = params_arguments(params)
+    assert task == "pose" == numpy_side["task_kind"] == jax_side["task_kind"]
+    assert numpy_side["rot_gains"] == {
+        k: float(np.asarray(v)) for k, v in jax_side["rot_gains"].items()
+    }
+    assert numpy_side["rot_gains"]["k"] == 0.5 and numpy_side["rot_gains"]["ks"] == 6.0
+    np.testing.assert_array_equal(numpy_side["rd"], jax_side["rd"])
+    np.testing.assert_array_equal(numpy_side["rd"], pose_defaults.site_rotation(rb))
+    assert numpy_side["k_n"] == jax_side["k_n"] == 2.0
+    np.testing.assert_array_equal(numpy_side["q_n"], jax_side["q_n"])
