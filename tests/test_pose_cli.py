@@ -189,3 +189,23 @@ def test_task_flags_give_the_same_controller_arguments_both_ways():
     np.testing.assert_array_equal(numpy_side["rd"], pose_defaults.site_rotation(rb))
     assert numpy_side["k_n"] == jax_side["k_n"] == 2.0
     np.testing.assert_array_equal(numpy_side["q_n"], jax_side["q_n"])
+
+
+@pytest.mark.slow
+def test_sweep_runs_the_pose_task(tmp_path, capsys):
+    """``ppcr sweep --task pose --posture 1`` runs the pose task: its stored config names it,
+    and the hand's position error differs from the same grid's position-task sweep (a runner
+    that dropped the task would store identical numbers)."""
+    from ppcr_jax.sweep import dataset as sweep_dataset
+
+    argv = ["sweep", "--robot", "panda", "--force", "14,40", "--no-progress", "--json"]
+    pos, pose = tmp_path / "position.zarr", tmp_path / "pose.zarr"
+    assert run_main(*argv[:1], str(pos), *argv[1:], capsys=capsys).returncode == 0
+    res = run_main(
+        *argv[:1], str(pose), *argv[1:], "--task", "pose", "--posture", "1", capsys=capsys
+    )
+    assert res.returncode == 0, res.stderr
+    a, b = sweep_dataset.open(pos), sweep_dataset.open(pose)
+    assert json.loads(b.attrs["config"])["spec"]["task"] == "pose"
+    assert np.all(np.isfinite(b.max_abs_e.values))
+    assert np.all(a.max_abs_e.values != b.max_abs_e.values)

@@ -145,27 +145,6 @@ def _parse_range(text: str, flag: str) -> np.ndarray:
         ) from None
 
 
-def _check_task_wired(spec) -> None:
-    """Refuse a pose task or posture term that the sweep's runner would not run (its base
-    ``Params`` must carry ``Params.rot`` / ``Params.posture``: ``sweep.params.base_params``
-    through ``SweepSpec.task_params``), rather than run the position task silently."""
-    if spec.task == "position" and spec.posture is None:
-        return
-    import jax.numpy as jnp
-
-    from ..sweep import params as sweep_params
-
-    base = sweep_params.base_params(spec, jnp.float64)
-    if (spec.task == "pose" and base.rot is None) or (
-        spec.posture is not None and base.posture is None
-    ):
-        raise ValueError(
-            "--task pose / --posture: this sweep runner does not carry the task yet "
-            "(sweep.params.base_params must apply SweepSpec.task_params, sweep.runner's "
-            "Config task=spec.task)"
-        )
-
-
 def cmd_sweep(args) -> int:
     """``ppcr sweep``. Order matters: XLA_FLAGS (``--devices``), then
     ``jax.distributed.initialize`` (``--coordinator``), then any other JAX use."""
@@ -247,7 +226,6 @@ def cmd_sweep(args) -> int:
         rot_gains=rot or None,
         posture=args.posture,
     )
-    _check_task_wired(spec)
     limits = spec.loop_limits if spec.max_delay else None
     warn_loop_limits(limits, "the grid's gains", "the plant's")
     res = runner.run(

@@ -44,6 +44,7 @@ def base_params(spec: SweepSpec, dtype):
         from ..core import strategy as strategy_core
 
         base = base._replace(strategy=strategy_core.default(dtype, **spec.strategy_params))
+    base = spec.task_params(base, dtype)  # Params.rot / Params.posture (None: unchanged)
     ps = spec.plant_spec
     if ps is None:
         return base

@@ -197,6 +197,7 @@ class _Chunks:
                 max_delay=spec.max_delay,
                 strategy=spec.strategy,
                 engine=spec.engine,
+                task=spec.task,
             )
             for c in spec.controllers
         ]
