@@ -80,6 +80,8 @@ LONGEST_FIRST = (
     "test_notebooks.py",
     "test_strategy.py",
     "test_robustness.py",
+    "test_pose.py",
+    "test_pose_numpy.py",
     "test_tuning.py",
     "test_safety.py",
     "test_plant.py",

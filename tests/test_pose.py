@@ -235,7 +235,9 @@ def test_site_pose_and_wrench_match_mujoco_c(panda, eng_name, rotated):
         np.testing.assert_allclose(qfrc, out, rtol=0, atol=WRENCH_ATOL)
 
 
-@pytest.mark.parametrize("eng_name", ["chain", "mjx"])
+# The MJX variant compiles its own 7-DOF program (~23 s on CI): slow; the default run keeps
+# chain's, and MJX's pose law is compared with chain's by test_pose_rollout_chain_equals_mjx.
+@pytest.mark.parametrize("eng_name", ["chain", pytest.param("mjx", marks=pytest.mark.slow)])
 def test_qr_ddot_is_the_total_derivative(panda, eng_name):
     """The controller's u (28), whose q̈_r is ``jax.jvp``'s, equals u with q̈_r the central
     difference of q̇_r(q + h q̇, t + h) at a state off the task (|φ| ≈ 0.1 rad, |e_p| of
@@ -355,8 +357,10 @@ def test_pose_rollout_chain_equals_mjx(robot, panda):
     assert np.max(np.abs(a.e[:, 3:])) > 1e-4  # the off-centre push rotated the hand
 
 
-# The MJX variant compiles two more 7-DOF programs (~30 s): slow.
-@pytest.mark.parametrize("eng_name", ["chain", pytest.param("mjx", marks=pytest.mark.slow)])
+# Each variant compiles its own perturbed-plant 7-DOF programs (chain ~19 s, MJX ~30 s on
+# CI): both slow (the default run checks the ideal pose loop and the position task's plant).
+@pytest.mark.slow
+@pytest.mark.parametrize("eng_name", ["chain", "mjx"])
 def test_pose_with_a_payload_plant(panda, eng_name):
     """The perturbed-plant loop runs the pose law (its controller engine's kinematics): an
     ideal ``Plant`` gives the ideal loop's rollout; a 1 kg payload the controller does not

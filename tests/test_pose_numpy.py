@@ -295,7 +295,8 @@ def _pose_push(name):
     return su, p, int(round(PUSH_S / su.dt))
 
 
-@pytest.mark.parametrize("name", CASES)
+# The LWR4+ case compiles two more 7-DOF programs (~15 s on CI): slow (CI runs it too).
+@pytest.mark.parametrize("name", ["panda", pytest.param("lwr4plus", marks=pytest.mark.slow)])
 def test_oracle_pose_push_off_centre_equals_chain_and_mjx(name):
     from ppcr_jax import engine
     from ppcr_jax.core.types import Config
