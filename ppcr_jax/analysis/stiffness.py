@@ -238,6 +238,7 @@ def stiffness_curve(
     max_delay: int = 0,
     strategy: str = "none",
     engine: str = "auto",
+    task: str = "position",
 ) -> StiffnessResult:
     """Fig. 6: pulses of amplitude ``forces`` along ``axis``; stiffness, modes, threshold.
 
@@ -259,6 +260,9 @@ def stiffness_curve(
       strategy: ``Config.strategy`` (Remark 5's post-impact strategy, with
         ``params.strategy``); a pulse shorter than its T_p never triggers it.
       engine: ``Config.engine`` ("auto" | "chain" | "mjx").
+      task: ``Config.task``: "position" (the paper's law) or "pose" (``params.rot`` set,
+        e.g. by ``cli.common.apply_task``; ξ and e have six axes, the mode from the force
+        axis or, with ``mode_axes="any"``, any of the six; max|e| stays on the force axis).
     Returns:
       ``StiffnessResult``. Threshold bisection reuses the compiled batch of size n.
     """
@@ -286,6 +290,7 @@ def stiffness_curve(
         max_delay=max_delay,
         strategy=strategy,
         engine=engine,
+        task=task,
     )
     n = forces.size
     base = replace(params, **{"impact.direction": direction})

@@ -186,10 +186,7 @@ def cmd_stiffness(args) -> int:
         strategy=strategy,
         engine=engine_name(su.m, args.engine),
     )
-    if task == "position":
-        res = analysis.stiffness_curve(su.m, params, forces, axis, **kw)
-    else:
-        res = _pose_curve(su.m, params, forces, axis, **kw)
+    res = analysis.stiffness_curve(su.m, params, forces, axis, task=task, **kw)
     rot_rows = None
     if task == "pose" or args.rotation:
         rot_rows = _rotation_rows(su, params, forces, axis, task, **kw)
@@ -260,41 +257,6 @@ def apply_wrench(params, args):
             vec = jnp.asarray(parse_vector(text, f"--{flag}"), dtype)
             imp = imp._replace(**{flag: vec})
     return params._replace(impact=imp)
-
-
-def _pose_curve(m, params, forces, axis, **kw):
-    """``analysis.stiffness_curve``'s curve and threshold for ``Config.task = "pose"`` (its
-    own batch and bisection; the mode from the force axis or any of the six axes)."""
-    import numpy as np
-
-    from .. import analysis
-    from ..core.types import AXES, Config, broadcast, replace
-    from ..engine import rollout_batch
-
-    dt = float(np.asarray(m.opt.timestep))
-    mode_axes = kw.pop("mode_axes")
-    cfg = Config(
-        n_steps=int(round(kw.pop("duration") / dt)),
-        record="summary",
-        task="pose",
-        **kw,
-    )
-    batch = broadcast(replace(params, **{"impact.direction": AXES[axis]}), len(forces))
-
-    def run(f):
-        return rollout_batch(m, replace(batch, **{"impact.amplitude": f}), cfg).summary
-
-    s = run(forces)
-    res = analysis.curve_from_summary(
-        forces, s.max_abs_xi, s.max_abs_xi_all, s.max_abs_e, s.diverged, mode_axes
-    )
-
-    def evaluate(f):
-        s = run(f)
-        xi = s.max_abs_xi if mode_axes == "axis" else s.max_abs_xi_all
-        return np.asarray(xi), np.asarray(s.diverged)
-
-    return analysis.refine_threshold(res, evaluate, batch=len(forces), tol=0.1)
 
 
 # "1 s after the pulse": the rotation rollouts run at least this long past t_off [s].
