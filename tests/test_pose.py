@@ -279,6 +279,63 @@ def test_qr_ddot_is_the_total_derivative(panda, eng_name):
     np.testing.assert_allclose(u, u_fd, rtol=0, atol=FD_RTOL * max(scale, 1.0))
 
 
+# The fast q̈_r (the stage's kinematics and the engine's J̇) against the jvp through the
+# kinematics: the same derivative, float64 round-off apart (~1e-13 relative); a wrong J̇_r
+# column, Ṙ's sign or a dropped J̇ is O(|q̇|) relative off. (e and ρ: MJX's stage and its
+# re-run kinematics differ by an ulp.)
+RATES_RTOL = 1e-10
+
+
+@pytest.mark.parametrize(
+    "eng_name,task,rotated",
+    [
+        ("chain", "pose", True),
+        ("chain", "position", False),
+        pytest.param("mjx", "pose", True, marks=pytest.mark.slow),
+    ],
+    ids=["chain-pose-rotated-site", "chain-position-posture", "mjx-pose-rotated-site"],
+)
+def test_fast_qr_ddot_equals_jvp_through_kinematics(panda, eng_name, task, rotated):
+    """``controllers.reference_rates`` (jvp of the post-kinematics q̇_r along
+    (J_p q̇, [J_r q̇]×R, J̇, q̇, 1), J̇ from ``eng.jac_dot``) equals ``reference_rates_jvp``
+    (the kinematics re-run inside the jvp) at 4 random states off the task, posture k_n = 1:
+    q̇_r, q̈_r, e, ρ."""
+    r, m = panda
+    if rotated:
+        mj = r.load()
+        sid = mujoco.mj_name2id(mj, mujoco.mjtObj.mjOBJ_SITE, r.site)
+        mj.site_quat[sid] = SITE_QUAT
+        mj.site_sameframe[sid] = 0
+        m = engine.make_model(mj, jnp.float64, dt=DT)
+    big = dict(k=0.1, k_s=2.0, rho0=1.0, rho_inf=0.002, l=5.0)
+    params = pose_params(r, rot=big)._replace(gains=law.Gains(**big))
+    cfg = types.Config(n_steps=1, task=task, engine=eng_name, site=r.site)
+    eng = backends.make(m, cfg)
+    rng = np.random.default_rng(11)
+    qs = jnp.asarray(np.asarray(r.q0) + 0.3 * rng.normal(size=(4, m.nv)))
+    qds = jnp.asarray(rng.normal(size=(4, m.nv)))
+    ts = jnp.asarray([0.05, 0.3, 0.7, 1.5])
+
+    @jax.jit
+    @jax.vmap
+    def both(q, qd, t):
+        d = eng.stages(*eng.state(q, qd))
+        st = controllers.State(
+            t=t, p=None, J=None, M=None, L=None, bias=None, q=q, qd=qd, t_contact=jnp.inf
+        )
+        return (
+            controllers.reference_rates(eng, d, st, params, cfg),
+            controllers.reference_rates_jvp(eng, d, st, params, cfg),
+        )
+
+    fast, ref = both(qs, qds, ts)
+    (qr, qdd, (e, rho)), (qr_j, qdd_j, (e_j, rho_j)) = fast, ref
+    assert e.shape == (4, 6 if task == "pose" else 3)
+    for a, b in ((e, e_j), (rho, rho_j), (qr, qr_j), (qdd, qdd_j)):
+        b = np.asarray(b)
+        np.testing.assert_allclose(np.asarray(a), b, rtol=0, atol=RATES_RTOL * np.max(np.abs(b)))
+
+
 def test_reference_twist_makes_each_axis_the_scalar_system(panda):
     """With λ = 0 (J J⁺ = I₆ on the Panda's full-rank 6 × 7 J) and s_q = 0 (q̇ = q̇_r):
     ṗ_e = J_p q̇_r = ν_r,p and φ̇ = J_l(φ)⁻¹ J_r q̇_r = ν_r,o (27) per axis (docs/pose.md),

@@ -8,10 +8,11 @@ the engine keeps with them), ``stages(*x) -> d``, ``site(d) -> (p (3,), J (3, nv
 Jacobian), ``kinematics_at(d, q)`` (the same at a configuration q: a pure function of q
 for ``jax.jvp``; only the kinematics of ``d`` are replaced),
 ``mass(d) -> M``, ``bias(d) -> b(q, q̇)``, ``gravity(d)``, ``coriolis_times(d, v)``,
-``jdot_times(d, v)``, ``finish(d, u, F, J, M, L) -> x'`` — so that controllers and
-the loop are written once. ``cfg.engine``: "mjx", "chain", or "auto" (chain where
-``chain.supports(m)``, else mjx). ``dynamics_terms`` (→ ``Terms``) reads those quantities at
-one state through ``make``, for the oracle tests.
+``jdot_times(d, v)``, ``jac_dot(d) -> (J̇_p, J̇_r)`` (3, nv) along the stage's q̇,
+``finish(d, u, F, J, M, L) -> x'`` — so that controllers and the loop are written once.
+``cfg.engine``: "mjx", "chain", or "auto" (chain where ``chain.supports(m)``, else mjx).
+``dynamics_terms`` (→ ``Terms``) reads those quantities at one state through ``make``, for
+the oracle tests.
 """
 
 from __future__ import annotations
@@ -74,6 +75,9 @@ class MJX:
     def jdot_times(self, d, v):
         return model.jdot_times(self.m, d, self.sid, self.bid, v, self.jdot)
 
+    def jac_dot(self, d):
+        return model.jac_dot(self.m, d, self.sid, self.bid, self.jdot)
+
     def finish(self, d, u, F, J, M, L):
         return self.finish_applied(d, u, J.T @ F, M, L)
 
@@ -126,6 +130,9 @@ class Chain:
 
     def jdot_times(self, d, v):
         return chain.jdot_times(self.s, d, self.sid, v)
+
+    def jac_dot(self, d):
+        return chain.jac_dot(self.s, d, self.sid)
 
     def finish(self, d, u, F, J, M, L):
         return self.finish_applied(d, u, linalg.matvec(J.T, F), M, L)

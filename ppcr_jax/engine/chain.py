@@ -567,14 +567,9 @@ def gravity(s: Spec, d: ChainData):
     return _stack(tau, d.qd.dtype)
 
 
-def jdot_times(s: Spec, d: ChainData, sid: int, v):
-    """J̇(q, q̇)·v (3,) of the site's translational Jacobian along q̇; v (nv,)."""
-    lk = s.site_link[sid]
-    dtype = d.qd.dtype
-    if lk < 0:
-        return jnp.zeros(3, dtype)
+def _link_rates(s: Spec, d: ChainData):
+    """Per link along q̇: ω_i (world angular velocity) and ȯ_i (velocity of its anchor)."""
     qd = [d.qd[i] for i in range(s.nv)]
-    vs = [v[i] for i in range(s.nv)]
     n_links = len(s.links)
     om, vo = [None] * n_links, [None] * n_links
     for i, ln in enumerate(s.links):
@@ -585,6 +580,17 @@ def jdot_times(s: Spec, d: ChainData, sid: int, v):
             om_p = om[p]
             vo[i] = vadd(vo[p], cross(om_p, vsub(d.o[i], d.o[p])))
         om[i] = vadd(om_p, scale(qd[ln.dof], d.a[i]))
+    return om, vo
+
+
+def jdot_times(s: Spec, d: ChainData, sid: int, v):
+    """J̇(q, q̇)·v (3,) of the site's translational Jacobian along q̇; v (nv,)."""
+    lk = s.site_link[sid]
+    dtype = d.qd.dtype
+    if lk < 0:
+        return jnp.zeros(3, dtype)
+    vs = [v[i] for i in range(s.nv)]
+    om, vo = _link_rates(s, d)
     p = vadd(d.x[lk], matvec(d.R[lk], s.site_pos[sid]))
     pdot = vadd(vo[lk], cross(om[lk], vsub(p, d.o[lk])))
     out = _O3
@@ -592,6 +598,28 @@ def jdot_times(s: Spec, d: ChainData, sid: int, v):
         col = vadd(cross(cross(om[i], d.a[i]), vsub(p, d.o[i])), cross(d.a[i], vsub(pdot, vo[i])))
         out = vadd(out, scale(vs[s.links[i].dof], col))
     return _stack(out, dtype)
+
+
+def jac_dot(s: Spec, d: ChainData, sid: int):
+    """J̇_p, J̇_r (3, nv) of the site's geometric Jacobian along q̇, per column of dof
+    i ∈ anc: ȧ_i = ω_i × a_i, d/dt[a_i × (p − o_i)] = ȧ_i × (p − o_i) + a_i × (ṗ − ȯ_i)."""
+    lk = s.site_link[sid]
+    dtype = d.qd.dtype
+    if lk < 0:
+        return jnp.zeros((3, s.nv), dtype), jnp.zeros((3, s.nv), dtype)
+    om, vo = _link_rates(s, d)
+    p = vadd(d.x[lk], matvec(d.R[lk], s.site_pos[sid]))
+    pdot = vadd(vo[lk], cross(om[lk], vsub(p, d.o[lk])))
+    cp, cr = [_O3] * s.nv, [_O3] * s.nv
+    for i in s.ancestors(lk):
+        a_dot = cross(om[i], d.a[i])
+        k = s.links[i].dof
+        cp[k] = vadd(cross(a_dot, vsub(p, d.o[i])), cross(d.a[i], vsub(pdot, vo[i])))
+        cr[k] = a_dot
+    return tuple(
+        jnp.stack([_stack([cols[k][r] for k in range(s.nv)], dtype) for r in range(3)])
+        for cols in (cp, cr)
+    )
 
 
 def actuation(s: Spec, u):

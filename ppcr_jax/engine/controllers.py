@@ -16,11 +16,13 @@ controllers.
                vector), w = [ν_r,p; J_l(φ)ν_r,o] with ν_r per axis from (27) (ω_d = 0), so
                that φ̇ = J_l(φ)⁻¹ω = ν_r,o when s_q = 0; J = [J_p; J_r] (6 × nv), and
                q̇_r = J⁺w + (I − J⁺J)·k_n(q_n − q) (the posture term, with the task's J, for
-               either task kind). q̇_r is a function of (q, t) only, with the kinematics
-               evaluated inside it (``reference_joint_velocity``), so
-               q̈_r = ∂q̇_r/∂q·q̇ + ∂q̇_r/∂t exactly: one ``jax.jvp`` along (q̇, 1), which
-               also carries d(J⁺)/dt of the damped or redundant J⁺ that the paper's form
-               drops.
+               either task kind). q̇_r is a function of (q, t) only, so
+               q̈_r = ∂q̇_r/∂q·q̇ + ∂q̇_r/∂t exactly, with d(J⁺)/dt of the damped or
+               redundant J⁺ that the paper's form drops: one ``jax.jvp`` of the
+               post-kinematics q̇_r(p, R, J, q, t) at the stage's kinematics along
+               (J_p q̇, [J_r q̇]×R, J̇, q̇, 1), J̇ from the engine (``reference_rates``); the
+               jvp with the kinematics re-run inside (``reference_rates_jvp`` of
+               ``reference_joint_velocity``(q, t)) is its check.
 ``impedance``  force-free impedance M_d ë + K_d ė + K_p e = M_d J M⁻¹ τ_d at K_p = kp_high.
 ``switched``   the same with K_p = kp_high → kp_low at ``delay`` after the first contact
                (an ideal collision detector).
@@ -39,7 +41,14 @@ from ..core.signals import quintic
 from ..core.types import Config, Params
 from . import linalg
 
-__all__ = ["REGISTRY", "State", "desired", "reference_joint_velocity"]
+__all__ = [
+    "REGISTRY",
+    "State",
+    "desired",
+    "reference_joint_velocity",
+    "reference_rates",
+    "reference_rates_jvp",
+]
 
 
 class State(NamedTuple):
@@ -93,14 +102,21 @@ def _proposed(eng, d, st: State, params: Params, cfg: Config):
 
 
 def _task_reference(eng, d, st: State, params: Params, cfg: Config, q, t):
-    """The task's error e, funnel ρ, Jacobian J and reference twist w at (q, t).
+    """The task's error e, funnel ρ, Jacobian J and reference twist w at (q, t), the
+    kinematics evaluated at q (``_task_reference_at``). -> (e, ρ, J, w)"""
+    return _task_reference_at(eng.kinematics_at(d, q), st, params, cfg, t)
+
+
+def _task_reference_at(kin, st: State, params: Params, cfg: Config, t):
+    """The task's error e, funnel ρ, Jacobian J and reference twist w from the site's
+    kin = (p (3,), R (3, 3), J_p, J_r (3, nv)) at t.
 
     "position": e = p_e − p_d (3,) [m], J = J_p (3, nv), w = ν_r (27). "pose": e = [e_p; φ]
     (6,) [m, rad] with φ = log(R_e R_dᵀ)∨, J = [J_p; J_r] (6, nv), w = [ν_r,p; J_l(φ)ν_r,o]
     (ω_d = 0). ρ has e's shape. -> (e, ρ, J, w)
     """
     g = params.gains
-    p, R, Jp, Jr = eng.kinematics_at(d, q)
+    p, R, Jp, Jr = kin
     pd, pd_dot, _ = desired(t, params, cfg, st)
     e = p - pd
     ones = jnp.ones(3, e.dtype)
@@ -121,11 +137,10 @@ def _task_reference(eng, d, st: State, params: Params, cfg: Config, q, t):
     )
 
 
-def reference_joint_velocity(eng, d, st: State, params: Params, cfg: Config, q, t):
-    """q̇_r(q, t) = J⁺w (+ (I − J⁺J)·k_n(q_n − q) with ``Params.posture``), the kinematics
-    evaluated at q inside (a pure function of (q, t) for ``jax.jvp``). -> (q̇_r (nv,),
-    (e, ρ))"""
-    e, rho, J, w = _task_reference(eng, d, st, params, cfg, q, t)
+def _joint_velocity(task, params: Params, q):
+    """q̇_r = J⁺w (+ (I − J⁺J)·k_n(q_n − q) with ``Params.posture``) from the task's
+    (e, ρ, J, w). -> (q̇_r (nv,), (e, ρ))"""
+    e, rho, J, w = task
     Jp = linalg.pinv(J, params.damping)
     qr = linalg.matvec(Jp, w)
     if params.posture is not None:
@@ -134,14 +149,54 @@ def reference_joint_velocity(eng, d, st: State, params: Params, cfg: Config, q, 
     return qr, (e, rho)
 
 
-def _proposed_jvp(eng, d, st: State, params: Params, cfg: Config):
-    """Law (27)-(28) for the pose task and/or the posture term: q̈_r is the exact total
-    derivative of q̇_r(q, t) along (q̇, 1), by ``jax.jvp`` (docs/pose.md)."""
+def reference_joint_velocity(eng, d, st: State, params: Params, cfg: Config, q, t):
+    """q̇_r(q, t) = J⁺w (+ (I − J⁺J)·k_n(q_n − q) with ``Params.posture``), the kinematics
+    evaluated at q inside (a pure function of (q, t) for ``jax.jvp``: the check of the
+    controller's q̈_r, ``reference_rates_jvp``). -> (q̇_r (nv,), (e, ρ))"""
+    return _joint_velocity(_task_reference(eng, d, st, params, cfg, q, t), params, q)
+
+
+def reference_rates_jvp(eng, d, st: State, params: Params, cfg: Config):
+    """(q̇_r, q̈_r, (e, ρ)) by ``jax.jvp`` of ``reference_joint_velocity`` along (q̇, 1): the
+    kinematics re-run and differentiated inside (the reference for ``reference_rates``)."""
 
     def qr_fn(q, t):
         return reference_joint_velocity(eng, d, st, params, cfg, q, t)
 
-    qr, qr_ddot, (e, rho) = jax.jvp(qr_fn, (st.q, st.t), (st.qd, jnp.ones_like(st.t)), has_aux=True)
+    return jax.jvp(qr_fn, (st.q, st.t), (st.qd, jnp.ones_like(st.t)), has_aux=True)
+
+
+def reference_rates(eng, d, st: State, params: Params, cfg: Config):
+    """(q̇_r, q̈_r, (e, ρ)) from the stage's kinematics: the jvp of the post-kinematics
+    q̇_r(p, R, J_p, J_r, q, t) along (ṗ, Ṙ, J̇_p, J̇_r, q̇, 1), with ṗ = J_p q̇,
+    Ṙ = [ω]×R, ω = J_r q̇ and J̇ from the engine (``jac_dot``): the same total derivative
+    as ``reference_rates_jvp`` without re-running the kinematics."""
+    p, R, Jp, Jr = eng.site_pose(d)
+    Jp_dot, Jr_dot = eng.jac_dot(d)
+    qd = st.qd
+    w = linalg.matvec(Jr, qd)
+    wx = jnp.stack(
+        [
+            jnp.stack([jnp.zeros_like(w[0]), -w[2], w[1]]),
+            jnp.stack([w[2], jnp.zeros_like(w[0]), -w[0]]),
+            jnp.stack([-w[1], w[0], jnp.zeros_like(w[0])]),
+        ]
+    )
+    R_dot = jnp.stack([linalg.matvec(wx, R[:, k]) for k in range(3)], axis=1)
+
+    def qr_fn(kin, q, t):
+        return _joint_velocity(_task_reference_at(kin, st, params, cfg, t), params, q)
+
+    kin_dot = (linalg.matvec(Jp, qd), R_dot, Jp_dot, Jr_dot)
+    return jax.jvp(
+        qr_fn, ((p, R, Jp, Jr), st.q, st.t), (kin_dot, qd, jnp.ones_like(st.t)), has_aux=True
+    )
+
+
+def _proposed_jvp(eng, d, st: State, params: Params, cfg: Config):
+    """Law (27)-(28) for the pose task and/or the posture term: q̈_r is the exact total
+    derivative of q̇_r(q, t) along (q̇, 1) (``reference_rates``, docs/pose.md)."""
+    qr, qr_ddot, (e, rho) = reference_rates(eng, d, st, params, cfg)
     s = st.qd - qr
     G = eng.gravity(d)
     u = -params.kv * s + params.g_scale * G

@@ -23,6 +23,7 @@ __all__ = [
     "coriolis_times",
     "finish",
     "gravity",
+    "jac_dot",
     "jdot_times",
     "make_model",
     "site_id",
@@ -145,6 +146,17 @@ def jdot_times(m, d, sid, bid, v, how: str):
 
         return support.jac_dot(m, d, d.site_xpos[sid], bid)[0].T @ v
     return jax.jvp(lambda q: jac_times(m, d, sid, bid, q, v), (d.qpos,), (d.qvel,))[1]
+
+
+def jac_dot(m, d, sid, bid, how: str):
+    """J̇_p, J̇_r (3, nv) of the site's geometric Jacobian along q̇ at the current state:
+    ``mjx``'s jac_dot (from cdof_dot) or, ``how="jvp"``, ``jax.jvp`` of q ↦ (J_p, J_r)."""
+    if how == "mjx":
+        from mujoco.mjx._src import support
+
+        jacp, jacr = support.jac_dot(m, d, d.site_xpos[sid], bid)
+        return jacp.T, jacr.T
+    return jax.jvp(lambda q: pose_at(m, d, sid, bid, q)[2:], (d.qpos,), (d.qvel,))[1]
 
 
 def stages(m, d, patch=None):
