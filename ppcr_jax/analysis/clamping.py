@@ -134,8 +134,10 @@ def config(
     strategy: str,
     through: float,
     engine: str = "auto",
+    task: str = "position",
 ):
-    """The one ``Config`` of a clamping search (the horizon of ``SPEED_MIN``)."""
+    """The one ``Config`` of a clamping search (the horizon of ``SPEED_MIN``), with
+    ``Config.task = task``."""
     return Config(
         n_steps=clamping.n_steps(SPEED_MIN, dt, through),
         controller=controller,
@@ -144,6 +146,7 @@ def config(
         site=robots.get(robot).site,
         strategy=strategy,
         engine=engine,
+        task=task,
     )
 
 
@@ -163,13 +166,16 @@ def clamp(
     axis: str | None = None,
     traces: bool = False,
     engine: str = "auto",
+    task: str = "position",
 ):
     """Clamp ``region`` at each of ``speeds`` [m/s] with ``base``'s gains, K_v and
     (``strategy`` not "none") ``base.strategy``.
 
     ``m``: the robot's model at control period ``dt`` [s]; ``controller``: "proposed" or
     "impedance" (K_p = ``kp`` [N/m]). Rows run ``BATCH`` at a time on one program whose
-    horizon is ``SPEED_MIN``'s. Diverged rollouts are flagged, never NaN.
+    horizon is ``SPEED_MIN``'s. Diverged rollouts are flagged, never NaN. ``task``:
+    ``Config.task`` ("pose": ``base.rot`` set, the proposed law only; R_d and the
+    posture's q_n are the path start's, ``scenarios.collision``).
     Returns ``ClampingMetrics``; with ``traces``, (metrics, t (S,) [s], ‖F‖ (B, S) [N],
     reaction flags (B, S)).
     Raises:
@@ -183,7 +189,7 @@ def clamp(
     if np.any(v < SPEED_MIN * (1 - 1e-9)):
         raise ValueError(f"--speed must be >= {SPEED_MIN:g} m/s here, got {v.min():g}")
     ff = feedforward or rb.stiffness.feedforward
-    cfg = config(rb, dt, controller, ff, strategy, d, engine)
+    cfg = config(rb, dt, controller, ff, strategy, d, engine, task)
     rows = []
     for V in v:
         p = clamping.clamping_params(rb, region, float(V), through=d, base=base, axis=axis)

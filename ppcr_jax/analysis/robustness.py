@@ -231,6 +231,7 @@ def robustness(
     targets: Targets | None = None,
     engine: str = "auto",
     progress=None,
+    task: str = "position",
 ) -> RobustnessResult:
     """The stiffness test of ``su`` (robot × scenario) with ``params``'s gains on each of
     the N ``plants``.
@@ -247,6 +248,8 @@ def robustness(
       max_delay: ``Config.max_delay`` (≥ the plants' largest delay).
       targets: ``Targets`` for ``meets``/``failing``; engine: ``Config.engine``.
       progress: an optional callable(str) told of each stage.
+      task: ``Config.task`` ("position" | "pose": ``params.rot`` set, e.g. by
+        ``cli.common.apply_task``; the mode then from the force axis or any of six axes).
     Returns:
       ``RobustnessResult``.
     """
@@ -263,6 +266,7 @@ def robustness(
         targets=targets,
         engine=engine,
         progress=progress,
+        task=task,
     )[0]
 
 
@@ -344,9 +348,10 @@ def _force_grid(rb, forces, f_ref: float):
     return grid, int(np.flatnonzero(grid == float(f_ref))[0])
 
 
-def _config(su: Setup, params_seq, duration, max_delay: int, engine: str):
+def _config(su: Setup, params_seq, duration, max_delay: int, engine: str, task: str = "position"):
     """The rollouts' summary ``Config`` and their duration [s]: to the pulse's end +
-    ``HORIZON_AFTER_PULSE_S`` (or ``duration``), for the plants' largest delay."""
+    ``HORIZON_AFTER_PULSE_S`` (or ``duration``), for the plants' largest delay, with
+    ``Config.task = task``."""
     t_off = max(float(np.max(np.asarray(p.impact.t_off))) for p in params_seq)
     duration = float(duration or min(su.duration, t_off + HORIZON_AFTER_PULSE_S))
     if not duration > t_off:
@@ -358,6 +363,7 @@ def _config(su: Setup, params_seq, duration, max_delay: int, engine: str):
         feedforward=su.feedforward,
         max_delay=int(max_delay),
         engine=engine,
+        task=task,
     )
     return cfg, duration
 
@@ -491,6 +497,7 @@ def robustness_many(
     targets: Targets | None = None,
     engine: str = "auto",
     progress=None,
+    task: str = "position",
 ) -> list[RobustnessResult]:
     """``robustness`` of G gain sets on the same N plants, as one batch of G × N × forces:
     the tuners' batch of gains × plants (one compiled program for the grid and every
@@ -498,7 +505,8 @@ def robustness_many(
 
     Args:
       params_seq: a sequence of G unbatched ``Params`` that differ only in their leaves
-        (gains, K_v, ...); their ``plant`` is ignored. The rest as ``robustness``.
+        (gains, K_v, rotation gains, ...); their ``plant`` is ignored. The rest as
+        ``robustness``.
     Returns:
       a list of G ``RobustnessResult``, one per gain set, each over all N plants.
     """
@@ -513,7 +521,7 @@ def robustness_many(
     grid, j_ref = _force_grid(su.robot, forces, f_ref)
     P = jax.tree_util.tree_map(np.asarray, plants)
     plant_core.validate(P, int(su.m.nv), max_delay, su.dt)
-    cfg, duration = _config(su, params_seq, duration, max_delay, engine)
+    cfg, duration = _config(su, params_seq, duration, max_delay, engine, task)
     rows = _Rows(su, params_seq, P, cfg, axis)
     say = progress or (lambda msg: None)
     who = f"{rows.G} gain sets x {rows.N} plants" if rows.G > 1 else f"{rows.N} plants"

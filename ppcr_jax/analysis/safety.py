@@ -195,7 +195,9 @@ def reflected_mass(robot, q, direction) -> float:
     return float(1.0 / (Jd @ np.linalg.solve(rb.inertia(q), Jd)))
 
 
-def _config(robot, dt: float, controller: str, feedforward: str, engine: str = "auto") -> Config:
+def _config(
+    robot, dt: float, controller: str, feedforward: str, engine: str = "auto", task="position"
+) -> Config:
     # one horizon for both contact types (the clamped one, the longer), so that a
     # controller's program serves every speed, region and contact
     return Config(
@@ -205,6 +207,7 @@ def _config(robot, dt: float, controller: str, feedforward: str, engine: str = "
         record="full",
         site=robots.get(robot).site,
         engine=engine,
+        task=task,
     )
 
 
@@ -223,6 +226,7 @@ def collide(
     traces: bool = False,
     axis: str | None = None,
     engine: str = "auto",
+    task: str = "position",
 ):
     """Collide at each of ``speeds`` [m/s] with ``base``'s gains (and K_v, ...).
 
@@ -230,13 +234,16 @@ def collide(
     "impedance" (then K_p = ``kp`` [N/m]); ``axis``: the collision's (see
     ``scenarios.collision``); rows run ``BATCH`` at a time, on one compiled
     program whose horizon is the one of ``SPEED_MIN``. Diverged rollouts are flagged.
+    ``task``: ``Config.task`` ("pose": ``base.rot`` set, the proposed law only; R_d and
+    the posture's q_n are the path start's, ``scenarios.collision``; the reaction mode is
+    any of the six axes out of its funnel).
     Returns ``CollisionMetrics``; with ``traces``, (metrics, t (S,) [s], ‖F‖ (B, S) [N]).
     """
     rb = robots.get(robot)
     v = collision.check_speed(speeds)
     if np.any(v < SPEED_MIN * (1 - 1e-9)):
         raise ValueError(f"--speed must be >= {SPEED_MIN:g} m/s here, got {v.min():g}")
-    cfg = _config(rb, dt, controller, feedforward or rb.stiffness.feedforward, engine)
+    cfg = _config(rb, dt, controller, feedforward or rb.stiffness.feedforward, engine, task)
     rows = []
     for V in v:
         p = collision.collision_params(rb, region, float(V), contact, base=base, axis=axis)

@@ -11,13 +11,17 @@ from .common import (
     add_gain_args,
     add_plant_arg,
     add_robot_args,
+    add_task_args,
     apply_gains,
+    apply_task,
     dumps,
     engine_name,
     engine_ran,
     load_plant_spec,
     plant_defaults,
     resolve_robot,
+    task_dict,
+    task_from_args,
     warn_loop_limits,
 )
 
@@ -66,6 +70,7 @@ def add_parser(sub) -> None:
     s.add_argument("--out", metavar="DIR", default=None, help="write robustness.md/.json + PNGs")
     s.add_argument("--json", action="store_true", help="print one JSON object (NaN as null)")
     add_engine_arg(s)
+    add_task_args(s)
     s.set_defaults(func=cmd_robustness)
 
 
@@ -82,6 +87,7 @@ def cmd_robustness(args) -> int:
         raise ValueError(f"--samples must be in 1..100000, got {args.samples}")
     if args.seed < 0:
         raise ValueError(f"--seed must be >= 0, got {args.seed}")
+    task_from_args(args)  # the task flags, before anything is built
     targets_file = safety_file = {}
     if args.gains is not None:
         _apply_gains_file(args)
@@ -97,6 +103,7 @@ def cmd_robustness(args) -> int:
     su = analysis.setup(resolve_robot(args, dt), args.scenario or "push", dt=dt)
     rb = su.robot
     params = apply_gains(su.params, args, rb)
+    params, task = apply_task(params, args, rb, dt)
     analysis.check_gains(rb, params, dt)
     forces = checks.parse_range(args.forces, "--forces") if args.forces else None
     thr = args.target_threshold
@@ -105,6 +112,11 @@ def cmd_robustness(args) -> int:
     K = targets_file.get("K_reaction_N_per_m") if K is None else K
     targets = Targets(thr, K) if (thr is not None or K is not None) else None
     region, contact, speed = _collision_args(args, safety_file)
+    if region is not None and task != "position":
+        raise ValueError(
+            "--region (the collision over the plants) goes with --task position "
+            "(analysis.collision_robustness runs the position task)"
+        )
     plants = spec.sample(args.samples, nv=int(su.m.nv), seed=args.seed, defaults=plant_defaults(rb))
 
     eng = engine_name(su.m, args.engine)
@@ -124,6 +136,7 @@ def cmd_robustness(args) -> int:
         targets=targets,
         engine=eng,
         progress=say,
+        task=task,
     )
     res.spec = spec.to_dict()
     res.spec_text = spec.describe()
@@ -154,6 +167,8 @@ def cmd_robustness(args) -> int:
     else:
         out = res.to_dict()
     out["engine"] = engine_ran(su.m, eng)
+    if task != "position" or params.posture is not None:  # older outputs unchanged
+        out.update(task_dict(params, task))
     if args.json:
         print(dumps(out))
     else:

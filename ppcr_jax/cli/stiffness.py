@@ -335,9 +335,9 @@ def _cmd_clamping(args) -> int:
     for flag in ("forces", "duration", "plant"):
         if getattr(args, flag) is not None:
             raise ValueError(f"--{flag} goes without --region (the clamping has its own horizon)")
-    for flag in ("task", "posture", "point", "torque"):
-        if getattr(args, flag) not in (None, "position"):
-            raise ValueError(f"--{flag} goes without --region (the clamping: position task)")
+    for flag in ("point", "torque"):
+        if getattr(args, flag) is not None:
+            raise ValueError(f"--{flag} goes without --region (the clamping has no pulse)")
     if args.rotation:
         raise ValueError("--rotation goes without --region")
     if args.region is None:
@@ -354,13 +354,16 @@ def _cmd_clamping(args) -> int:
     su = analysis.setup(resolve_robot(args, args.dt), "pulse", dt=args.dt, dtype=dtype)
     rb = su.robot
     params = apply_gains(su.params, args, rb)
+    params, task = apply_task(params, args, rb, args.dt)  # R_d, q_n: the path start's
     analysis.check_gains(rb, params, args.dt)
     strategy, sp = strategy_from_args(args, dtype)
     if sp is not None:
         params = params._replace(strategy=sp)
     feedforward = args.feedforward or rb.stiffness.feedforward
     eng = engine_name(su.m, args.engine)
-    kw = dict(dt=args.dt, through=through, feedforward=feedforward, axis=args.axis, engine=eng)
+    kw = dict(
+        dt=args.dt, through=through, feedforward=feedforward, axis=args.axis, engine=eng, task=task
+    )
     res, t, fmag, _ = clamp_analysis.clamp(
         su.m, rb, params, speeds, args.region, strategy=strategy, traces=True, **kw
     )
@@ -398,6 +401,7 @@ def _cmd_clamping(args) -> int:
         "gains": {f: float(getattr(params.gains, f)) for f in params.gains._fields},
         "strategy": _strategy_dict(strategy, sp),
         "engine": engine_ran(su.m, eng),
+        **task_dict(params, task),
         "rows": rows,
         "figures": figures,
     }
@@ -407,7 +411,7 @@ def _cmd_clamping(args) -> int:
     st = out["strategy"]["name"]
     print(
         f"{rb.name}: {reg.name.lower()} clamped (K {reg.K:,.0f} N/m), the path goes on "
-        f"{through:g} m past first contact; strategy {st}; limits F_T {reg.F_T} N, "
+        f"{through:g} m past first contact; {task} task; strategy {st}; limits F_T {reg.F_T} N, "
         f"F_qs {reg.F_qs} N"
     )
     print(

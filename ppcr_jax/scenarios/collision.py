@@ -18,6 +18,11 @@ The body (Annex A's model, ``core.iso15066``): a spring K [N/m] in front of
   "free"     an effective mass m_H that the arm pushes away (transient contact; Annex A's
              energy formula is this case: μ = (1/m_H + 1/m_R)⁻¹).
 
+With the pose task (``Params.rot`` set, ``Config.task = "pose"``) the hand holds the
+orientation it starts the path with: R_d = R_e(q_start), and a posture term (``Params.posture``)
+pulls toward q_n = q_start, so e(0) = 0 on all six axes; the reaction mode is then any of
+the six axes out of its funnel.
+
 Measured per rollout (``analysis.safety.contact_metrics``): the peak force in the first
 ``TRANSIENT_S`` of contact (ISO's transient phase), the largest force after it
 (quasi-static), and the time from the end of contact to the last reaction-mode sample.
@@ -37,7 +42,7 @@ import numpy as np
 from ..core import iso15066
 from ..core.types import AXES, replace
 from ..robots import get as get_robot
-from ..robots import ik
+from ..robots import ik, pose_defaults
 from .base import Scenario
 
 CONTACTS = ("clamped", "free")
@@ -164,7 +169,8 @@ def collision_params(
       contact: "clamped" or "free" (see the module docstring).
       dtype: float dtype of the leaves.
       depth: commanded penetration past the surface = distance of approach [m].
-      base: ``Params`` whose gains, K_v, impedance... to keep (default: the robot's).
+      base: ``Params`` whose gains, K_v, impedance... to keep (default: the robot's); its
+        ``rot`` (pose task) gets R_d = R_e(q_start) and its ``posture`` q_n = q_start.
       axis: the body pushes back along +axis, the arm moves along −axis (default: the
         robot's stiffness axis).
       hold: a clamped body is released this long after the first contact [s].
@@ -180,8 +186,14 @@ def collision_params(
     g = geometry(rb, depth, axis)
     p = rb.params(dtype) if base is None else base
     clamped = contact == "clamped"
+    start = {}
+    if p.rot is not None:  # the pose task: hold the hand's orientation at the path start
+        start["rot.rd"] = pose_defaults.site_rotation(rb, g.q_start)
+    if p.posture is not None:
+        start["posture.q_n"] = g.q_start
     return replace(
         p,
+        **start,
         **{
             "q0": g.q_start,
             "task.p0": g.p_start,
