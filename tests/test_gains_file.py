@@ -227,3 +227,33 @@ def test_a_robust_tunes_file_carries_the_plants_verdict(tmp_path):
     assert d["robust"] == robust
     assert d["feasible"] is True
     assert d["achieved"] == nominal["achieved"]
+
+
+def test_a_format_1_file_loads_unchanged_as_the_position_task(tmp_path):
+    """A file in the old format (``ppcr-gains/1``, before issue 28's task fields), written by
+    hand: it loads as written, reads as the position task, and deploys as one."""
+    import numpy as np
+
+    from ppcr_jax.core import gainsfile
+    from ppcr_jax.deploy import Controller
+
+    old = {
+        "format": "ppcr-gains/1",
+        "robot": "lwr4plus",
+        "dt": 1e-3,
+        "scenario": "push",
+        "axis": "y",
+        "gains": {"k": 0.4, "ks": 5.0, "rho_inf": 0.005, "kv": 1.0, "l": 20.0, "rho0": 0.05},
+        "kv_vector": [25.0, 50.0, 25.0, 25.0, 2.5, 0.25, 0.025],
+        "strategy": None,
+    }
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    assert gainsfile.GAINS_FORMAT == "ppcr-gains/2"
+    d = gainsfile.load(path)
+    assert d == old and gainsfile.task_of(d) == "position"
+    ctrl = Controller.from_gains(path)
+    assert not ctrl.pose and ctrl.ref is None  # the paper's path, no posture
+    q = np.zeros(7) + 0.1
+    ctrl.step(0.0, q, np.zeros(7))
+    assert ctrl.e.shape == (3,)

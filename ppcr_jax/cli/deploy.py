@@ -76,11 +76,23 @@ def cmd_deploy(args) -> int:
 
         _pylibfranka()  # one line (ValueError) before anything is built
     d_file = gainsfile.load(args.gains)
+    from_file = args.task is None and args.posture is None  # the file's task and posture
+    if from_file:
+        task = gainsfile.task_of(d_file)
     if args.franka or args.robot_ip:
         if task != "position" or args.posture is not None:
             raise ValueError("--task pose / --posture go with --sim (not the Franka adapter yet)")
+        if from_file and d_file.get("posture_k_n") is not None:
+            raise ValueError(
+                f"--gains: {args.gains} has a posture term; it goes with --sim (not the "
+                "Franka adapter yet)"
+            )
         return _franka(args, d_file)
-    pose_kw = task_arguments(args, d_file["robot"], float(d_file["dt"]))
+    if from_file:
+        k_n = d_file.get("posture_k_n")
+        pose_kw = {"task_kind": task, "k_n": None if k_n is None else float(k_n)}
+    else:
+        pose_kw = task_arguments(args, d_file["robot"], float(d_file["dt"]))
     if task == "pose" and args.law != "proposed":
         raise ValueError(f"--task pose runs --law proposed only, got {args.law!r}")
     ctrl = _controller(args, d_file, pose_kw)
@@ -163,7 +175,8 @@ def cmd_deploy(args) -> int:
 
 
 def _controller(args, d_file, pose_kw):
-    """The file's controller (``Controller.from_gains``); with ``--task pose`` or
+    """The file's controller (``Controller.from_gains``: the file's task, rotation gains, R_d
+    and posture when no task flag is given); with ``--task pose`` or
     ``--posture``, the same arguments (the file's gains, K_v, dt, strategy; hold p_e(q0);
     the robot's feed-forward and λ) plus the pose task's and posture's (``pose_kw``:
     ``cli.common.task_arguments``)."""
@@ -171,8 +184,10 @@ def _controller(args, d_file, pose_kw):
     from ..deploy import Controller
 
     lim = not args.no_limits
-    if pose_kw["task_kind"] == "position" and pose_kw["k_n"] is None:
+    if args.task is None and args.posture is None:  # the file's task, rotation gains, posture
         return Controller.from_gains(args.gains, limits=lim, law=args.law)
+    if pose_kw["task_kind"] == "position" and pose_kw["k_n"] is None:
+        return Controller.from_gains(args.gains, limits=lim, law=args.law, task_kind="position")
     rb = robots.get(d_file["robot"])
     g = d_file["gains"]
     st = d_file.get("strategy") or {"name": "none"}

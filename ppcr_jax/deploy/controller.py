@@ -167,17 +167,21 @@ class Controller(NumpyController):
         limits=True,
         law="proposed",
         impedance=None,
+        task_kind=None,
     ):
         """From a ``ppcr tune --save`` gains file: its robot (``robot`` must match it if
         given), dt, gains and K_v; ``task`` (p0, pf, T) defaults to holding the robot's
         p_e(q0); ``feedforward`` to the robot's stiffness-test variant. ``law`` "impedance"
         or "switched": a gains file carries no impedance gains, so they are the robot's
         defaults (``impedance_defaults``: what ``Robot.params()`` gives the JAX side),
-        each replaced by ``impedance``'s entries."""
+        each replaced by ``impedance``'s entries. ``task_kind``: None reads the file's task
+        (format 2: "pose" with its rotation gains and R_d) and posture k_n (toward the
+        robot's q0); "position" runs the position task whatever the file holds."""
         from .. import robots
         from ..core import gainsfile
 
         d = gainsfile.load(path)
+        pose_kw = _file_task(d, task_kind)
         if robot is not None and robots.get(robot).name != d["robot"]:
             raise ValueError(
                 f"--gains: {path} holds gains of robot {d['robot']!r}, not "
@@ -204,4 +208,35 @@ class Controller(NumpyController):
             {k: v for k, v in st.items() if k != "name"},
             law,
             impedance,
+            **pose_kw,
         )
+
+
+def _file_task(d: dict, task_kind=None) -> dict:
+    """A loaded gains file's task as the controller's keyword arguments (task_kind,
+    rot_gains {k, ks, rho0, rho_inf, l}, rd (3, 3), k_n, q_n = the robot's q0);
+    ``task_kind`` "position" overrides the file's task, None keeps it."""
+    from .. import robots
+    from ..core import gainsfile
+
+    if task_kind not in (None, "position", "pose"):
+        raise ValueError(f"task_kind must be position or pose, got {task_kind!r}")
+    kind = gainsfile.task_of(d) if task_kind is None else task_kind
+    if kind == "pose" and gainsfile.task_of(d) != "pose":
+        raise ValueError("task_kind 'pose' needs a gains file of the pose task (rot_gains, rd)")
+    out = {"task_kind": kind}
+    if kind == "pose":
+        g = d["rot_gains"]
+        out["rot_gains"] = {
+            "k": g["k"],
+            "ks": g["k_s"],
+            "rho0": g["rho0"],
+            "rho_inf": g["rho_inf"],
+            "l": g["l"],
+        }
+        out["rd"] = np.asarray(d["rd"], dtype=float)
+    k_n = d.get("posture_k_n")
+    if k_n is not None and task_kind is None:
+        out["k_n"] = float(k_n)
+        out["q_n"] = np.asarray(robots.get(d["robot"]).q0, dtype=float)
+    return out

@@ -27,7 +27,10 @@ Modules (each imports only those above it):
   ``grid``      the grid tuner (``tune_grid``).
   ``frontend``  ``tune`` (either method) and ``resimulate`` (an independent
                 ``analysis.stiffness_curve``).
-The command line is ``ppcr tune`` (``ppcr_jax.cli.tune``).
+  ``pose``      the pose task (issue 28): ``make_pose_problem``, ``tune_pose`` (the
+                position group by ``tune``, the rotation group against a torque
+                threshold and K_rot, alternating), ``PoseResult``.
+The command line is ``ppcr tune`` (``ppcr_jax.cli.tune``; ``--task pose``: ``pose``).
 
 Importing this package imports JAX but starts no backend (no array is built at import).
 
@@ -47,6 +50,7 @@ from .grad import (
     tune_grad,
 )
 from .grid import GRID_LEVELS, tune_grid
+from .pose import PoseProblem, PoseResult, make_pose_problem, tune_pose
 from .problem import DEFAULT_TUNE, GAINS, SCENARIOS, Problem, make_problem, setup
 from .reparam import to_gains, to_theta
 from .result import TuneResult
@@ -65,8 +69,11 @@ __all__ = [
     "check_gains",
     "default_optimizer",
     "OPTIMIZERS",
+    "PoseProblem",
+    "PoseResult",
     "grad_init",
     "grad_update",
+    "make_pose_problem",
     "make_problem",
     "predicted_threshold",
     "resimulate",
@@ -80,4 +87,5 @@ __all__ = [
     "tune",
     "tune_grad",
     "tune_grid",
+    "tune_pose",
 ]
