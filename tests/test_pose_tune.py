@@ -149,3 +149,11 @@ def test_panda_pose_tune_meets_both_groups(tmp_path, capsys):
 
     ctrl = Controller.from_gains(path)
     assert ctrl.pose and ctrl.ref is not None
+    dep = run_main(
+        "deploy", "--gains", str(path), "--sim", "--duration", "0.2", "--no-pace", "--json",
+        capsys=capsys,
+    )  # fmt: skip
+    assert dep.returncode == 0, dep.stderr
+    out = json.loads(dep.stdout)
+    assert out["task"] == "pose" and out["posture_k_n"] == 1.0 and out["faults"] == 0
+    assert out["max_abs_e_rot_rad"] < ROT["rho0"]

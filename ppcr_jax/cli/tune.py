@@ -428,6 +428,9 @@ def _tune_pose(args) -> int:
     )
     for c in res.binding_constraints:
         print(f"binding ({c['group']}): {c['name']}: {c['message']}")
+    for group, cs in res.active.items():
+        for c in cs:
+            print(f"active ({group}): {c['name']}: {c['message']}")
     print(f"{res.seconds:.1f} s")
     return 0 if res.feasible else 1
 

@@ -306,18 +306,20 @@ def _rotation_metrics(m, pp: PoseProblem, row, tol: float):
     (min over them) of one rotation-gain row (3,); (tau_star, K_rot, per-axis dict)."""
     J = np.array(pp.axis_index)
     bound = float(row[0]) * pp.c_bound  # Theorem 1 (plain): nominal below it
-    lo, hi = 0.95 * bound, np.full(J.size, np.nan)
+    lo, hi = np.zeros(J.size), np.full(J.size, np.nan)
     xi_r, th_r, dv_r = rotation_eval(m, pp, row, J, np.full(J.size, pp.ref_torque_Nm))
     K_rot = pp.ref_torque_Nm / th_r
     width = 0.5 * bound
-    for _ in range(60):
+    for rnd in range(60):
         todo = np.flatnonzero(~(hi - lo <= tol))
         if todo.size == 0:
             break
         per = max(1, BATCH // todo.size)
         cand = []
         for i in todo:
-            if np.isnan(hi[i]):
+            if rnd == 0:  # around the bound (Theorem 1 is sufficient, and tight here)
+                cand.append(bound[i] * np.linspace(0.9, 1.2, per))
+            elif np.isnan(hi[i]):
                 cand.append(lo[i] + width[i] * np.arange(1, per + 1))
                 width[i] *= 2.0
             else:
@@ -489,7 +491,9 @@ class PoseResult:
     rho0, rho_inf, l}, posture_k_n (None: none), achieved (the final validation: threshold_N,
     K_reaction_N_per_m, torque_threshold_Nm, K_rot_Nm_per_rad, per_axis), targets,
     feasible (both groups inside the acceptance), feasible_position, feasible_rotation,
-    binding_constraints (of each group, with ``group``), rounds (per-round records),
+    binding_constraints (of each group, with ``group``; only when that group misses its
+    targets, as the position tuner's), active (each group's constraints at their bounds,
+    feasible or not: {"position": [...], "rotation": [...]}), rounds (per-round records),
     seconds, method."""
 
     position: object
@@ -502,6 +506,7 @@ class PoseResult:
     feasible_position: bool
     feasible_rotation: bool
     binding_constraints: list
+    active: dict
     rounds: list
     seconds: float
     method: str
@@ -523,6 +528,7 @@ class PoseResult:
             binding_constraint=(
                 self.binding_constraints[0]["name"] if self.binding_constraints else None
             ),
+            active_constraints=self.active,
             rounds=self.rounds,
             seconds=self.seconds,
             method=self.method,
@@ -586,6 +592,10 @@ def tune_pose(
     )
     binding = [{**c, "group": "position"} for c in (res.binding_constraints if not ok_p else [])]
     rb = _rot_binding(pp, pp.rot_gains, ach["torque_threshold_Nm"], ach["K_rot_Nm_per_rad"])
+    active = {
+        "position": list(res.checks.get("active_bounds", [])),
+        "rotation": [dataclasses.asdict(c) for c in rb],
+    }
     if not ok_r and not rb:
         rb = [Constraint("not_converged_rot", "no rotation bound is active; more rounds?", {})]
     binding += [{**dataclasses.asdict(c), "group": "rotation"} for c in (rb if not ok_r else [])]
@@ -601,6 +611,7 @@ def tune_pose(
         feasible_position=ok_p,
         feasible_rotation=ok_r,
         binding_constraints=binding,
+        active=active,
         rounds=recs,
         seconds=float(time.perf_counter() - t0),
         method=method,
