@@ -205,6 +205,13 @@ def breakdown(robot_name, dtype_name, batch, reps):
         ),
         "pose qr(q, t)": qr_fn,
         "jvp pose qr(q, t)": qr_jvp,
+        "eng.jac_dot": lambda d, st: eng.jac_dot(d),
+        "pose rates (stage kin.)": lambda d, st: controllers.reference_rates(
+            eng, d, st, pose, cfg_pose
+        )[:2],
+        "pose rates (jvp kin.)": lambda d, st: controllers.reference_rates_jvp(
+            eng, d, st, pose, cfg_pose
+        )[:2],
         "pose + posture law": law(pose, cfg_pose),
         "position + posture law": law(pos_post, cfg_pos),
     }

@@ -125,7 +125,9 @@ def _task_reference_at(kin, st: State, params: Params, cfg: Config, t):
     if cfg.task != "pose":
         return e, rho, Jp, w
     rg = params.rot.gains
-    phi = so3.log(R @ params.rot.rd.T.astype(R.dtype))
+    rd = params.rot.rd.astype(R.dtype)
+    R_rel = jnp.stack([jnp.stack([linalg.dot(R[i], rd[k]) for k in range(3)]) for i in range(3)])
+    phi = so3.log(R_rel)  # R_e R_dᵀ, unrolled
     rho_o = law.performance(t, rg.rho0, rg.rho_inf, rg.l) * ones
     nu_o = law.scalar_control(t, phi, rg, cfg.kind)  # (27) with ω_d = 0
     omega_r = linalg.matvec(so3.left_jacobian(phi), nu_o)
@@ -138,15 +140,17 @@ def _task_reference_at(kin, st: State, params: Params, cfg: Config, t):
 
 
 def _joint_velocity(task, params: Params, q):
-    """q̇_r = J⁺w (+ (I − J⁺J)·k_n(q_n − q) with ``Params.posture``) from the task's
-    (e, ρ, J, w). -> (q̇_r (nv,), (e, ρ))"""
+    """q̇_r = J⁺w (+ (I − J⁺J)z, z = k_n(q_n − q), with ``Params.posture``) from the task's
+    (e, ρ, J, w), J⁺ = Jᵀ(JJᵀ + λ²I)⁻¹ applied without forming it: q̇_r = z + Jᵀy with
+    (JJᵀ + λ²I)y = w − Jz (one right-hand side, not nv). -> (q̇_r (nv,), (e, ρ))"""
     e, rho, J, w = task
-    Jp = linalg.pinv(J, params.damping)
-    qr = linalg.matvec(Jp, w)
+    A = linalg.gram(J) + (params.damping**2) * jnp.eye(J.shape[0], dtype=J.dtype)
+    z = None
     if params.posture is not None:
         z = params.posture.k_n * (params.posture.q_n.astype(q.dtype) - q)
-        qr = qr + z - linalg.matvec(Jp, linalg.matvec(J, z))
-    return qr, (e, rho)
+        w = w - linalg.matvec(J, z)
+    qr = linalg.matvec(J.T, linalg.cho_solve(linalg.cholesky(A), w))
+    return (qr if z is None else qr + z), (e, rho)
 
 
 def reference_joint_velocity(eng, d, st: State, params: Params, cfg: Config, q, t):
@@ -166,31 +170,56 @@ def reference_rates_jvp(eng, d, st: State, params: Params, cfg: Config):
     return jax.jvp(qr_fn, (st.q, st.t), (st.qd, jnp.ones_like(st.t)), has_aux=True)
 
 
+def _skew_times(w, R):
+    """[w]×R (3, 3) for w (3,), R (3, 3), unrolled (column k: w × R[:, k])."""
+    cols = [
+        jnp.stack(
+            [
+                w[1] * R[2, k] - w[2] * R[1, k],
+                w[2] * R[0, k] - w[0] * R[2, k],
+                w[0] * R[1, k] - w[1] * R[0, k],
+            ]
+        )
+        for k in range(3)
+    ]
+    return jnp.stack(cols, axis=1)
+
+
 def reference_rates(eng, d, st: State, params: Params, cfg: Config):
-    """(q̇_r, q̈_r, (e, ρ)) from the stage's kinematics: the jvp of the post-kinematics
-    q̇_r(p, R, J_p, J_r, q, t) along (ṗ, Ṙ, J̇_p, J̇_r, q̇, 1), with ṗ = J_p q̇,
-    Ṙ = [ω]×R, ω = J_r q̇ and J̇ from the engine (``jac_dot``): the same total derivative
-    as ``reference_rates_jvp`` without re-running the kinematics."""
+    """(q̇_r, q̈_r, (e, ρ)) from the stage's kinematics, without re-running them.
+
+    The task twist w(p, R, t) and ẇ by one ``jax.jvp`` along (ṗ, Ṙ, 1), ṗ = J_p q̇,
+    Ṙ = [ω]×R, ω = J_r q̇; with A = JJᵀ + λ²I = LLᵀ, z = k_n(q_n − q) (0 without posture):
+    q̇_r = z + Jᵀy, Ay = w − Jz, and its total derivative in closed form with J̇ from the
+    engine (``jac_dot``): Aẏ = ẇ − J̇z − Jż − (J̇Jᵀ + JJ̇ᵀ)y, q̈_r = ż + J̇ᵀy + Jᵀẏ, ż = −k_n q̇
+    (the same derivative as ``reference_rates_jvp``, round-off apart)."""
     p, R, Jp, Jr = eng.site_pose(d)
     Jp_dot, Jr_dot = eng.jac_dot(d)
     qd = st.qd
-    w = linalg.matvec(Jr, qd)
-    wx = jnp.stack(
-        [
-            jnp.stack([jnp.zeros_like(w[0]), -w[2], w[1]]),
-            jnp.stack([w[2], jnp.zeros_like(w[0]), -w[0]]),
-            jnp.stack([-w[1], w[0], jnp.zeros_like(w[0])]),
-        ]
-    )
-    R_dot = jnp.stack([linalg.matvec(wx, R[:, k]) for k in range(3)], axis=1)
 
-    def qr_fn(kin, q, t):
-        return _joint_velocity(_task_reference_at(kin, st, params, cfg, t), params, q)
+    def twist(p_, R_, t_):
+        e, rho, J, w = _task_reference_at((p_, R_, Jp, Jr), st, params, cfg, t_)
+        return w, (e, rho, J)
 
-    kin_dot = (linalg.matvec(Jp, qd), R_dot, Jp_dot, Jr_dot)
-    return jax.jvp(
-        qr_fn, ((p, R, Jp, Jr), st.q, st.t), (kin_dot, qd, jnp.ones_like(st.t)), has_aux=True
-    )
+    tangents = (linalg.matvec(Jp, qd), _skew_times(linalg.matvec(Jr, qd), R), jnp.ones_like(st.t))
+    w, w_dot, (e, rho, J) = jax.jvp(twist, (p, R, st.t), tangents, has_aux=True)
+    J_dot = jnp.concatenate([Jp_dot, Jr_dot], axis=0) if cfg.task == "pose" else Jp_dot
+    A = linalg.gram(J) + (params.damping**2) * jnp.eye(J.shape[0], dtype=J.dtype)
+    L = linalg.cholesky(A)
+    if params.posture is not None:
+        k_n = params.posture.k_n
+        z = k_n * (params.posture.q_n.astype(qd.dtype) - st.q)
+        z_dot = -k_n * qd
+        w = w - linalg.matvec(J, z)
+        w_dot = w_dot - linalg.matvec(J_dot, z) - linalg.matvec(J, z_dot)
+    y = linalg.cho_solve(L, w)
+    x = linalg.matvec(J.T, y)
+    xd = linalg.matvec(J_dot.T, y)
+    r = w_dot - linalg.matvec(J_dot, x) - linalg.matvec(J, xd)
+    qr_ddot = xd + linalg.matvec(J.T, linalg.cho_solve(L, r))
+    if params.posture is not None:
+        x, qr_ddot = x + z, qr_ddot + z_dot
+    return x, qr_ddot, (e, rho)
 
 
 def _proposed_jvp(eng, d, st: State, params: Params, cfg: Config):
