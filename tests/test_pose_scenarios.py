@@ -181,3 +181,49 @@ def test_robustness_runs_with_the_pose_task(capsys, tmp_path):
     assert d["task"] == "pose" and "rot_gains" in d
     thr = np.asarray(d["per_plant"]["threshold_N"], float)
     assert thr.shape == (2,) and np.all(thr > 0) and not any(d["per_plant"]["diverged"])
+
+
+# ------------------------------------------------------------- a pose gains file's task
+
+
+def _namespace(**given):
+    import argparse
+
+    from ppcr_jax.cli.common import ROT_FLAGS
+
+    fields = {"task": None, "posture": None, **{dest: None for dest in ROT_FLAGS}}
+    return argparse.Namespace(**{**fields, **given})
+
+
+POSE_FILE = {
+    "task": "pose",
+    "rot_gains": {"k": 0.75, "k_s": 5.0, "rho0": 0.03, "rho_inf": 0.0025, "l": 20.0},
+    "posture_k_n": 1.5,
+}
+
+
+def test_a_pose_gains_file_gives_its_task_rotation_gains_and_posture():
+    """``ppcr stiffness/robustness --gains FILE`` (``_apply_file_task``): a pose file's
+    task, rotation gains and posture fill the flags not given; flags win; ``--task
+    position`` runs the position gains alone; a position file leaves the task alone."""
+    from ppcr_jax.cli.stiffness import _apply_file_task
+
+    a = _namespace()
+    _apply_file_task(a, POSE_FILE)
+    assert a.task == "pose" and a.posture == 1.5
+    assert (a.k_rot, a.ks_rot, a.rho0_rot, a.rho_inf_rot, a.l_rot) == (
+        0.75,
+        5.0,
+        0.03,
+        0.0025,
+        20.0,
+    )
+    a = _namespace(k_rot=0.5, posture=0.0)
+    _apply_file_task(a, POSE_FILE)
+    assert a.task == "pose" and a.k_rot == 0.5 and a.ks_rot == 5.0 and a.posture == 0.0
+    a = _namespace(task="position")
+    _apply_file_task(a, POSE_FILE)
+    assert a.task == "position" and a.k_rot is None and a.posture is None
+    a = _namespace()
+    _apply_file_task(a, {"gains": {}})  # format 1: the position task, no posture
+    assert a.task is None and a.k_rot is None and a.posture is None

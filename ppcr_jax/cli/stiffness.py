@@ -441,8 +441,9 @@ def _cmd_clamping(args) -> int:
 
 def _apply_gains_file(args) -> None:
     """Fill the flags not given from a ``ppcr tune --save`` file (robot, dt, scenario,
-    axis, gains; kv as the scale on the robot's pattern). A robot flag must name the
-    file's robot (its kv is a scale on that robot's K_v pattern)."""
+    axis, gains; kv as the scale on the robot's pattern; the task, rotation gains and
+    posture, ``_apply_file_task``). A robot flag must name the file's robot (its kv is a
+    scale on that robot's K_v pattern)."""
     from ..tuning.safety import load_gains
 
     d = load_gains(args.gains)
@@ -491,6 +492,28 @@ def _apply_gains_file(args) -> None:
     if args.kv is None:  # K_v itself (kv is a scale on the pattern the file was tuned on)
         vec = d.get("kv_vector")
         args.kv = ",".join(map(repr, vec)) if vec and len(vec) > 1 else repr(float(g["kv"]))
+    _apply_file_task(args, d)
+
+
+def _apply_file_task(args, d: dict) -> None:
+    """The file's task (format ppcr-gains/2): with no ``--task`` flag, a pose file's task,
+    its rotation gains (the flags not given) and its posture k_n (no ``--posture``); R_d is
+    then R_e(q0) (``cli.common.apply_task``), the tuner's own. ``--task position`` runs the
+    file's position gains alone."""
+    from ..core import gainsfile
+    from .common import ROT_FLAGS
+
+    if getattr(args, "task", None) is not None or not hasattr(args, "task"):
+        return
+    if gainsfile.task_of(d) == "pose":
+        args.task = "pose"
+        rg = d["rot_gains"]
+        for dest, (_, field, _) in ROT_FLAGS.items():
+            if getattr(args, dest, None) is None:
+                setattr(args, dest, float(rg[field]))
+    k_n = d.get("posture_k_n")
+    if k_n is not None and getattr(args, "posture", None) is None:
+        args.posture = float(k_n)
 
 
 def _figures(folder, su, params, res, forces, axis, duration, feedforward) -> list[str]:
