@@ -19,6 +19,9 @@ Algorithm (the two groups couple weakly, so they alternate; ``rounds`` of both):
   1. position group: the existing grid / gradient tuner (``tuning.frontend.tune``) on the
      pose task's rollouts, with the current rotation gains and posture on (the rotation
      funnels stiffen the hand: K(40 N) moved 1,201 → 1,088 N/m when they were added);
+     when kv is tuned, its lower bound is raised to ``KV_FLOOR_MARGIN``× the kv at which the
+     rotation group's Theorem-1 floor k_min reaches the discretisation limit's k_max
+     (τ_bound ∝ K_v), so that the position group cannot make the torque target unreachable;
   2. rotation group (k_rot, k_s,rot, ρ∞,rot), position gains fixed:
        * k_rot: Theorem 1 on the rotation axes (``core.theorem1.torque_bound``, linear in
          k: τ_bound = k·c_i about hand axis i) gives the floor k_min = τ*_target / min_i c_i;
@@ -32,8 +35,8 @@ Algorithm (the two groups couple weakly, so they alternate; ``rounds`` of both):
      the threshold is bisected per hand axis in one batch (``BATCH`` rows per compiled
      call, one program for every candidate).
   3. a final validation of both groups on the final gains (the position group's threshold
-     and K by ``tuning.evaluate``; the rotation group's as in 2), and the binding
-     constraint of each group named.
+     and K by ``tuning.evaluate``; the rotation group's as in 2), each group's active
+     constraints named, and for a group that misses its targets its binding ones.
 
 The rotation gains stay inside the discretisation limit by construction; k_rot ≥ k_min
 (Theorem 1 holds for the torque target) unless k_min breaks the limit even at ρ∞ = ρ0/2 —
@@ -84,6 +87,7 @@ TOL_KROT_REL = 0.05
 STOP_REL = 0.02  # the rotation secant stops inside ±2 % of both targets
 TORQUE_RESOLUTION_REL = 0.005  # the threshold's bisection width, of the target
 REF_TORQUE_FACTOR = 2.0  # default τ_ref = 2 τ*_target (a reaction-mode torque)
+KV_FLOOR_MARGIN = 1.25  # kv ≥ 1.25× the kv at which k_min = k_max (room for the k_rot secant)
 _HAND_AXES = (0, 1, 2)
 
 
@@ -375,6 +379,25 @@ def _rot_box(pp: PoseProblem) -> tuple:
     return k_min, k_max
 
 
+def _with_rotation_kv_floor(pp: PoseProblem) -> tuple:
+    """When the position group tunes kv: its lower bound raised to the kv at which the
+    rotation group's Theorem-1 floor k_min fits under the discretisation limit's k_max with
+    ``KV_FLOOR_MARGIN`` (τ_bound ∝ kv: K_v = kv·pattern, Δ_rot ∝ K_v⁻¹), so the position
+    tuner cannot pick a K_v that makes the torque target unreachable. Returns (pp, the floor
+    or None)."""
+    prob = pp.position
+    if "kv" not in prob.tune:
+        return pp, None
+    k_min, k_max = _rot_box(pp)
+    floor = float(prob.spec.fixed[3]) * k_min / k_max * KV_FLOOR_MARGIN
+    lo, hi = float(prob.spec.kv_lo), float(prob.spec.kv_hi)
+    if floor <= lo:
+        return pp, None
+    floor = min(floor, 0.99 * hi)  # above the inner-loop bound: the rotation group binds
+    spec = prob.spec._replace(kv_lo=jnp.float64(floor))
+    return dataclasses.replace(pp, position=dataclasses.replace(prob, spec=spec)), floor
+
+
 def _secant(x0, y0, x1, y1, target, slope0=1.0):
     """One log-log secant step toward y = target (slope ``slope0`` when degenerate)."""
     lx0, lx1, ly0, ly1 = map(math.log, (x0, x1, y0, y1))
@@ -567,6 +590,9 @@ def tune_pose(
         raise ValueError(f"rounds must be an int >= 1, got {rounds!r}")
     recs, res = [], None
     for r in range(rounds):
+        pp, kv_floor = _with_rotation_kv_floor(pp)
+        if kv_floor is not None:
+            log.info("round %d: kv >= %.4g for the rotation group's Theorem 1", r + 1, kv_floor)
         res = tune_position(m, pp.position, method, **kwargs)
         pp = _with_rot(pp, {}, res.gains)
         log.info(
@@ -577,7 +603,9 @@ def tune_pose(
             res.achieved["K_reaction_N_per_m"],
         )
         pp, rrec = tune_rotation(m, pp, max_iter=rot_iter, log_prefix=f"round {r + 1}: ")
-        recs.append({"round": r + 1, "position": res.achieved, "rotation": rrec})
+        recs.append(
+            {"round": r + 1, "kv_floor": kv_floor, "position": res.achieved, "rotation": rrec}
+        )
     ach = _validate_final(m, pp, res.gains)
     prob = pp.position
     ok_p = bool(
@@ -591,6 +619,16 @@ def tune_pose(
         and abs(ach["K_rot_Nm_per_rad"] / pp.rot_stiffness_Nm_per_rad - 1) <= TOL_KROT_REL
     )
     binding = [{**c, "group": "position"} for c in (res.binding_constraints if not ok_p else [])]
+    if not ok_p and not binding:  # met on the tuner's rollouts, moved by the last rotation step
+        binding.append(
+            {
+                "name": "rotation_coupling",
+                "message": "the position group met its targets with the previous rotation "
+                "gains and moved with the final ones: more --rounds",
+                "detail": {},
+                "group": "position",
+            }
+        )
     rb = _rot_binding(pp, pp.rot_gains, ach["torque_threshold_Nm"], ach["K_rot_Nm_per_rad"])
     active = {
         "position": list(res.checks.get("active_bounds", [])),
