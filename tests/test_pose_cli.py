@@ -52,7 +52,7 @@ def _one_line(res, words):
         (["--robot", "arm3", "--posture", "-1"], "--posture must be a finite k_n >= 0"),
         (["--robot", "arm3", "--point", "0.1,0"], "--point must be three"),
         (["--robot", "arm3", "--torque", "a,b,c"], "--torque must be three"),
-        (["--robot", "arm3", "--region", "hand", "--task", "pose"], "--task goes without"),
+        (["--robot", "arm3", "--region", "hand", "--speed", "0.2", "--task", "pose"], "6 joints"),
         (["--robot", "lwr4plus", "--task", "pose", "--plot", "x"], "--plot goes with --task"),
         (["--robot", "lwr4plus", "--task", "pose", "--rho0-rot", "0"], "--rho0-rot must be"),
         (["--robot", "lwr4plus", "--task", "pose", "--k-rot", "2"], "discretisation limit"),
