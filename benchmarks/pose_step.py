@@ -9,13 +9,15 @@ with the same ``Config`` except ``task`` (controller "proposed", feedforward "fu
 * ``position``: the paper's law (27)-(28) on p_e ∈ ℝ³ (``Params.rot``/``posture`` None);
 * ``pose``: the 6-D law with the rotation funnels and the posture term (rotation gains
   k = 0.8 rad/s, k_s = 6 /s, ρ0 = 20 mrad, ρ∞ = 2 mrad, l as the position's; R_d =
-  R_e(q0); k_n = 1 /s toward q0), q̈_r by ``jax.jvp`` of q̇_r(q, t) along (q̇, 1).
+  R_e(q0); k_n = 1 /s toward q0), q̈_r from the stage's kinematics and the engine's J̇
+  (``engine.controllers.reference_rates``).
 
 µs per env-step = wall seconds of one call of the compiled program / (batch × steps),
 after compilation (``jit(...).lower(...).compile()``, timed separately), with
 ``block_until_ready``; the two programs' calls alternate (position, pose, position, …)
 until each has ``--target-s`` seconds of measured work, and the best call of each counts.
-``ratio`` = pose / position per-step cost (the issue's target ≤ 1.3× on the 7-DOF arms).
+``ratio`` = pose / position per-step cost (the issue's target ≤ 1.3× on the 7-DOF arms);
+``flops_ratio`` the same ratio of XLA's flop estimates of one period (load-independent).
 Alternating keeps both under the same load; on a shared machine compare the ratios, not
 absolute figures across runs.
 
@@ -105,6 +107,14 @@ def _programs(robot_name, dtype_name, batch, n_steps):
     return out
 
 
+def _flops_per_step(compiled, batch):
+    """XLA's flop estimate of one period (the scan's body, counted once) per env, a
+    load-independent figure beside the timings (``compiled.cost_analysis()``)."""
+    ca = compiled.cost_analysis()
+    ca = ca[0] if isinstance(ca, list) else ca
+    return float(ca.get("flops", float("nan"))) / batch
+
+
 def point(robot_name, dtype_name, batch, n_steps, target_s):
     """Measure one (robot, dtype, batch): both tasks, alternating calls."""
     import jax
@@ -120,6 +130,7 @@ def point(robot_name, dtype_name, batch, n_steps, target_s):
             times[task].append(time.perf_counter() - t)
             div[task] = float(np.mean(np.asarray(out.summary.diverged)))
     us = {k: 1e6 * min(v) / (batch * n_steps) for k, v in times.items()}
+    flops = {k: _flops_per_step(c, batch) for k, (c, _, _) in progs.items()}
     res = dict(
         robot=robot_name,
         dtype=dtype_name,
@@ -127,6 +138,8 @@ def point(robot_name, dtype_name, batch, n_steps, target_s):
         steps=n_steps,
         us_per_env_step={k: us[k] for k in progs},
         ratio=us["pose"] / us["position"],
+        flops_per_env_step=flops,
+        flops_ratio=flops["pose"] / flops["position"],
         compile_s={k: progs[k][2] for k in progs},
         calls={k: len(v) for k, v in times.items()},
         call_s=times,
@@ -134,7 +147,8 @@ def point(robot_name, dtype_name, batch, n_steps, target_s):
     )
     log(
         f"[{robot_name} {dtype_name} batch {batch}] position {us['position']:.2f} µs/step, "
-        f"pose {us['pose']:.2f} µs/step: ratio {res['ratio']:.2f} (compile "
+        f"pose {us['pose']:.2f} µs/step: ratio {res['ratio']:.2f}, flops ratio "
+        f"{res['flops_ratio']:.2f} (compile "
         f"{progs['position'][2]:.1f} / {progs['pose'][2]:.1f} s)"
     )
     return res
@@ -146,8 +160,10 @@ def breakdown(robot_name, dtype_name, batch, reps):
     ``reps`` calls after compile). Rows: the stage quantities (``stages`` + site + M +
     Cholesky, as the loop computes them once per period); the position law on them;
     ``kinematics_at`` (the kinematics re-evaluated from q, as q̇_r(q, t) does) and its jvp;
-    q̇_r(q, t) of the pose + posture task and its jvp; the whole pose + posture law; the
-    position task + posture (the jvp path on a 3-D task)."""
+    q̇_r(q, t) of the pose + posture task and its jvp; ``eng.jac_dot``; (q̇_r, q̈_r) the
+    law's way (``reference_rates``, the stage's kinematics) and through the kinematics
+    (``reference_rates_jvp``, the check); the whole pose + posture law; the position task
+    + posture (the same path on a 3-D task)."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -302,12 +318,12 @@ def main(argv=None) -> int:
         json.dump(res, f, indent=1)
         f.write("\n")
     log(f"wrote {out} ({res['wall_s']:.0f} s)")
-    print(f"{'robot':10s} {'dtype':8s} {'batch':>5s} {'position':>10s} {'pose':>10s} ratio")
+    print(f"{'robot':10s} {'dtype':8s} {'batch':>5s} {'position':>10s} {'pose':>10s} ratio flops")
     for p in points:
         u = p["us_per_env_step"]
         print(
             f"{p['robot']:10s} {p['dtype']:8s} {p['batch']:5d} {u['position']:8.2f}µs "
-            f"{u['pose']:8.2f}µs {p['ratio']:.2f}"
+            f"{u['pose']:8.2f}µs {p['ratio']:.2f}  {p['flops_ratio']:.2f}"
         )
     if a.json:
         print(json.dumps(res))
