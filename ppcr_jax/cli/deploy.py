@@ -51,6 +51,20 @@ def add_parser(sub) -> None:
     s.set_defaults(func=cmd_deploy)
 
 
+def _check_run_args(args) -> None:
+    """One-line errors for the arm choice, the run's duration and the pulse's force."""
+    import math
+
+    if args.sim and args.robot_ip:
+        raise ValueError("--sim and --robot-ip: a simulated or a real arm, not both")
+    if not (args.sim or args.robot_ip):
+        raise ValueError("--sim is required (or --robot-ip HOST for a real Franka arm)")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
+    if not (math.isfinite(args.force) and args.force >= 0):
+        raise ValueError(f"--force must be >= 0 N, got {args.force}")
+
+
 def cmd_deploy(args) -> int:
     import math
     import time
@@ -62,14 +76,7 @@ def cmd_deploy(args) -> int:
     from ..core import gainsfile
     from ..core.types import AXES
 
-    if args.sim and args.robot_ip:
-        raise ValueError("--sim and --robot-ip: a simulated or a real arm, not both")
-    if not (args.sim or args.robot_ip):
-        raise ValueError("--sim is required (or --robot-ip HOST for a real Franka arm)")
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise ValueError(f"--duration must be > 0 s, got {args.duration}")
-    if not (math.isfinite(args.force) and args.force >= 0):
-        raise ValueError(f"--force must be >= 0 N, got {args.force}")
+    _check_run_args(args)
     task = task_from_args(args)
     if args.robot_ip:
         from ..deploy.franka import _pylibfranka

@@ -20,6 +20,8 @@ from .common import (
     resolve_robot,
     strategy_from_args,
 )
+from .tune_files import _add_fields, _save
+from .tune_pose import _check_task_args, _tune_pose, _with_posture
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -325,144 +327,6 @@ def cmd_tune(args) -> int:
     return 0 if res.feasible else 1
 
 
-def _check_task_args(args) -> str:
-    """The task ("position" | "pose"); the rotation targets go with --task pose, which needs
-    both (ValueError, one line, before anything is built)."""
-    import math
-
-    from .common import task_from_args
-
-    task = task_from_args(args)
-    given = [
-        f
-        for f, v in (
-            ("--torque-threshold", args.torque_threshold),
-            ("--rot-stiffness", args.rot_stiffness),
-            ("--ref-torque", args.ref_torque),
-        )
-        if v is not None
-    ]
-    if task != "pose":
-        if given:
-            raise ValueError(f"{given[0]} goes with --task pose (the rotation targets)")
-        return task
-    if args.torque_threshold is None or args.rot_stiffness is None:
-        raise ValueError("--task pose needs --torque-threshold N_M and --rot-stiffness N_M_PER_RAD")
-    if not (isinstance(args.rounds, int) and args.rounds >= 1):
-        raise ValueError(f"--rounds must be >= 1, got {args.rounds}")
-    for f, v in (
-        ("--torque-threshold", args.torque_threshold),
-        ("--rot-stiffness", args.rot_stiffness),
-    ):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{f} must be a finite number > 0, got {v}")
-    return task
-
-
-def _with_posture(problem, k_n: float):
-    """``problem`` with the posture term k_n [1/s] toward q0 in its rollouts' params."""
-    import dataclasses
-
-    import jax.numpy as jnp
-
-    from ..core.types import Posture
-
-    p = problem.params
-    post = Posture(k_n=jnp.float64(k_n), q_n=jnp.asarray(p.q0, jnp.float64))
-    return dataclasses.replace(problem, params=p._replace(posture=post))
-
-
-def _tune_pose(args) -> int:
-    """``ppcr tune --task pose``: both groups (``tuning.pose.tune_pose``), printed, saved."""
-    from ..tuning import pose as tpose
-    from ..tuning import setup
-    from .common import check_engine, task_arguments
-
-    robot = resolve_robot(args, args.dt)
-    pk = task_arguments(args, robot, args.dt)  # the rotation flags, checked (>= 6 joints)
-    g = pk["rot_gains"]
-    rot0 = {"k": g["k"], "k_s": g["ks"], "rho0": g["rho0"], "rho_inf": g["rho_inf"], "l": g["l"]}
-    pp = tpose.make_pose_problem(
-        args.threshold,
-        args.stiffness,
-        args.torque_threshold,
-        args.rot_stiffness,
-        ref_torque=args.ref_torque,
-        robot=robot,
-        rot_gains=rot0,
-        posture_k_n=args.posture,
-        tune=args.tune,
-        f_ref=args.f_ref,
-        scenario=args.scenario,
-        dt=args.dt,
-        theorem1=args.theorem1,
-        axis=args.axis,
-        engine=check_engine(args.engine),
-    )
-    m = setup(pp.position.robot, pp.position.dt)
-    kw = {"max_iter": args.max_iter, "optimizer": args.optimizer} if args.method == "grad" else {}
-    res = tpose.tune_pose(m, pp, args.method, rounds=args.rounds, **kw)
-    out = res.to_dict()
-    if args.save:
-        _save(args, pp.position, out)
-        _add_fields(args.save, _pose_fields(out, pp.axes))
-    if args.json:
-        print(dumps({**out, "engine": engine_ran(m, args.engine)}))
-        return 0 if res.feasible else 1
-    a, t = res.achieved, res.targets
-    print(
-        f"{pp.position.robot.name} / {pp.position.scenario} (pose task): method {res.method}, "
-        f"{args.rounds} rounds: {'FEASIBLE' if res.feasible else 'INFEASIBLE'}"
-    )
-    print("position gains: " + ", ".join(f"{k} = {v:.6g}" for k, v in res.gains.items()))
-    print("rotation gains: " + ", ".join(f"{k} = {v:.6g}" for k, v in res.rot_gains.items()))
-    print(
-        f"threshold {a['threshold_N']:.3f} N (target {t['threshold_N']:g}); K at "
-        f"{t['f_ref_N']:g} N {a['K_reaction_N_per_m']:.1f} N/m (target "
-        f"{t['K_reaction_N_per_m']:g})"
-    )
-    print(
-        f"torque threshold {a['torque_threshold_Nm']:.4g} N*m (target "
-        f"{t['torque_threshold_Nm']:g}); K_rot at {t['ref_torque_Nm']:g} N*m "
-        f"{a['K_rot_Nm_per_rad']:.4g} N*m/rad (target {t['K_rot_Nm_per_rad']:g})"
-    )
-    for c in res.binding_constraints:
-        print(f"binding ({c['group']}): {c['name']}: {c['message']}")
-    for group, cs in res.active.items():
-        for c in cs:
-            print(f"active ({group}): {c['name']}: {c['message']}")
-    print(f"{res.seconds:.1f} s")
-    return 0 if res.feasible else 1
-
-
-def _add_fields(path, fields: dict) -> None:
-    """Add ``fields`` to the gains file at ``path`` (format 2: the task, the rotation group,
-    the posture k_n, and for the pose task both groups' targets and achieved values)."""
-    import json
-
-    from ..core import jsonio
-
-    with open(path) as f:
-        d = json.load(f)
-    d.update(fields)
-    with open(path, "w") as f:
-        f.write(jsonio.dumps(d, indent=1) + "\n")
-
-
-def _pose_fields(out: dict, rd) -> dict:
-    """The pose task's fields of the gains file."""
-    return {
-        "task": "pose",
-        "rot_gains": out["rot_gains"],
-        "rd": [[float(x) for x in row] for row in rd],
-        "posture_k_n": out["posture_k_n"],
-        "targets": out["targets"],
-        "achieved": out["achieved"],
-        "feasible": out["feasible"],
-        "binding_constraints": out["binding_constraints"],
-    }
-
-
 def _check_safety_args(args) -> bool:
     """Validate the safety flags before any work; True when a region is given."""
     from ..core import iso15066
@@ -536,28 +400,6 @@ def _writable_file(path, flag) -> None:
         raise ValueError(f"{flag}: the folder {folder} does not exist")
     if os.path.isdir(path) or not os.access(folder, os.W_OK):
         raise ValueError(f"{flag}: cannot write {path}")
-
-
-def _robot_source(args):
-    import os
-
-    for f, point in (("urdf", "ee"), ("mjcf", "site")):
-        if getattr(args, f) is not None:
-            return {
-                f: os.path.abspath(getattr(args, f)),
-                point: getattr(args, point),
-                "lock": args.lock,
-                "q0": args.q0,
-            }
-    return None
-
-
-def _save(args, problem, result: dict) -> None:
-    from ..tuning.safety import save_gains
-
-    path = save_gains(args.save, problem, result, _robot_source(args))
-    if not args.json:
-        print(f"wrote {path}")
 
 
 def _tune_safe(args, problem, m, kw) -> int:
