@@ -398,7 +398,10 @@ def _pulse(t_on=0.1, t_off=0.2, amplitude=40.0, point=(0.0, 0.0, 0.1), torque=(0
 POSE_STEPS = 300  # periods of the engine comparison (0.3 s; the pulse inside)
 
 
-@pytest.mark.parametrize("robot", ["panda", pytest.param("lwr4plus", marks=pytest.mark.slow)])
+# Slow (each arm compiles a 7-DOF MJX program, ~22 s on CI): the default run compares
+# both engines' pose law with the MuJoCo C oracle on the Panda (test_pose_numpy.py).
+@pytest.mark.slow
+@pytest.mark.parametrize("robot", ["panda", "lwr4plus"])
 def test_pose_rollout_chain_equals_mjx(robot, panda):
     r = robots.get(robot)
     m = panda[1] if robot == "panda" else engine.make_model(r.load(), jnp.float64, dt=DT)
